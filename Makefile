@@ -1,0 +1,32 @@
+# capdet-mc: two commands set everything up on a fresh machine: `make run`, then `make test`.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: venv run test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+## The default job (see README): one paper-scenario maneuver, written to results/default-solve.
+run: $(STAMP)
+	$(BIN)/capdet-mc solve --out results/default-solve
+
+test: $(STAMP)
+	$(BIN)/ruff check capdet_mc tests
+	$(BIN)/pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check capdet_mc tests bench
+
+bench: $(STAMP)
+	$(BIN)/python bench/bench_solve.py
+
+clean:
+	rm -rf $(VENV) results
