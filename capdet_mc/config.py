@@ -1,0 +1,281 @@
+"""Validated scenario configuration (chaser, target, limits, maneuver, guidance knobs).
+
+A scenario is YAML; :func:`load_scenario` validates it with pydantic and turns every problem
+into one :class:`ConfigError` line naming the file, the field and what was expected. Angles are
+radians unless a field name ends in ``_deg`` / ``_deg_s``. The default scenario is the paper's
+(Table 1), shipped as ``capdet_mc/data/paper.yaml``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+Vec3 = tuple[float, float, float]
+
+
+class ConfigError(Exception):
+    """Bad user input: the message is one line naming the file, the field and what was expected."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ChaserConfig(_Strict):
+    urdf: str | None = Field(None, description="URDF path; None = the shipped paper chaser")
+    end_effector_link: str = "Link_EE"
+    initial_distance: float = Field(10.0, gt=0, description="chaser CoM to target CoM at t = 0, m")
+    initial_direction: Vec3 = Field((1.0, 0.0, 0.0), description="unit vector target CoM -> chaser CoM")
+    initial_joints: list[float] = [math.pi, math.pi / 2, math.pi / 2]
+    grasp_joints: list[float] = [-math.pi, math.pi / 4, -math.pi / 4]
+    keep_out_radius: float | None = Field(
+        None, gt=0, description="R_KO, m; None = largest reach over the joint ranges"
+    )
+
+    @field_validator("initial_direction")
+    @classmethod
+    def _unit(cls, v: Vec3) -> Vec3:
+        n = float(np.linalg.norm(v))
+        if n < 1e-9:
+            raise ValueError("must be a non-zero 3-vector")
+        return tuple(float(x) / n for x in v)  # type: ignore[return-value]
+
+
+class BoxConfig(_Strict):
+    center: Vec3
+    half_extents: Vec3
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+
+    @field_validator("half_extents")
+    @classmethod
+    def _positive(cls, v: Vec3) -> Vec3:
+        if min(v) <= 0:
+            raise ValueError("every half extent must be > 0 m")
+        return v
+
+    @field_validator("orientation")
+    @classmethod
+    def _quat(cls, v: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+        n = float(np.linalg.norm(v))
+        if abs(n - 1.0) > 1e-6:
+            raise ValueError("must be a unit quaternion (x, y, z, w)")
+        return v
+
+
+def _default_boxes() -> list[BoxConfig]:
+    # SPART's Simple_Spacecraft geometry: body 1.25 x 1.5 x 2 m, panels 0.25 x 3 x 1.5 m at y = +-2.25 m.
+    return [
+        BoxConfig(center=(0.0, 0.0, 0.0), half_extents=(0.625, 0.75, 1.0)),
+        BoxConfig(center=(0.0, 2.25, 0.0), half_extents=(0.125, 1.5, 0.75)),
+        BoxConfig(center=(0.0, -2.25, 0.0), half_extents=(0.125, 1.5, 0.75)),
+    ]
+
+
+class TargetConfig(_Strict):
+    mass: float = Field(130.0, gt=0)
+    inertia: list[list[float]] = [[98.54, 0.0, 0.0], [0.0, 54.84, 0.0], [0.0, 0.0, 72.55]]
+    rate_deg_s: float = Field(5.0, ge=0, description="initial tumbling rate |omega_r(0)|, deg/s")
+    attitude: tuple[float, float, float, float] | None = Field(
+        None, description="initial attitude (x, y, z, w); None = random from the seed"
+    )
+    spin_axis: Vec3 | None = Field(None, description="initial inertial spin direction; None = random")
+    grapple_point: Vec3 = (0.0, 0.0, 1.0)
+    grapple_axis: Vec3 = (0.0, 0.0, 1.0)
+    boxes: list[BoxConfig] = Field(default_factory=_default_boxes, min_length=1)
+
+    @field_validator("inertia")
+    @classmethod
+    def _spd(cls, v: list[list[float]]) -> list[list[float]]:
+        a = np.asarray(v, dtype=float)
+        if a.shape != (3, 3):
+            raise ValueError("must be a 3x3 matrix")
+        if not np.allclose(a, a.T, atol=1e-9):
+            raise ValueError("must be symmetric")
+        ev = np.linalg.eigvalsh(a)
+        if ev.min() <= 0:
+            raise ValueError("must be positive definite")
+        if ev.max() > ev.sum() - ev.max() + 1e-9:
+            raise ValueError("principal moments violate the triangle inequality (not a rigid body)")
+        return v
+
+    @field_validator("grapple_axis", "spin_axis")
+    @classmethod
+    def _nonzero(cls, v: Vec3 | None) -> Vec3 | None:
+        if v is not None and float(np.linalg.norm(v)) < 1e-9:
+            raise ValueError("must be a non-zero 3-vector")
+        return v
+
+
+class LimitsConfig(_Strict):
+    force_max: float = Field(6.25, gt=0, description="|f0| bound, N (eq. 50)")
+    base_torque_max: float = Field(1.0, gt=0, description="|n0| bound, N m (eq. 78)")
+    joint_torque_max: list[float] | float | None = Field(
+        None, description="N m per joint; None = the URDF efforts"
+    )
+    joint_min: list[float] | None = Field(None, description="rad; None = the URDF limits")
+    joint_max: list[float] | None = Field(None, description="rad; None = the URDF limits")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> LimitsConfig:
+        if self.joint_min is not None and self.joint_max is not None:
+            if len(self.joint_min) != len(self.joint_max):
+                raise ValueError("joint_min and joint_max must have the same length")
+            if any(lo > hi for lo, hi in zip(self.joint_min, self.joint_max, strict=True)):
+                raise ValueError("joint_min must be <= joint_max for every joint")
+        t = self.joint_torque_max
+        if t is not None and min(t if isinstance(t, list) else [t]) <= 0:
+            raise ValueError("joint_torque_max must be > 0")
+        return self
+
+
+class ManeuverConfig(_Strict):
+    t_f: float = Field(90.0, gt=0, description="maneuver duration, s")
+    kind: Literal["capture_detumble", "capture_only"] = "capture_detumble"
+    strategy: Literal["nowait", "wait"] = "nowait"
+    terminal_velocity: Literal["paper", "exact_linear"] = "paper"
+    max_preset: float = Field(10.0, gt=0, description="largest pre-set period t_f - t_ps, s")
+    capture_window_max: float = Field(300.0, gt=0, description="wait strategy: window cap, s")
+    seed: int = Field(0, ge=0, description="root seed of the random target state")
+    sample: int = Field(0, ge=0, description="sample index under the root seed")
+
+
+class Step1Config(_Strict):
+    """Knobs of the system-wide translation SCP (Problem 1)."""
+
+    nodes: int = Field(101, ge=5)
+    eps_rel: float = Field(1e-4, gt=0, description="stop when |J_k - J_k-1| <= eps_rel |J_k-1| (eq. 44)")
+    max_iter: int = Field(30, ge=3)
+    weight: float = Field(1.0, gt=0, description="W1 = weight * I3")
+
+
+class Step2Config(_Strict):
+    """Knobs of the internal re-configuration SCP (Problem 2)."""
+
+    nodes: int = Field(101, ge=5)
+    eps_rel: float = Field(0.02, gt=0)
+    max_iter: int = Field(30, ge=2)
+    rho_theta_deg: float = Field(0.5, gt=0, description="trust region on theta_m per node, L1, deg (eq. 61)")
+    rho_omega_deg_s: float = Field(0.5, gt=0, description="trust region on w0 per node, L1, deg/s (eq. 62)")
+    weight: float = Field(1.0, gt=0, description="W2 = weight * I")
+
+
+class GuidanceConfig(_Strict):
+    backend: Literal["clarabel", "osqp", "ipopt"] = "clarabel"
+    step1: Step1Config = Step1Config()
+    step2: Step2Config = Step2Config()
+    phi_samples: int = Field(72, ge=4, description="grid of the capture angle phi about the approach axis")
+    wait_samples: int = Field(61, ge=2, description="start times tried over the capture window")
+    polyhedron_facets: int = Field(64, ge=8, description="osqp: facets of the inscribed norm polyhedra")
+
+
+class VerifyConfig(_Strict):
+    forward_simulation: bool = True
+    rtol: float = Field(1e-9, gt=0)
+
+
+class Scenario(_Strict):
+    name: str = "paper"
+    chaser: ChaserConfig = ChaserConfig()
+    target: TargetConfig = TargetConfig()
+    limits: LimitsConfig = LimitsConfig()
+    maneuver: ManeuverConfig = ManeuverConfig()
+    guidance: GuidanceConfig = GuidanceConfig()
+    verify: VerifyConfig = VerifyConfig()
+
+
+# --------------------------------------------------------------------------- loading
+_DEG_FIELDS = {"rho_theta_deg", "rho_omega_deg_s", "rate_deg_s"}
+
+
+def _convert_deg(data: Any) -> Any:
+    """Fields ``X_deg`` holding angles for a radian field ``X`` are converted here (YAML convenience)."""
+    if isinstance(data, dict):
+        out = {}
+        for k, v in data.items():
+            if isinstance(k, str) and k.endswith("_deg") and k not in _DEG_FIELDS:
+                base = k[: -len("_deg")]
+                out[base] = np.deg2rad(np.asarray(v, dtype=float)).tolist() if v is not None else None
+            else:
+                out[k] = _convert_deg(v)
+        return out
+    return data
+
+
+def format_validation_error(source: str, err: ValidationError) -> str:
+    """One line: file, dotted field, what was expected."""
+    first = err.errors()[0]
+    field = ".".join(str(p) for p in first["loc"]) or "(top level)"
+    msg = first["msg"]
+    if first["type"] == "extra_forbidden":
+        msg = "unknown key"
+    extra = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
+    return f"{source}: field '{field}': {msg}{extra}"
+
+
+def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validate a scenario mapping; raises ConfigError with one line on any problem."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
+    try:
+        return Scenario.model_validate(_convert_deg(data))
+    except ValidationError as e:
+        raise ConfigError(format_validation_error(source, e)) from None
+
+
+def read_yaml(path: str | Path) -> Any:
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: no such file")
+    try:
+        return yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}:{where} not valid YAML ({getattr(e, 'problem', e)})") from None
+
+
+def default_scenario_path() -> Path:
+    return Path(str(resources.files("capdet_mc") / "data" / "paper.yaml"))
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """Load and validate a scenario YAML (None = the shipped paper scenario).
+
+    A relative ``chaser.urdf`` is resolved against the scenario file's folder.
+    """
+    p = Path(path) if path is not None else default_scenario_path()
+    data = read_yaml(p)
+    sc = scenario_from_dict(data, str(p))
+    if sc.chaser.urdf is not None and not Path(sc.chaser.urdf).is_absolute():
+        urdf = (p.parent / sc.chaser.urdf).resolve()
+        sc = sc.model_copy(update={"chaser": sc.chaser.model_copy(update={"urdf": str(urdf)})})
+    return sc
+
+
+def set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``data['a']['b'] = value`` for ``dotted = 'a.b'`` in a plain nested mapping."""
+    parts = dotted.split(".")
+    cur = data
+    for part in parts[:-1]:
+        nxt = cur.get(part)
+        if not isinstance(nxt, dict):
+            nxt = {}
+            cur[part] = nxt
+        cur = nxt
+    cur[parts[-1]] = value
+
+
+def with_overrides(sc: Scenario, overrides: dict[str, Any], source: str = "<overrides>") -> Scenario:
+    """A new validated scenario with dotted-path overrides, e.g. ``{'maneuver.t_f': 80}``."""
+    data = copy.deepcopy(sc.model_dump(mode="python"))
+    for k, v in overrides.items():
+        set_path(data, k, v)
+    return scenario_from_dict(data, source)

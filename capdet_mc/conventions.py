@@ -1,0 +1,199 @@
+"""Every convention of capdet-mc, stated once, and every conversion to and from Pinocchio.
+
+Conventions (followed in every module):
+
+* SI units everywhere; angles in radians inside the code (YAML fields ending in ``_deg`` or
+  ``_deg_s`` are converted at the config boundary, nowhere else).
+* Vectors are projected on the inertial frame I unless a name says otherwise (``_b`` = base
+  frame, ``_body`` = target body frame, ``_local`` = Pinocchio's local joint frame).
+* Quaternions are scalar-last ``(x, y, z, w)`` and rotate body-frame components into inertial
+  ones (body to inertial), as scipy's ``Rotation`` and SPART use. Products are Hamilton products,
+  so ``R(q1 (x) q2) = R(q1) R(q2)`` and the paper's eq. 5, ``dq/dt = 1/2 omega (x) q`` with an
+  inertial ``omega``, becomes ``q(t + dt) = exp(omega dt / 2) (x) q(t)``.
+* The paper's generalised velocity (eq. 2-3) is ``u = [r0_dot; w0; u_m]``, inertial: the
+  velocity of the base-link frame origin and the base angular velocity, then joint rates.
+
+Pinocchio (free-flyer root) uses ``q = [r0; quat(x, y, z, w); theta]`` (the same quaternion
+order, so configurations map one to one) but a *local* velocity ``v = [R^T r0_dot; R^T w0;
+u_m]``. Hence ``v = T u`` with ``T = blkdiag(R^T, R^T, I)``, and everything else follows from
+the invariance of kinetic energy and virtual power:
+
+* inertia: ``H = T^T M T``
+* generalised forces: ``tau_paper = T^T tau_pin``
+* convective terms: ``C u = T^T (M dT/dt u + nle(q, v))``, with
+  ``dT/dt u = [-R^T (w0 x r0_dot); 0; 0]``.
+
+No other module converts between the two.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------- quaternions
+def quat_mul(p: Array, q: Array) -> Array:
+    """Hamilton product ``p (x) q`` of scalar-last quaternions, [..., 4] x [..., 4] -> [..., 4]."""
+    px, py, pz, pw = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
+    qx, qy, qz, qw = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    return np.stack(
+        [
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+            pw * qw - px * qx - py * qy - pz * qz,
+        ],
+        axis=-1,
+    )
+
+
+def quat_left_matrix(p: Array) -> Array:
+    """Matrix L(p) with ``p (x) q = L(p) q`` for scalar-last quaternions, [..., 4] -> [..., 4, 4]."""
+    x, y, z, w = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
+    rows = [
+        [w, -z, y, x],
+        [z, w, -x, y],
+        [-y, x, w, z],
+        [-x, -y, -z, w],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def quat_right_matrix(q: Array) -> Array:
+    """Matrix R(q) with ``p (x) q = R(q) p`` for scalar-last quaternions, [..., 4] -> [..., 4, 4]."""
+    x, y, z, w = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    rows = [
+        [w, z, -y, x],
+        [-z, w, x, y],
+        [y, -x, w, z],
+        [-x, -y, -z, w],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def quat_conj(q: Array) -> Array:
+    """Conjugate (inverse of a unit quaternion), [..., 4] -> [..., 4]."""
+    q = np.asarray(q, dtype=float)
+    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
+
+
+def quat_exp(half_rotvec: Array) -> Array:
+    """Unit quaternion ``[a_hat sin|a|; cos|a|]`` of a half rotation vector ``a``, [..., 3] -> [..., 4].
+
+    With ``a = omega dt / 2`` this is the increment of eq. 70-73.
+    """
+    a = np.asarray(half_rotvec, dtype=float)
+    ang = np.linalg.norm(a, axis=-1, keepdims=True)
+    sinc = np.where(ang > 1e-12, np.sin(ang) / np.where(ang > 1e-12, ang, 1.0), 1.0 - ang**2 / 6.0)
+    return np.concatenate([a * sinc, np.cos(ang)], axis=-1)
+
+
+def quat_exp_jacobian(half_rotvec: Array) -> Array:
+    """Analytic derivative d quat_exp(a) / d a, [..., 3] -> [..., 4, 3]."""
+    a = np.asarray(half_rotvec, dtype=float)
+    ang = np.linalg.norm(a, axis=-1)[..., None, None]
+    eye = np.broadcast_to(np.eye(3), a.shape[:-1] + (3, 3))
+    outer = a[..., :, None] * a[..., None, :]
+    small = ang < 1e-6
+    safe = np.where(small, 1.0, ang)
+    s = np.where(small, 1.0 - ang**2 / 6.0, np.sin(safe) / safe)
+    # d(sin r / r)/dr / r = (r cos r - sin r) / r^3
+    ds = np.where(small, -1.0 / 3.0 + ang**2 / 30.0, (safe * np.cos(safe) - np.sin(safe)) / safe**3)
+    top = s * eye + ds * outer
+    bottom = -(np.where(small, 1.0 - ang**2 / 6.0, np.sin(safe) / safe)) * a[..., None, :]
+    return np.concatenate([top, bottom], axis=-2)
+
+
+def quat_to_matrix(q: Array) -> Array:
+    """Rotation matrix (body to inertial) of a scalar-last quaternion, [..., 4] -> [..., 3, 3]."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def skew(a: Array) -> Array:
+    """Cross-product matrix of eq. 13, [3] -> [3 x 3]."""
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+# --------------------------------------------------------------------------- Pinocchio <-> paper
+def pin_configuration(r0: Array, q0: Array, theta: Array) -> Array:
+    """Pinocchio free-flyer configuration from the paper's (r0 inertial [3], q0 xyzw [4], theta [n])."""
+    q0 = np.asarray(q0, dtype=float)
+    return np.concatenate([np.asarray(r0, float), q0 / np.linalg.norm(q0), np.asarray(theta, float)])
+
+
+def split_configuration(q_pin: Array) -> tuple[Array, Array, Array]:
+    """(r0 inertial [3], q0 xyzw [4], theta [n]) from a Pinocchio free-flyer configuration."""
+    return q_pin[:3].copy(), q_pin[3:7].copy(), q_pin[7:].copy()
+
+
+def velocity_transform(R0: Array, n_joints: int) -> Array:
+    """T with ``v_pin = T u_paper``: blkdiag(R0^T, R0^T, I_n), [(6+n) x (6+n)]."""
+    T = np.eye(6 + n_joints)
+    T[:3, :3] = R0.T
+    T[3:6, 3:6] = R0.T
+    return T
+
+
+def pin_velocity(R0: Array, u: Array) -> Array:
+    """Pinocchio local velocity [6+n] from the paper's inertial u = [r0_dot; w0; u_m] [6+n]."""
+    v = np.array(u, dtype=float, copy=True)
+    v[:3] = R0.T @ u[:3]
+    v[3:6] = R0.T @ u[3:6]
+    return v
+
+
+def paper_velocity(R0: Array, v: Array) -> Array:
+    """The paper's inertial u = [r0_dot; w0; u_m] [6+n] from Pinocchio's local velocity [6+n]."""
+    u = np.array(v, dtype=float, copy=True)
+    u[:3] = R0 @ v[:3]
+    u[3:6] = R0 @ v[3:6]
+    return u
+
+
+def paper_inertia(M: Array, R0: Array) -> Array:
+    """Generalised inertia H of eq. 1/4 (paper coordinates) from Pinocchio's M, [(6+n) x (6+n)]."""
+    T = velocity_transform(R0, M.shape[0] - 6)
+    return T.T @ M @ T
+
+
+def paper_convective(M: Array, nle: Array, R0: Array, u: Array) -> Array:
+    """Convective force vector C(q, u) u of eq. 1 in paper coordinates, [6+n].
+
+    ``nle`` is Pinocchio's nonLinearEffects at ``v = T u`` with zero gravity.
+    """
+    T = velocity_transform(R0, M.shape[0] - 6)
+    Tdot_u = np.zeros_like(u, dtype=float)
+    Tdot_u[:3] = -R0.T @ np.cross(u[3:6], u[:3])
+    return T.T @ (M @ Tdot_u + nle)
+
+
+def pin_generalized_force(R0: Array, tau_paper: Array) -> Array:
+    """Pinocchio generalised force [6+n] from the paper's tau = [F0; N0; tau_m] [6+n].
+
+    ``F0`` and ``N0`` are the generalised forces conjugate to r0_dot and w0 (inertial). A force
+    ``f0`` at the base CoM ``c0`` and a torque ``n0`` give ``F0 = f0`` and
+    ``N0 = n0 + (c0 - r0) x f0`` (see :func:`base_generalized_force`).
+    """
+    T_invT = velocity_transform(R0, tau_paper.shape[0] - 6)  # T^-T = T since T is orthogonal
+    return T_invT @ tau_paper
+
+
+def base_generalized_force(f0: Array, n0: Array, lever: Array) -> tuple[Array, Array]:
+    """(F0, N0): generalised base forces (inertial) of a force f0 at the base CoM and a torque n0.
+
+    ``lever`` is the base CoM minus the base-link frame origin, inertial [3].
+    """
+    return np.asarray(f0, float), np.asarray(n0, float) + np.cross(lever, f0)
