@@ -1,0 +1,306 @@
+"""The campaign results table: one row per job, an explicit pyarrow schema.
+
+Every part file under a campaign's output folder has exactly :data:`SCHEMA`. A row is built by
+:func:`base_row` (the columns known before solving: key, cell axes, seed, target initial state)
+completed by :func:`summary_to_row` (from ``solve_maneuver(...).summary``) or by
+:func:`failure_row` (timeout / error / crashed, where no summary exists).
+
+Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
+
+* identity: ``key`` (unique per job), ``campaign``, ``cell`` (the key without the sample),
+  cell axes ``t_f``, ``rate_deg_s``, ``strategy``, ``maneuver`` (kind), ``backend``,
+  ``terminal_velocity``, ``sample``, the root ``seed``, and ``axes_json`` (every swept axis,
+  dotted scenario path -> value, as a JSON object, so any extra axis is available generically);
+* target initial state at t = 0 (start of the capture window): ``target_q_{x,y,z,w}``
+  (attitude, xyzw) and ``target_w_{x,y,z}`` (inertial angular velocity, rad/s);
+* outcome: ``status`` (one of :data:`STATUSES`), ``failed_step``, ``step{1,2}_status``,
+  ``step{1,2}_cost``, ``step{1,2}_iterations``, ``step{1,2}_cost_history`` (list<double>),
+  ``t_start``, ``t_ps``, ``phi``;
+* capture quantities: ``u_m_f_norm``, ``contact_linear_mismatch``, ``contact_angular_mismatch``,
+  ``h_r_norm``, ``h_r_normalized`` (|h_r| / chaser's largest principal moment, rad/s, Fig. 7B),
+  ``h_comb_norm``;
+* forward-simulation check: ``sim_ee_position_error``, ``sim_ee_velocity_error``,
+  ``sim_ee_angular_velocity_error``, ``sim_h_comb_norm``, ``sim_com_position_error``;
+* timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
+  solver), ``terminal_time``, ``verify_time``, ``total_time`` (the solver's own total) and
+  ``wall_time`` (the job as measured by the campaign runner, including process overhead);
+* provenance: ``message``, ``host``, ``code_version``, ``attempt`` (1, then 2, ... after
+  ``--retry-failed``), ``finished_at`` (UTC), ``summary_schema_version``, ``schema_version``.
+
+A key can have several rows only after ``--retry-failed``; the row with the highest ``attempt``
+is the job's result (:func:`capdet_mc.campaign.store.read_results` keeps only that one).
+"""
+
+from __future__ import annotations
+
+import json
+from datetime import UTC, datetime
+from typing import Any
+
+import pyarrow as pa
+
+SCHEMA_VERSION = 1
+
+#: Terminal statuses. The first three come from the solver, the last three from the runner.
+SOLVER_STATUSES = ("feasible", "infeasible", "not_converged")
+RUNNER_STATUSES = ("timeout", "error", "crashed")
+STATUSES = SOLVER_STATUSES + RUNNER_STATUSES
+#: Statuses that ``--retry-failed`` runs again (the job did not produce a solver verdict).
+FAILED_STATUSES = frozenset({"timeout", "error", "crashed"})
+#: Statuses that count as "done" in ``capdet-mc status``.
+DONE_STATUSES = frozenset(SOLVER_STATUSES)
+
+_F = pa.float64()
+_S = pa.string()
+_I = pa.int32()
+_L = pa.int64()
+
+SCHEMA = pa.schema(
+    [
+        # identity and cell axes
+        pa.field("key", _S, nullable=False),
+        pa.field("campaign", _S),
+        pa.field("cell", _S),
+        pa.field("t_f", _F),
+        pa.field("rate_deg_s", _F),
+        pa.field("strategy", _S),
+        pa.field("maneuver", _S),
+        pa.field("backend", _S),
+        pa.field("terminal_velocity", _S),
+        pa.field("sample", _L),
+        pa.field("seed", _L),
+        pa.field("axes_json", _S),
+        # target initial state (t = 0, start of the capture window)
+        pa.field("target_q_x", _F),
+        pa.field("target_q_y", _F),
+        pa.field("target_q_z", _F),
+        pa.field("target_q_w", _F),
+        pa.field("target_w_x", _F),
+        pa.field("target_w_y", _F),
+        pa.field("target_w_z", _F),
+        # outcome
+        pa.field("status", _S, nullable=False),
+        pa.field("failed_step", _S),
+        pa.field("t_start", _F),
+        pa.field("t_ps", _F),
+        pa.field("phi", _F),
+        pa.field("step1_status", _S),
+        pa.field("step2_status", _S),
+        pa.field("step1_cost", _F),
+        pa.field("step2_cost", _F),
+        pa.field("step1_iterations", _I),
+        pa.field("step2_iterations", _I),
+        pa.field("step1_cost_history", pa.list_(_F)),
+        pa.field("step2_cost_history", pa.list_(_F)),
+        # capture quantities
+        pa.field("u_m_f_norm", _F),
+        pa.field("contact_linear_mismatch", _F),
+        pa.field("contact_angular_mismatch", _F),
+        pa.field("h_r_norm", _F),
+        pa.field("h_r_normalized", _F),
+        pa.field("h_comb_norm", _F),
+        # forward-simulation verification
+        pa.field("sim_ee_position_error", _F),
+        pa.field("sim_ee_velocity_error", _F),
+        pa.field("sim_ee_angular_velocity_error", _F),
+        pa.field("sim_h_comb_norm", _F),
+        pa.field("sim_com_position_error", _F),
+        # timings, s
+        pa.field("step1_solve_time", _F),
+        pa.field("step2_solve_time", _F),
+        pa.field("step1_solver_time", _F),
+        pa.field("step2_solver_time", _F),
+        pa.field("terminal_time", _F),
+        pa.field("verify_time", _F),
+        pa.field("total_time", _F),
+        pa.field("wall_time", _F),
+        # provenance
+        pa.field("message", _S),
+        pa.field("host", _S),
+        pa.field("code_version", _S),
+        pa.field("attempt", _I),
+        pa.field("finished_at", pa.timestamp("ms", tz="UTC")),
+        pa.field("summary_schema_version", _I),
+        pa.field("schema_version", _I, nullable=False),
+    ],
+    metadata={"capdet_mc.schema_version": str(SCHEMA_VERSION)},
+)
+
+COLUMNS: tuple[str, ...] = tuple(SCHEMA.names)
+
+#: Columns that vary between two runs of the same job (time, place, code, attempt number).
+NONDETERMINISTIC_COLUMNS = frozenset(
+    {
+        "step1_solve_time",
+        "step2_solve_time",
+        "step1_solver_time",
+        "step2_solver_time",
+        "terminal_time",
+        "verify_time",
+        "total_time",
+        "wall_time",
+        "host",
+        "code_version",
+        "attempt",
+        "finished_at",
+    }
+)
+#: Columns a job's result is a pure function of (campaign file, key): compare these across runs.
+DETERMINISTIC_COLUMNS: tuple[str, ...] = tuple(c for c in COLUMNS if c not in NONDETERMINISTIC_COLUMNS)
+
+
+# --------------------------------------------------------------------------- row building
+def _num(x: Any) -> float | None:
+    if x is None:
+        return None
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v
+
+
+def _int(x: Any) -> int | None:
+    if x is None:
+        return None
+    try:
+        return int(x)
+    except (TypeError, ValueError):
+        return None
+
+
+def _str(x: Any) -> str | None:
+    return None if x is None else str(x)
+
+
+def _get(d: Any, *path: str) -> Any:
+    for p in path:
+        if not isinstance(d, dict):
+            return None
+        d = d.get(p)
+    return d
+
+
+def _history(x: Any) -> list[float] | None:
+    if x is None:
+        return None
+    try:
+        return [float(v) for v in x]
+    except (TypeError, ValueError):
+        return None
+
+
+def empty_row() -> dict[str, Any]:
+    """Every column set to None (schema_version set)."""
+    row: dict[str, Any] = dict.fromkeys(COLUMNS)
+    row["schema_version"] = SCHEMA_VERSION
+    return row
+
+
+def base_row(
+    *,
+    key: str,
+    campaign: str,
+    cell: str,
+    axes: dict[str, Any],
+    scenario: Any,
+    sample: int,
+    seed: int,
+    target_q: Any,
+    target_w: Any,
+    code_version: str,
+    attempt: int,
+) -> dict[str, Any]:
+    """Columns known before solving, from the job and its resolved :class:`Scenario`."""
+    row = empty_row()
+    row.update(
+        key=key,
+        campaign=campaign,
+        cell=cell,
+        t_f=float(scenario.maneuver.t_f),
+        rate_deg_s=float(scenario.target.rate_deg_s),
+        strategy=str(scenario.maneuver.strategy),
+        maneuver=str(scenario.maneuver.kind),
+        backend=str(scenario.guidance.backend),
+        terminal_velocity=str(scenario.maneuver.terminal_velocity),
+        sample=int(sample),
+        seed=int(seed),
+        axes_json=json.dumps(axes, sort_keys=True, separators=(",", ":")),
+        code_version=code_version,
+        attempt=int(attempt),
+    )
+    for name, v in zip(("x", "y", "z", "w"), target_q, strict=True):
+        row[f"target_q_{name}"] = float(v)
+    for name, v in zip(("x", "y", "z"), target_w, strict=True):
+        row[f"target_w_{name}"] = float(v)
+    return row
+
+
+def summary_to_row(row: dict[str, Any], summary: dict[str, Any]) -> dict[str, Any]:
+    """Fill ``row`` (from :func:`base_row`) with the solver's summary dict; returns ``row``."""
+    status = summary.get("status")
+    if status not in STATUSES:
+        status = "error"
+    row["status"] = status
+    row["failed_step"] = _str(summary.get("failed_step"))
+    row["message"] = _str(summary.get("message"))
+    row["summary_schema_version"] = _int(summary.get("schema_version"))
+    row["t_start"] = _num(summary.get("t_start"))
+    row["t_ps"] = _num(summary.get("t_ps"))
+    for step in ("step1", "step2"):
+        st = _get(summary, "steps", step)
+        row[f"{step}_status"] = _str(_get(st, "status"))
+        row[f"{step}_cost"] = _num(_get(st, "cost"))
+        row[f"{step}_iterations"] = _int(_get(st, "iterations"))
+        row[f"{step}_cost_history"] = _history(_get(st, "cost_history"))
+        row[f"{step}_solve_time"] = _num(_get(st, "solve_time"))
+        row[f"{step}_solver_time"] = _num(_get(st, "solver_time"))
+    cap = summary.get("capture")
+    for col in (
+        "u_m_f_norm",
+        "contact_linear_mismatch",
+        "contact_angular_mismatch",
+        "h_r_norm",
+        "h_r_normalized",
+        "h_comb_norm",
+        "phi",
+    ):
+        row[col] = _num(_get(cap, col))
+    ver = summary.get("verification")
+    for col in (
+        "ee_position_error",
+        "ee_velocity_error",
+        "ee_angular_velocity_error",
+        "com_position_error",
+    ):
+        row[f"sim_{col}"] = _num(_get(ver, col))
+    row["sim_h_comb_norm"] = _num(_get(ver, "h_comb_norm_sim"))
+    for col in ("terminal", "verify", "total"):
+        row[f"{col}_time"] = _num(_get(summary, "timing", col))
+    return row
+
+
+def failure_row(row: dict[str, Any], status: str, message: str) -> dict[str, Any]:
+    """Mark ``row`` (from :func:`base_row`) as a runner failure (timeout / error / crashed)."""
+    if status not in RUNNER_STATUSES:
+        raise ValueError(f"not a runner status: {status}")
+    row["status"] = status
+    row["message"] = message
+    return row
+
+
+def finish_row(row: dict[str, Any], *, host: str, wall_time: float) -> dict[str, Any]:
+    row["host"] = host
+    row["wall_time"] = float(wall_time)
+    row["finished_at"] = datetime.now(UTC)
+    return row
+
+
+def rows_to_table(rows: list[dict[str, Any]]) -> pa.Table:
+    """A table with exactly :data:`SCHEMA` (missing columns None, unknown keys rejected)."""
+    for r in rows:
+        extra = set(r) - set(COLUMNS)
+        if extra:
+            raise ValueError(f"unknown result columns: {sorted(extra)}")
+    cols = {c: [r.get(c) for r in rows] for c in COLUMNS}
+    return pa.table(cols, schema=SCHEMA)
