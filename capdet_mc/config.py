@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
 
 Vec3 = tuple[float, float, float]
 
@@ -123,17 +123,25 @@ class LimitsConfig(_Strict):
     joint_min: list[float] | None = Field(None, description="rad; None = the URDF limits")
     joint_max: list[float] | None = Field(None, description="rad; None = the URDF limits")
 
-    @model_validator(mode="after")
-    def _ordered(self) -> LimitsConfig:
-        if self.joint_min is not None and self.joint_max is not None:
-            if len(self.joint_min) != len(self.joint_max):
+    # Field validators (not a model validator) so that errors are located at the field itself,
+    # e.g. 'limits.joint_max', as ConfigError promises.
+    @field_validator("joint_max")
+    @classmethod
+    def _ordered(cls, hi: list[float] | None, info: ValidationInfo) -> list[float] | None:
+        lo = info.data.get("joint_min")
+        if lo is not None and hi is not None:
+            if len(lo) != len(hi):
                 raise ValueError("joint_min and joint_max must have the same length")
-            if any(lo > hi for lo, hi in zip(self.joint_min, self.joint_max, strict=True)):
+            if any(a > b for a, b in zip(lo, hi, strict=True)):
                 raise ValueError("joint_min must be <= joint_max for every joint")
-        t = self.joint_torque_max
-        if t is not None and min(t if isinstance(t, list) else [t]) <= 0:
+        return hi
+
+    @field_validator("joint_torque_max")
+    @classmethod
+    def _positive_torque(cls, t: list[float] | float | None) -> list[float] | float | None:
+        if t is not None and any(x <= 0 for x in (t if isinstance(t, list) else [t])):
             raise ValueError("joint_torque_max must be > 0")
-        return self
+        return t
 
 
 class ManeuverConfig(_Strict):
@@ -195,16 +203,21 @@ class Scenario(_Strict):
 _DEG_FIELDS = {"rho_theta_deg", "rho_omega_deg_s", "rate_deg_s"}
 
 
-def _convert_deg(data: Any) -> Any:
+def _convert_deg(data: Any, source: str = "<scenario>", prefix: str = "") -> Any:
     """Fields ``X_deg`` holding angles for a radian field ``X`` are converted here (YAML convenience)."""
     if isinstance(data, dict):
         out = {}
         for k, v in data.items():
             if isinstance(k, str) and k.endswith("_deg") and k not in _DEG_FIELDS:
                 base = k[: -len("_deg")]
-                out[base] = np.deg2rad(np.asarray(v, dtype=float)).tolist() if v is not None else None
+                try:
+                    out[base] = np.deg2rad(np.asarray(v, dtype=float)).tolist() if v is not None else None
+                except (TypeError, ValueError):
+                    raise ConfigError(
+                        f"{source}: field '{prefix}{k}': expected a number or a list of numbers (degrees)"
+                    ) from None
             else:
-                out[k] = _convert_deg(v)
+                out[k] = _convert_deg(v, source, f"{prefix}{k}.")
         return out
     return data
 
@@ -225,7 +238,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scen
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
     try:
-        return Scenario.model_validate(_convert_deg(data))
+        return Scenario.model_validate(_convert_deg(data, source))
     except ValidationError as e:
         raise ConfigError(format_validation_error(source, e)) from None
 
