@@ -1,0 +1,323 @@
+"""One convex-subproblem formulation, three solver backends.
+
+A subproblem is ``min 1/2 z^T P z + q^T z  s.t.  A z + s = b,  s in K`` with ``K`` a product of a
+zero cone (equalities), a non-negative cone (inequalities) and second-order cones (Clarabel's
+standard form). Its *structure* (dimensions, sparsity of P and A, cones) is built once per
+maneuver and stage (:class:`Structure`); between SCP iterations only the numbers change
+(:meth:`Subproblem.solve` with new ``A`` values / ``b`` / ``q``), as cvxpy's parameterised problems do.
+
+Backends:
+
+* ``clarabel`` (default): exact cones, infeasibility certificates; data updated in place
+  (``DefaultSolver.update``) with presolve off.
+* ``osqp``: a QP; each second-order cone ``|y| <= t`` is replaced by an *inscribed* polyhedron
+  ``d_i . y <= t cos(gamma)`` over directions ``d_i`` whose covering radius is ``gamma`` (computed
+  exactly from the spherical Voronoi diagram). This is conservative: every OSQP solution is
+  feasible for the true cone, but up to ``1 - cos(gamma)`` of the bound (about 2 % with 64 facets)
+  is given away. Warm-started across SCP iterations; matrices updated in place.
+* ``ipopt`` through CasADi (the solver the paper used; reference): cones as smooth quadratic
+  constraints ``|y|^2 <= t^2, t >= 0``; the NLP is built once per structure with the matrix
+  values, ``b`` and ``q`` as parameters.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class SolveOutcome:
+    """status: 'optimal' | 'infeasible' | 'failed'; z [n]; cost; solver_time (s); detail."""
+
+    status: str
+    z: Array | None
+    cost: float
+    solver_time: float
+    detail: str = ""
+
+
+class Builder:
+    """Collects sparse entries of a matrix with a fixed pattern; values are filled per iteration."""
+
+    def __init__(self, n_cols: int) -> None:
+        self.n_cols = n_cols
+        self.rows: list[Array] = []
+        self.cols: list[Array] = []
+        self.count = 0
+        self.n_rows = 0
+
+    def add_rows(self, k: int) -> int:
+        first = self.n_rows
+        self.n_rows += k
+        return first
+
+    def block(self, rows: Array, cols: Array) -> slice:
+        """Register entries (rows, cols); returns the slice of the value vector they own."""
+        rows = np.asarray(rows, dtype=np.int64).ravel()
+        cols = np.asarray(cols, dtype=np.int64).ravel()
+        s = slice(self.count, self.count + rows.size)
+        self.rows.append(rows)
+        self.cols.append(cols)
+        self.count += rows.size
+        return s
+
+    def pattern(self) -> tuple[sp.csc_matrix, Array]:
+        """(CSC matrix with 1-based entry ids as data, perm) with csc.data = values[perm]."""
+        r = np.concatenate(self.rows) if self.rows else np.zeros(0, np.int64)
+        c = np.concatenate(self.cols) if self.cols else np.zeros(0, np.int64)
+        ids = np.arange(1, r.size + 1, dtype=float)
+        m = sp.csc_matrix((ids, (r, c)), shape=(self.n_rows, self.n_cols))
+        if m.nnz != r.size:
+            raise ValueError("duplicate sparse entries in a subproblem structure")
+        m.sort_indices()
+        perm = (m.data - 1).astype(np.int64)
+        return m, perm
+
+
+@dataclass
+class Structure:
+    """Fixed structure: n variables, P (upper-triangular CSC, fixed values), A pattern + perm, cones."""
+
+    n: int
+    P: sp.csc_matrix
+    A_pattern: sp.csc_matrix
+    A_perm: Array
+    n_zero: int
+    n_nonneg: int
+    soc: list[int] = field(default_factory=list)
+
+    @property
+    def m(self) -> int:
+        return self.A_pattern.shape[0]
+
+    def matrix(self, values: Array) -> sp.csc_matrix:
+        A = self.A_pattern.copy()
+        A.data = np.asarray(values, float)[self.A_perm]
+        return A
+
+
+@lru_cache(maxsize=8)
+def inscribed_directions(count: int) -> tuple[Array, float]:
+    """(directions [count x 3], cos(gamma)) of an inscribed polyhedron of the unit ball.
+
+    Fibonacci-sphere directions; gamma, their covering radius, is the largest angle from a spherical
+    Voronoi vertex to its generators (exact for this point set).
+    """
+    from scipy.spatial import SphericalVoronoi
+
+    i = np.arange(count) + 0.5
+    phi = np.arccos(1 - 2 * i / count)
+    th = np.pi * (1 + 5**0.5) * i
+    d = np.stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)], axis=1)
+    sv = SphericalVoronoi(d)
+    cosg = np.min(np.max(sv.vertices @ d.T, axis=1))
+    return d, float(cosg)
+
+
+class Subproblem:
+    """A convex subproblem on one backend; build once, then solve with new numbers."""
+
+    def __init__(self, st: Structure, backend: str, facets: int = 64) -> None:
+        self.st = st
+        self.backend = backend
+        self.facets = facets
+        self._solver: object | None = None
+        self._last_z: Array | None = None
+
+    # ------------------------------------------------------------------ public
+    def solve(self, A_values: Array, b: Array, q: Array) -> SolveOutcome:
+        if self.backend == "clarabel":
+            return self._clarabel(A_values, b, q)
+        if self.backend == "osqp":
+            return self._osqp(A_values, b, q)
+        if self.backend == "ipopt":
+            return self._ipopt(A_values, b, q)
+        raise ValueError(f"unknown backend {self.backend}")
+
+    def cost(self, z: Array, q: Array) -> float:
+        """Objective 1/2 z^T P z + q^T z with P stored upper-triangular."""
+        return float(0.5 * z @ (self._Pfull() @ z) + q @ z)
+
+    def _Pfull(self) -> sp.csc_matrix:
+        P = self.st.P
+        return (P + P.T - sp.diags(P.diagonal())).tocsc()
+
+    # ------------------------------------------------------------------ clarabel
+    def _clarabel(self, A_values: Array, b: Array, q: Array) -> SolveOutcome:
+        import clarabel
+
+        st = self.st
+        A = st.matrix(A_values)
+        t0 = time.perf_counter()
+        if self._solver is None:
+            settings = clarabel.DefaultSettings()
+            settings.verbose = False
+            settings.presolve_enable = False
+            settings.input_sparse_dropzeros = False
+            settings.tol_gap_abs = 1e-9
+            settings.tol_gap_rel = 1e-9
+            settings.tol_feas = 1e-9
+            cones = []
+            if st.n_zero:
+                cones.append(clarabel.ZeroConeT(st.n_zero))
+            if st.n_nonneg:
+                cones.append(clarabel.NonnegativeConeT(st.n_nonneg))
+            cones.extend(clarabel.SecondOrderConeT(k) for k in st.soc)
+            self._solver = clarabel.DefaultSolver(st.P, q, A, b, cones, settings)
+        else:
+            self._solver.update(q=q, A=A.data, b=b)  # type: ignore[attr-defined]
+        sol = self._solver.solve()  # type: ignore[attr-defined]
+        dt = time.perf_counter() - t0
+        status = str(sol.status)
+        if status in ("Solved", "AlmostSolved"):
+            z = np.asarray(sol.x)
+            return SolveOutcome("optimal", z, self.cost(z, q), dt, status)
+        if "Infeasible" in status:
+            return SolveOutcome("infeasible", None, np.inf, dt, status)
+        return SolveOutcome("failed", None, np.inf, dt, status)
+
+    # ------------------------------------------------------------------ osqp
+    def _osqp_setup(self) -> None:
+        """Map the cone rows to OSQP rows ``l <= S s <= u`` with ``s = b - A z``.
+
+        Zero rows: s = 0; non-negative rows: s >= 0; each SOC (t, y): ``cos(gamma) t - d_i . y >= 0``.
+        OSQP's matrix is ``S A``; its pattern is fixed, and its values are a fixed sparse linear map
+        of A's values (``SA.data = Map @ A.data``), built once here.
+        """
+        st = self.st
+        d, cosg = inscribed_directions(self.facets)
+        rows: list[int] = []
+        cols: list[int] = []
+        vals: list[float] = []
+        hi: list[float] = []
+        r = 0
+        for i in range(st.n_zero + st.n_nonneg):
+            rows.append(r)
+            cols.append(i)
+            vals.append(1.0)
+            hi.append(0.0 if i < st.n_zero else np.inf)
+            r += 1
+        off = st.n_zero + st.n_nonneg
+        for k in st.soc:
+            if k != 4:
+                raise ValueError("osqp backend supports 3-D second-order cones only")
+            for di in d:
+                rows.extend([r] * 4)
+                cols.extend([off, off + 1, off + 2, off + 3])
+                vals.extend([cosg, -di[0], -di[1], -di[2]])
+                hi.append(np.inf)
+                r += 1
+            off += k
+        S = sp.csc_matrix((vals, (rows, cols)), shape=(r, st.m))
+        S.sort_indices()
+        # structural pattern of S A (absolute values: no cancellation)
+        Apat = st.A_pattern.copy()
+        Apat.data = np.ones_like(Apat.data)
+        SApat = (abs(S) @ Apat).tocsc()
+        SApat.sort_indices()
+        # linear map from A.data (csc order) to SA.data (csc order)
+        Acoo_rows = Apat.indices
+        Acoo_cols = np.repeat(np.arange(st.n), np.diff(Apat.indptr))
+        cnt = np.diff(S.indptr)[Acoo_rows]
+        k_idx = np.repeat(np.arange(Apat.nnz), cnt)
+        starts = S.indptr[Acoo_rows]
+        offs = np.arange(k_idx.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        s_pos = np.repeat(starts, cnt) + offs
+        r_out = S.indices[s_pos]
+        c_out = Acoo_cols[k_idx]
+        key = c_out.astype(np.int64) * r + r_out
+        pat_cols = np.repeat(np.arange(st.n), np.diff(SApat.indptr))
+        pat_key = pat_cols.astype(np.int64) * r + SApat.indices
+        pos = np.searchsorted(pat_key, key)
+        self._map = sp.csr_matrix((S.data[s_pos], (pos, k_idx)), shape=(SApat.nnz, Apat.nnz))
+        self._S = S
+        self._SApat = SApat
+        self._lo = np.zeros(r)
+        self._hi = np.asarray(hi)
+
+    def _osqp(self, A_values: Array, b: Array, q: Array) -> SolveOutcome:
+        import osqp
+
+        st = self.st
+        if self._solver is None:
+            self._osqp_setup()
+        a_csc = np.asarray(A_values, float)[st.A_perm]
+        SA = self._SApat.copy()
+        SA.data = self._map @ a_csc
+        Sb = self._S @ b
+        l_ = Sb - self._hi
+        u_ = Sb - self._lo
+        t0 = time.perf_counter()
+        if self._solver is None:
+            solver = osqp.OSQP()
+            solver.setup(P=st.P, q=q, A=SA, l=l_, u=u_, verbose=False, eps_abs=1e-7, eps_rel=1e-7,
+                         max_iter=50000, polish=True, warm_starting=True, adaptive_rho=True)
+            self._solver = solver
+        else:
+            self._solver.update(q=q, l=l_, u=u_, Ax=SA.data)  # type: ignore[attr-defined]
+        res = self._solver.solve()  # type: ignore[attr-defined]
+        dt = time.perf_counter() - t0
+        status = str(res.info.status)
+        if status in ("solved", "solved inaccurate"):
+            z = np.asarray(res.x)
+            return SolveOutcome("optimal", z, self.cost(z, q), dt, status)
+        if "infeasible" in status and "inaccurate" not in status and "dual" not in status:
+            return SolveOutcome("infeasible", None, np.inf, dt, status)
+        return SolveOutcome("failed", None, np.inf, dt, status)
+
+    # ------------------------------------------------------------------ ipopt
+    def _ipopt(self, A_values: Array, b: Array, q: Array) -> SolveOutcome:
+        import casadi as ca
+
+        st = self.st
+        if self._solver is None:
+            nnz = st.A_pattern.nnz
+            z = ca.SX.sym("z", st.n)
+            pa = ca.SX.sym("a", nnz)
+            pb = ca.SX.sym("b", st.m)
+            pq = ca.SX.sym("q", st.n)
+            Acsc = st.A_pattern
+            sps = ca.Sparsity(st.m, st.n, Acsc.indptr.tolist(), Acsc.indices.tolist())
+            A_sx = ca.SX(sps, pa)
+            Pf = self._Pfull().tocoo()
+            P_dm = ca.DM(ca.Sparsity.triplet(st.n, st.n, Pf.row.tolist(), Pf.col.tolist()), Pf.data)
+            f = 0.5 * ca.dot(z, ca.mtimes(P_dm, z)) + ca.dot(pq, z)
+            s = pb - ca.mtimes(A_sx, z)
+            g = [s[: st.n_zero + st.n_nonneg]]
+            lbg = [0.0] * (st.n_zero + st.n_nonneg)
+            ubg = [0.0] * st.n_zero + [np.inf] * st.n_nonneg
+            off = st.n_zero + st.n_nonneg
+            for k in st.soc:
+                t = s[off]
+                y = s[off + 1 : off + k]
+                g += [t, t * t - ca.dot(y, y)]
+                lbg += [0.0, 0.0]
+                ubg += [np.inf, np.inf]
+                off += k
+            nlp = {"x": z, "p": ca.vertcat(pa, pb, pq), "f": f, "g": ca.vertcat(*g)}
+            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-9,
+                    "ipopt.max_iter": 3000, "ipopt.sb": "yes"}
+            self._solver = ca.nlpsol("subproblem", "ipopt", nlp, opts)
+            self._lbg, self._ubg = np.asarray(lbg), np.asarray(ubg)
+        p = np.concatenate([np.asarray(A_values, float)[st.A_perm], b, q])
+        x0 = self._last_z if self._last_z is not None else np.zeros(st.n)
+        t0 = time.perf_counter()
+        res = self._solver(x0=x0, p=p, lbg=self._lbg, ubg=self._ubg)  # type: ignore[operator]
+        dt = time.perf_counter() - t0
+        stats = self._solver.stats()  # type: ignore[attr-defined]
+        status = str(stats.get("return_status", ""))
+        if stats.get("success", False):
+            z = np.asarray(res["x"]).ravel()
+            self._last_z = z
+            return SolveOutcome("optimal", z, self.cost(z, q), dt, status)
+        if "Infeasible" in status:
+            return SolveOutcome("infeasible", None, np.inf, dt, status)
+        return SolveOutcome("failed", None, np.inf, dt, status)

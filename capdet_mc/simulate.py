@@ -1,0 +1,178 @@
+"""Full nonlinear multibody dynamics of the chaser (eq. 1) for integration with scipy.
+
+State vector ``x = [r0 (3), q0 xyzw (4), theta (n), v (6+n)]`` with ``v`` Pinocchio's local
+free-flyer velocity (converted by :mod:`capdet_mc.conventions` only). Controls are the paper's:
+a force ``f0`` at the base CoM and a torque ``n0`` (inertial), and joint torques ``tau_m``.
+
+* :func:`forward_rhs`: all controls given, accelerations by Pinocchio's ABA.
+* :func:`prescribed_rhs`: joint accelerations prescribed (the pre-set period, Sec. 3.2, eq. 40),
+  base wrench given; returns the base acceleration and the joint torques that realise it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+
+from . import conventions as cv
+from .chaser import ChaserModel, ChaserState
+
+Array = NDArray[np.float64]
+
+
+def state_vector(s: ChaserState) -> Array:
+    """Integration state [r0, q0, theta, v_pin] from a paper-convention ChaserState (u required)."""
+    assert s.u is not None
+    return np.concatenate([s.r0, s.q0 / np.linalg.norm(s.q0), s.theta, cv.pin_velocity(s.R0, s.u)])
+
+
+def chaser_state(x: Array, n: int) -> ChaserState:
+    """Paper-convention ChaserState from an integration state."""
+    q0 = x[3:7] / np.linalg.norm(x[3:7])
+    R0 = cv.quat_to_matrix(q0)
+    return ChaserState(x[:3].copy(), q0, x[7 : 7 + n].copy(), cv.paper_velocity(R0, x[7 + n :]))
+
+
+def _qdot(x: Array, n: int) -> Array:
+    q0 = x[3:7] / np.linalg.norm(x[3:7])
+    v = x[7 + n :]
+    R0 = cv.quat_to_matrix(q0)
+    dq = 0.5 * cv.quat_mul(q0, np.concatenate([v[3:6], [0.0]]))  # body rates: q_dot = 1/2 q (x) w_b
+    return np.concatenate([R0 @ v[:3], dq, v[6:]])
+
+
+def base_wrench_pin(model: ChaserModel, x: Array, f0: Array, n0: Array) -> Array:
+    """Pinocchio generalised force of f0 at the base CoM and torque n0 (inertial), [6+n]."""
+    q0 = x[3:7] / np.linalg.norm(x[3:7])
+    R0 = cv.quat_to_matrix(q0)
+    lever = R0 @ model.pin_model.inertias[1].lever
+    F0, N0 = cv.base_generalized_force(f0, n0, lever)
+    tau = np.zeros(6 + model.n)
+    tau[:3], tau[3:6] = F0, N0
+    return cv.pin_generalized_force(R0, tau)
+
+
+def forward_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array, tau_m: Array) -> Array:
+    """dx/dt under all controls (Pinocchio ABA), [len(x)]."""
+    n = model.n
+    q = np.concatenate([x[:3], x[3:7] / np.linalg.norm(x[3:7]), x[7 : 7 + n]])
+    v = x[7 + n :]
+    tau = base_wrench_pin(model, x, f0, n0)
+    tau[6:] += tau_m
+    a = pin.aba(model.pin_model, data, q, v, tau)
+    return np.concatenate([_qdot(x, n), a])
+
+
+def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array,
+                   a_m: Array) -> tuple[Array, Array]:
+    """(dx/dt, tau_m) with joint accelerations a_m prescribed and the base wrench given."""
+    n = model.n
+    q = np.concatenate([x[:3], x[3:7] / np.linalg.norm(x[3:7]), x[7 : 7 + n]])
+    v = x[7 + n :]
+    M = pin.crba(model.pin_model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    nle = pin.nonLinearEffects(model.pin_model, data, q, v)
+    tau_b = base_wrench_pin(model, x, f0, n0)[:6]
+    a_b = np.linalg.solve(M[:6, :6], tau_b - nle[:6] - M[:6, 6:] @ a_m)
+    tau_m = M[6:, :6] @ a_b + M[6:, 6:] @ a_m + nle[6:]
+    return np.concatenate([_qdot(x, n), a_b, a_m]), tau_m
+
+
+@dataclass(frozen=True)
+class Controls:
+    """Open-loop controls: piecewise-constant force on `f_knots` and interpolated torques.
+
+    f_knots [K+1] with f0 [K x 3] constant on [f_knots[k], f_knots[k+1]); torque samples
+    t_tau [L], n0 [L x 3], tau_m [L x n], linearly interpolated.
+    """
+
+    f_knots: Array
+    f0: Array
+    t_tau: Array
+    n0: Array
+    tau_m: Array
+
+    def force(self, t: float) -> Array:
+        k = int(np.clip(np.searchsorted(self.f_knots, t, side="right") - 1, 0, len(self.f0) - 1))
+        return self.f0[k]
+
+    def torques(self, t: float) -> tuple[Array, Array]:
+        n0 = np.array([np.interp(t, self.t_tau, self.n0[:, i]) for i in range(3)])
+        tm = np.array([np.interp(t, self.t_tau, self.tau_m[:, i]) for i in range(self.tau_m.shape[1])])
+        return n0, tm
+
+
+def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: float, rtol: float = 1e-9,
+             t_eval: Array | None = None) -> tuple[Array, Array]:
+    """Open-loop forward simulation of eq. 1 from s0 over [0, t_end]; returns (t [k], x [k x dim]).
+
+    Integrates piecewise between force knots so the zero-order-hold force never straddles a step.
+    """
+    data = model.new_data()
+    x = state_vector(s0)
+
+    def rhs(t: float, y: Array) -> Array:
+        n0, tm = controls.torques(t)
+        return forward_rhs(model, data, y, controls.force(t), n0, tm)
+
+    knots = np.unique(np.concatenate([[0.0], controls.f_knots[(controls.f_knots > 0) & (controls.f_knots < t_end)], [t_end]]))
+    ts, xs = [0.0], [x.copy()]
+    for a, b in zip(knots[:-1], knots[1:], strict=True):
+        ev = None if t_eval is None else t_eval[(t_eval > a) & (t_eval <= b)]
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3,
+                        t_eval=ev if ev is not None and len(ev) else [b])
+        if not sol.success:
+            raise RuntimeError(f"forward simulation failed at t={a:.3f}: {sol.message}")
+        x = sol.y[:, -1].copy()
+        x[3:7] /= np.linalg.norm(x[3:7])
+        ts.extend(sol.t.tolist())
+        xs.extend(sol.y.T)
+    return np.asarray(ts), np.asarray(xs)
+
+
+def integrate_prescribed(model: ChaserModel, x_start: Array, t_start: float, t_stop: float,
+                         force: Callable[[float], Array], knots: Array, accel: Callable[[float], Array],
+                         t_eval: Array, rtol: float = 1e-10) -> tuple[Array, Array, Array]:
+    """Integrate with prescribed joint accelerations and n0 = 0 from t_start to t_stop (either direction).
+
+    ``force`` is piecewise constant between ``knots``; each sub-interval uses the force at its middle,
+    so integration never straddles a force step. Returns (t [k], x [k x dim], tau_m [k x n]) at the
+    requested ``t_eval`` times (in increasing time order).
+    """
+    data = model.new_data()
+    zero = np.zeros(3)
+    lo, hi = min(t_start, t_stop), max(t_start, t_stop)
+    pts = np.unique(np.concatenate([[t_start, t_stop], knots[(knots > lo) & (knots < hi)]]))
+    if t_stop < t_start:
+        pts = pts[::-1]
+    ev_all = np.asarray(t_eval, float)
+    x = x_start.copy()
+    samples: dict[float, Array] = {}
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        f_int = force(0.5 * (a + b))
+
+        def rhs(t: float, y: Array, f_int: Array = f_int) -> Array:
+            return prescribed_rhs(model, data, y, f_int, zero, accel(t))[0]
+
+        inside = ev_all[(ev_all >= min(a, b)) & (ev_all <= max(a, b))]
+        ev = np.unique(np.concatenate([inside, [b]]))
+        if b < a:
+            ev = ev[::-1]
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, t_eval=ev)
+        if not sol.success:
+            raise RuntimeError(f"pre-set integration failed: {sol.message}")
+        for tt, yy in zip(sol.t, sol.y.T, strict=True):
+            samples.setdefault(round(float(tt), 12), yy.copy())
+        x = sol.y[:, -1].copy()
+        x[3:7] /= np.linalg.norm(x[3:7])
+    keys = sorted(k for k in samples if np.any(np.isclose(k, ev_all, atol=1e-9)))
+    t_arr = np.asarray(keys)
+    x_arr = np.asarray([samples[k] for k in keys])
+    tau = np.array([prescribed_rhs(model, data, xx, force(tt), zero, accel(tt))[1]
+                    for tt, xx in zip(t_arr, x_arr, strict=True)])
+    return t_arr, x_arr, tau

@@ -1,0 +1,192 @@
+"""Terminal conditions at capture (Sec. 3.1, eq. 19-38; phi selection Sec. 4.3).
+
+At t_f the end-effector E is at the grapple fixture G, the chaser CoM on the fixture's approach
+axis at the grasp reach ``R_KO^PS(t_f) = |r_e - r_c|`` (eq. 20-22), and the base attitude is fixed
+up to an angle phi about that axis. Three velocity formulations:
+
+* ``capture_detumble`` + ``paper``: eq. 23 (CoM velocity), eq. 24 (chaser angular momentum),
+  eq. 32 and 35 (joint rates and base velocities through the pseudo-inverse of J_m). With fewer
+  than 6 joints the end-effector twist (eq. 26-27) cannot be matched exactly while eq. 34 holds,
+  so a contact velocity mismatch remains; it is reported, never hidden.
+* ``capture_detumble`` + ``exact_linear``: eq. 23, 24, 34 as before, but the end-effector linear
+  velocity (eq. 26) is a hard equality; the remaining freedom (if any) minimises the angular
+  mismatch of eq. 27 in least squares. With 3 joints every velocity is fixed by these 9 equations.
+* ``capture_only`` (the paper's capture-only baseline): every body moves rigidly with the target
+  (matching velocity), no momentum condition; the contact mismatch is zero and h_comb is not.
+
+phi is chosen on a grid (then refined) to minimise ``|u_m^f|`` (Sec. 4.3: a proxy for the
+maneuver's difficulty). For ``capture_only`` ``u_m^f = 0`` for every phi, so phi instead
+minimises the base rotation from the initial attitude (our choice, documented here).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
+from scipy.spatial.transform import Rotation
+
+from . import conventions as cv
+from .chaser import ChaserModel, ChaserState
+from .target import TargetModel
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TerminalState:
+    """The chaser's state at capture t_f and what it implies. All inertial.
+
+    r0 [3], q0 [4] (xyzw), theta [n], u [6+n] = [r0_dot; w0; u_m]; r_c, v_c: CoM position and
+    velocity [3]; h_c: chaser angular momentum about its CoM [3]; h_r: target angular momentum [3];
+    h_comb: post-capture angular momentum of eq. 14 [3]; r_g, v_g: grapple point and its velocity [3];
+    w_r: target angular velocity [3]; contact_linear_mismatch (m/s) = |r_e_dot - r_g_dot|,
+    contact_angular_mismatch (rad/s) = |w_e - w_r|; phi (rad); reach = R_KO^PS(t_f) (m).
+    """
+
+    r0: Array
+    q0: Array
+    theta: Array
+    u: Array
+    r_c: Array
+    v_c: Array
+    h_c: Array
+    h_r: Array
+    h_comb: Array
+    r_g: Array
+    v_g: Array
+    w_r: Array
+    contact_linear_mismatch: float
+    contact_angular_mismatch: float
+    phi: float
+    reach: float
+
+    @property
+    def u_m(self) -> Array:
+        return self.u[6:]
+
+
+def combined_angular_momentum(h_c: Array, h_r: Array, m_c: float, m_r: float, r_c: Array, v_c: Array,
+                              r_r: Array | None = None, v_r: Array | None = None) -> Array:
+    """h_comb of eq. 14 about the combined CoM, inertial [3]."""
+    r_r = np.zeros(3) if r_r is None else r_r
+    v_r = np.zeros(3) if v_r is None else v_r
+    mu = m_c * m_r / (m_c + m_r)
+    return h_r + h_c + mu * np.cross(r_c - r_r, v_c - v_r)
+
+
+@dataclass(frozen=True)
+class TerminalGeometry:
+    """Per-maneuver constants: grasp joints, EE-from-CoM and CoM-from-base in the base frame."""
+
+    theta_f: Array
+    d_b: Array  # r_e - r_c, base frame [3]
+    c_b: Array  # r_c - r0, base frame [3]
+
+    @property
+    def reach(self) -> float:
+        return float(np.linalg.norm(self.d_b))
+
+    @classmethod
+    def build(cls, chaser: ChaserModel, data: object, theta_f: Array) -> TerminalGeometry:
+        return cls(np.asarray(theta_f, float), chaser.ee_from_com_body(data, theta_f), chaser.com_from_base_body(data, theta_f))
+
+
+def _attitude(geom: TerminalGeometry, axis: Array, phi: float) -> Array:
+    """Base attitude (xyzw) with R0 d_b parallel to -axis, rotated by phi about axis."""
+    align, _ = Rotation.align_vectors(-axis[None, :], (geom.d_b / geom.reach)[None, :])
+    return (Rotation.from_rotvec(phi * axis) * align).as_quat()
+
+
+def _velocities(kind: str, formulation: str, Dm: object, m_c: float, m_r: float, r_c: Array, r_g: Array,
+                v_g: Array, w_r: Array, h_r: Array, r0: Array) -> tuple[Array, Array]:
+    """(u [6+n], v_c [3]) at capture for one attitude; Dm is the chaser Dynamics at rest there."""
+    A, J = Dm.A, Dm.J_e  # type: ignore[attr-defined]
+    n = A.shape[1] - 6
+    if kind == "capture_only":
+        u = np.zeros(6 + n)
+        u[:3] = np.cross(w_r, r0)
+        u[3:6] = w_r
+        return u, np.cross(w_r, r_c)
+    mu = m_c * m_r / (m_c + m_r)
+    v_c = np.linalg.pinv(cv.skew(-r_c)) @ h_r / mu  # eq. 23 (r_r = 0)
+    h_c = -h_r - mu * np.cross(r_c, v_c)  # eq. 24
+    t_ec = np.concatenate([v_g - v_c, w_r])  # eq. 30
+    mom = np.concatenate([np.zeros(3), h_c])  # eq. 33-34
+    if formulation == "paper":
+        J0, Jm = J[:, :6], J[:, 6:]
+        A0, A0m = A[:, :6], A[:, 6:]
+        Jm_pinv = np.linalg.pinv(Jm)
+        u0 = np.linalg.solve(A0 - A0m @ Jm_pinv @ J0, mom - A0m @ Jm_pinv @ t_ec)  # eq. 35
+        um = Jm_pinv @ (t_ec - J0 @ u0)  # eq. 32
+        u_rel = np.concatenate([u0, um])
+    else:  # exact_linear: A u = mom (6), J_lin u = t_ec[:3] (3); least squares on the angular rows
+        E = np.vstack([A, J[:3]])
+        e = np.concatenate([mom, t_ec[:3]])
+        u_p, *_ = np.linalg.lstsq(E, e, rcond=None)
+        _, sv, Vt = np.linalg.svd(E)
+        rank = int(np.sum(sv > 1e-10 * sv[0]))
+        N = Vt[rank:].T
+        if N.shape[1] > 0:
+            y, *_ = np.linalg.lstsq(J[3:] @ N, t_ec[3:] - J[3:] @ u_p, rcond=None)
+            u_p = u_p + N @ y
+        u_rel = u_p
+    u = u_rel.copy()
+    u[:3] += v_c  # eq. 36: r0_dot = rc_dot + r0c_dot
+    return u, v_c
+
+
+def terminal_state(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
+                   q_r: Array, w_r: Array, kind: str, formulation: str, phi: float) -> TerminalState:
+    """The terminal state for target attitude q_r (xyzw) and angular velocity w_r (inertial) at t_f."""
+    R_r = cv.quat_to_matrix(q_r)
+    r_g = R_r @ target.grapple_point_body
+    axis = R_r @ target.grapple_axis_body
+    v_g = np.cross(w_r, r_g)  # eq. 28
+    h_r = R_r @ target.inertia_body @ R_r.T @ w_r  # eq. 9
+    r_c = r_g + geom.reach * axis  # eq. 21, chaser CoM on the approach axis
+    q0 = _attitude(geom, axis, phi)  # eq. 22
+    R0 = cv.quat_to_matrix(q0)
+    r0 = r_c - R0 @ geom.c_b  # eq. 37-38
+    Dm = chaser.dynamics(data, ChaserState(r0, q0, geom.theta_f))
+    u, v_c = _velocities(kind, formulation, Dm, chaser.mass, target.mass, r_c, r_g, v_g, w_r, h_r, r0)
+    twist = Dm.J_e @ u
+    mom = Dm.A @ u
+    h_c = mom[3:]
+    v_c_actual = mom[:3] / chaser.mass
+    return TerminalState(
+        r0=r0, q0=q0, theta=geom.theta_f.copy(), u=u, r_c=r_c, v_c=v_c_actual, h_c=h_c, h_r=h_r,
+        h_comb=combined_angular_momentum(h_c, h_r, chaser.mass, target.mass, r_c, v_c_actual),
+        r_g=r_g, v_g=v_g, w_r=np.asarray(w_r, float).copy(),
+        contact_linear_mismatch=float(np.linalg.norm(twist[:3] - v_g)),
+        contact_angular_mismatch=float(np.linalg.norm(twist[3:] - w_r)),
+        phi=float(phi), reach=geom.reach,
+    )
+
+
+def _rotation_angle(qa: Array, qb: Array) -> float:
+    return float(2 * np.arccos(min(1.0, abs(float(np.dot(qa, qb))))))
+
+
+def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
+                    q_r: Array, w_r: Array, kind: str, formulation: str, samples: int,
+                    q0_initial: Array) -> TerminalState:
+    """Terminal state with phi chosen on a grid of `samples` angles, then refined (Sec. 4.3)."""
+    if kind == "capture_only":
+        def score(phi: float) -> float:
+            R_r = cv.quat_to_matrix(q_r)
+            return _rotation_angle(_attitude(geom, R_r @ target.grapple_axis_body, phi), q0_initial)
+    else:
+        def score(phi: float) -> float:
+            ts = terminal_state(chaser, data, target, geom, q_r, w_r, kind, formulation, phi)
+            return float(np.linalg.norm(ts.u_m))
+    grid = np.linspace(-np.pi, np.pi, samples, endpoint=False)
+    vals = np.array([score(p) for p in grid])
+    i = int(np.argmin(vals))
+    step = 2 * np.pi / samples
+    res = minimize_scalar(score, bounds=(grid[i] - step, grid[i] + step), method="bounded",
+                          options={"xatol": 1e-4})
+    phi = float(res.x) if res.fun < vals[i] else float(grid[i])
+    return terminal_state(chaser, data, target, geom, q_r, w_r, kind, formulation, phi)
