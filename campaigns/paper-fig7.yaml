@@ -1,0 +1,28 @@
+# The paper's Monte Carlo campaign (Virgili-Llop & Romano 2019, Sec. 5, Table 1, Fig. 7-10):
+# 11 final times x 11 initial tumbling rates x 100 random target states x 2 strategies
+# = 24,200 maneuvers, N1 = N2 = 101 nodes, everything else as in Table 1 (the shipped paper
+# scenario, capdet_mc/data/paper.yaml).
+#
+#   capdet-mc plan campaigns/paper-fig7.yaml
+#   capdet-mc run campaigns/paper-fig7.yaml                 # local pool, resumable
+#   capdet-mc submit campaigns/paper-fig7.yaml --shards 50  # SLURM job array + report
+name: paper-fig7
+description: Fig. 7-10 of Virgili-Llop & Romano (2019), 24,200 capture-and-detumble maneuvers
+# base_scenario: omitted = the shipped paper scenario (Table 1)
+overrides:
+  guidance.step1.nodes: 101
+  guidance.step2.nodes: 101
+sweep:
+  maneuver.t_f: {start: 80, stop: 100, step: 2}          # 80, 82, ..., 100 s
+  target.rate_deg_s: {start: 0, stop: 10, step: 1}       # 0, 1, ..., 10 deg/s
+  maneuver.strategy: [nowait, wait]                       # start now / wait in the capture window
+samples: 100            # random initial attitude + spin direction per (t_f, rate, strategy) cell
+root_seed: 2019         # sample i: SeedSequence(2019, spawn_key=(i,)), the same in every cell
+time_limit: 600         # s per maneuver, then 'timeout'
+estimate_job_seconds: 1.0
+flush: {seconds: 30, jobs: 200}
+slurm:
+  shards: 50
+  parallelism: 50
+  cpus_per_task: 2
+  time: "02:00:00"

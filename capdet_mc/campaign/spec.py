@@ -1,0 +1,402 @@
+"""Campaign files: validation, sweep expansion, job keys, fingerprint.
+
+A campaign YAML::
+
+    name: quick                      # [A-Za-z0-9_.-]+, names the default output folder results/<name>
+    base_scenario: ../capdet_mc/data/paper.yaml   # optional, relative to this file; default: paper
+    overrides:                       # optional, dotted scenario paths or nested mappings
+      guidance.step1.nodes: 21
+      verify: {forward_simulation: false}
+    sweep:                           # axes, any scenario field by dotted path; cartesian product
+      maneuver.t_f: [80, 90]
+      target.rate_deg_s: {start: 0, stop: 10, step: 5}     # inclusive range (or num: instead of step)
+      maneuver.strategy: [nowait, wait]
+    samples: 3                       # random target states per cell (sample 0 .. samples-1)
+    root_seed: 2019                  # sample i's target state is SeedSequence(root_seed, spawn_key=(i,))
+    output: null                     # default results/<name>, relative to the working directory
+    time_limit: 600                  # s, wall limit per job (the job becomes 'timeout')
+    estimate_job_seconds: 1.0        # used by `capdet-mc plan` until measured times exist
+    flush: {seconds: 10, jobs: 100}  # commit a part file this often
+    slurm: {shards: 8, parallelism: 8, partition: null, time: null, cpus_per_task: 1}
+
+A *cell* is one combination of axis values; a *job* is (cell, sample). Job ``i`` of sample ``s``
+runs the base scenario with the cell's axis values and ``maneuver.seed = root_seed``,
+``maneuver.sample = s`` -- so sample ``s`` is the same target state in every cell (paired
+comparisons), and a job's result depends only on the campaign content and its key.
+
+Job keys read like ``t_f=80|rate_deg_s=5|strategy=wait|sample=7``: ``name=value`` per axis in the
+file's order (the last component of the dotted path, or the whole path where two axes would
+share it), then the sample. They are a pure function of the axis values and the sample.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from ..config import (
+    ConfigError,
+    Scenario,
+    format_validation_error,
+    load_scenario,
+    read_yaml,
+    with_overrides,
+)
+
+RESERVED_AXES = {"maneuver.seed", "maneuver.sample"}
+MAX_VALIDATED_CELLS = 20_000
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+_BAD_KEY_CHARS = set("|=,\n")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RangeAxis(_Strict):
+    """Inclusive numeric range: ``start .. stop`` by ``step``, or ``num`` evenly spaced values."""
+
+    start: float
+    stop: float
+    step: float | None = Field(None, gt=0)
+    num: int | None = Field(None, ge=1)
+
+    @model_validator(mode="after")
+    def _one(self) -> RangeAxis:
+        if (self.step is None) == (self.num is None):
+            raise ValueError("give exactly one of 'step' or 'num'")
+        if self.stop < self.start:
+            raise ValueError("'stop' must be >= 'start'")
+        return self
+
+    def values(self, ints: bool) -> list[Any]:
+        if self.num is not None:
+            n = self.num
+            vals = [self.start + (self.stop - self.start) * k / max(n - 1, 1) for k in range(n)]
+        else:
+            assert self.step is not None
+            n = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
+            vals = [self.start + k * self.step for k in range(n)]
+        vals = [float(f"{v:.12g}") for v in vals]
+        if ints and all(v == int(v) for v in vals):
+            return [int(v) for v in vals]
+        return vals
+
+
+class FlushConfig(_Strict):
+    seconds: float = Field(10.0, gt=0, description="commit a part file at least this often, s")
+    jobs: int = Field(100, ge=1, description="... or after this many finished jobs")
+
+
+class SlurmConfig(_Strict):
+    shards: int = Field(1, ge=1, description="array tasks (default of `submit --shards`)")
+    parallelism: int | None = Field(None, ge=1, description="array tasks running at once (%N)")
+    partition: str | None = None
+    time: str | None = Field(None, description="per array task, sbatch --time syntax")
+    cpus_per_task: int = Field(1, ge=1, description="also the workers of each task")
+    mem: str | None = Field(None, description="sbatch --mem, e.g. 4G")
+    extra: list[str] = Field(default_factory=list, description="more '#SBATCH ...' options, verbatim")
+
+
+class CampaignFile(_Strict):
+    name: str
+    description: str = ""
+    base_scenario: str | None = None
+    overrides: dict[str, Any] = Field(default_factory=dict)
+    sweep: dict[str, list[Any] | RangeAxis] = Field(default_factory=dict)
+    samples: int = Field(1, ge=1)
+    root_seed: int = Field(0, ge=0)
+    output: str | None = None
+    time_limit: float = Field(600.0, gt=0, description="s per job")
+    estimate_job_seconds: float = Field(1.0, gt=0)
+    max_jobs_per_process: int = Field(200, ge=1, description="recycle the solver process after N jobs")
+    flush: FlushConfig = FlushConfig()
+    slurm: SlurmConfig = SlurmConfig()
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not _NAME_RE.match(v):
+            raise ValueError("must match [A-Za-z0-9_.-]+ (it names the output folder)")
+        return v
+
+    @field_validator("sweep")
+    @classmethod
+    def _axes(cls, v: dict[str, Any]) -> dict[str, Any]:
+        for axis, vals in v.items():
+            if axis in RESERVED_AXES:
+                raise ValueError(f"axis '{axis}' is reserved (set by root_seed and samples)")
+            if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$", axis):
+                raise ValueError(f"axis '{axis}' is not a dotted scenario field path")
+            if isinstance(vals, list) and not vals:
+                raise ValueError(f"axis '{axis}' has no values")
+        return v
+
+
+# --------------------------------------------------------------------------- helpers
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        path = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, path + "."))
+        else:
+            out[path] = v
+    return out
+
+
+def format_value(v: Any) -> str:
+    """Canonical text of an axis value in a key: 80.0 -> '80', 2.5 -> '2.5', True -> 'true'."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if v is None:
+        return "null"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isfinite(v) and v == int(v) and abs(v) < 1e15:
+            return str(int(v))
+        return format(v, ".12g")
+    if isinstance(v, list | tuple):
+        return "[" + " ".join(format_value(x) for x in v) + "]"
+    return str(v)
+
+
+def _canonical(v: Any) -> Any:
+    """JSON-canonical value (floats that are integers become ints) for fingerprints."""
+    if isinstance(v, bool) or v is None or isinstance(v, str):
+        return v
+    if isinstance(v, int | float):
+        f = float(v)
+        return int(f) if math.isfinite(f) and f == int(f) and abs(f) < 1e15 else f
+    if isinstance(v, list | tuple):
+        return [_canonical(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _canonical(x) for k, x in v.items()}
+    return str(v)
+
+
+def _sha256_file(path: str | None) -> str | None:
+    if path is None:
+        return None
+    p = Path(path)
+    return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
+
+
+@dataclass(frozen=True)
+class Job:
+    """One maneuver: a cell (axis values) and a sample index."""
+
+    index: int
+    key: str
+    cell: str
+    cell_index: int
+    axes: dict[str, Any] = field(hash=False)
+    sample: int = 0
+
+
+@dataclass(frozen=True)
+class Axis:
+    path: str
+    short: str
+    values: tuple[Any, ...]
+
+
+# --------------------------------------------------------------------------- the campaign
+class Campaign:
+    """A validated campaign: base scenario, axes, samples; expands to jobs (lazily)."""
+
+    def __init__(self, cfg: CampaignFile, source: str, base: Scenario, axes: list[Axis]) -> None:
+        self.cfg = cfg
+        self.source = source
+        self.base = base
+        self.axes = axes
+        self._cell_scenarios: dict[int, Scenario] = {}
+
+    # ---- sizes
+    @property
+    def name(self) -> str:
+        return self.cfg.name
+
+    @cached_property
+    def cells(self) -> list[dict[str, Any]]:
+        """Every cell's axis values, dotted path -> value, in expansion order."""
+        paths = [a.path for a in self.axes]
+        return [dict(zip(paths, combo, strict=True)) for combo in itertools.product(*(a.values for a in self.axes))]
+
+    @property
+    def n_cells(self) -> int:
+        return math.prod(len(a.values) for a in self.axes)
+
+    @property
+    def n_jobs(self) -> int:
+        return self.n_cells * self.cfg.samples
+
+    # ---- keys
+    def cell_label(self, cell: dict[str, Any]) -> str:
+        return "|".join(f"{a.short}={format_value(cell[a.path])}" for a in self.axes)
+
+    @cached_property
+    def cell_labels(self) -> list[str]:
+        return [self.cell_label(c) for c in self.cells]
+
+    @staticmethod
+    def job_key(cell_label: str, sample: int) -> str:
+        return f"{cell_label}|sample={sample}" if cell_label else f"sample={sample}"
+
+    def jobs(self, shard: tuple[int, int] | None = None) -> Iterator[Job]:
+        """All jobs, sample-major (every cell's sample 0 first), optionally one shard's share.
+
+        Shard ``(i, n)`` holds the jobs whose index is ``i`` modulo ``n`` (round robin, so every
+        shard sees every cell).
+        """
+        i_shard, n_shard = shard if shard is not None else (0, 1)
+        labels = self.cell_labels
+        n_cells = len(labels)
+        for s in range(self.cfg.samples):
+            for c in range(n_cells):
+                idx = s * n_cells + c
+                if idx % n_shard != i_shard:
+                    continue
+                yield Job(idx, self.job_key(labels[c], s), labels[c], c, self.cells[c], s)
+
+    def all_keys(self) -> list[str]:
+        return [j.key for j in self.jobs()]
+
+    # ---- scenarios
+    def cell_scenario(self, cell_index: int) -> Scenario:
+        sc = self._cell_scenarios.get(cell_index)
+        if sc is None:
+            sc = with_overrides(
+                self.base, self.cells[cell_index], f"{self.source}: cell {self.cell_labels[cell_index]}"
+            )
+            self._cell_scenarios[cell_index] = sc
+        return sc
+
+    def scenario(self, job: Job) -> Scenario:
+        """The job's fully resolved scenario (cell values, maneuver.seed = root_seed, maneuver.sample)."""
+        sc = self.cell_scenario(job.cell_index)
+        man = sc.maneuver.model_copy(update={"seed": self.cfg.root_seed, "sample": job.sample})
+        return sc.model_copy(update={"maneuver": man, "name": f"{self.name}:{job.key}"})
+
+    # ---- identity
+    @cached_property
+    def fingerprint_payload(self) -> dict[str, Any]:
+        """Everything a job's result depends on (not: output folder, time limit, flush, slurm)."""
+        return {
+            "name": self.cfg.name,
+            "samples": self.cfg.samples,
+            "root_seed": self.cfg.root_seed,
+            "axes": [[a.path, _canonical(list(a.values))] for a in self.axes],
+            "base_scenario": _canonical(self.base.model_dump(mode="json")),
+            "urdf_sha256": _sha256_file(self.base.chaser.urdf),
+        }
+
+    @cached_property
+    def fingerprint(self) -> str:
+        text = json.dumps(self.fingerprint_payload, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def output_dir(self, override: str | Path | None = None) -> Path:
+        if override is not None:
+            return Path(override)
+        if self.cfg.output:
+            return Path(self.cfg.output)
+        return Path("results") / self.name
+
+
+# --------------------------------------------------------------------------- loading
+def _axis_values(path: str, spec: list[Any] | RangeAxis, base: Scenario) -> tuple[Any, ...]:
+    if isinstance(spec, RangeAxis):
+        cur = base.model_dump()
+        for part in path.split("."):
+            cur = cur.get(part) if isinstance(cur, dict) else None
+        ints = isinstance(cur, int) and not isinstance(cur, bool)
+        return tuple(spec.values(ints))
+    return tuple(spec)
+
+
+def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> Campaign:
+    """Validate a campaign mapping (``base_dir`` resolves a relative ``base_scenario``)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
+    try:
+        cfg = CampaignFile.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(format_validation_error(source, e)) from None
+
+    if cfg.base_scenario is not None:
+        p = Path(cfg.base_scenario)
+        if not p.is_absolute():
+            p = (base_dir or Path.cwd()) / p
+        if not p.is_file():
+            raise ConfigError(f"{source}: field 'base_scenario': no such file {p}")
+        base = load_scenario(p)
+    else:
+        base = load_scenario(None)
+    if cfg.overrides:
+        flat = _flatten(cfg.overrides)
+        for k in flat:
+            if k in RESERVED_AXES:
+                raise ConfigError(f"{source}: field 'overrides.{k}': reserved (set by root_seed and samples)")
+        base = with_overrides(base, flat, f"{source}: overrides")
+
+    # axes
+    axes: list[Axis] = []
+    lasts = [path.rsplit(".", 1)[-1] for path in cfg.sweep]
+    for path, spec in cfg.sweep.items():
+        short = path.rsplit(".", 1)[-1]
+        if lasts.count(short) > 1 or short == "sample":
+            short = path
+        vals = _axis_values(path, spec, base)
+        texts = [format_value(v) for v in vals]
+        if len(set(texts)) != len(texts):
+            dup = next(t for t in texts if texts.count(t) > 1)
+            raise ConfigError(f"{source}: field 'sweep.{path}': value {dup} appears twice")
+        for t in texts:
+            if _BAD_KEY_CHARS & set(t):
+                raise ConfigError(f"{source}: field 'sweep.{path}': value {t!r} may not contain | = , or newlines")
+        for v in vals:
+            if isinstance(v, dict):
+                raise ConfigError(f"{source}: field 'sweep.{path}': values must be scalars or lists, not mappings")
+            try:
+                with_overrides(base, {path: v}, f"{source}: field 'sweep.{path}' value {format_value(v)} gives")
+            except ConfigError as e:
+                raise ConfigError(str(e)) from None
+        axes.append(Axis(path, short, vals))
+
+    camp = Campaign(cfg, source, base, axes)
+    if camp.n_cells <= MAX_VALIDATED_CELLS:
+        for c in range(camp.n_cells):
+            camp.cell_scenario(c)  # every combination must be a valid scenario
+    return camp
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Load and validate a campaign YAML; every problem is one ConfigError line."""
+    p = Path(path)
+    data = read_yaml(p)
+    return campaign_from_dict(data, str(p), base_dir=p.resolve().parent)
+
+
+def parse_shard(text: str | None) -> tuple[int, int] | None:
+    """'I/N' -> (I, N) with 0 <= I < N; None -> None."""
+    if text is None:
+        return None
+    m = re.fullmatch(r"\s*(\d+)\s*/\s*(\d+)\s*", text)
+    if not m:
+        raise ConfigError(f"--shard: expected I/N (e.g. 0/4), got {text!r}")
+    i, n = int(m.group(1)), int(m.group(2))
+    if n < 1 or not 0 <= i < n:
+        raise ConfigError(f"--shard: need 0 <= I < N, got {text!r}")
+    return i, n

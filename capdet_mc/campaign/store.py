@@ -1,0 +1,402 @@
+"""The results folder: atomic Parquet part files, the campaign fingerprint, robust reading.
+
+Layout of an output folder (``results/<name>/`` by default)::
+
+    _campaign.json          fingerprint + cells/samples/axes of the campaign that owns the folder
+    _campaign.yaml          a copy of the campaign file as first run
+    part-<utc>-<host>-<pid>-<seq>.parquet   committed rows (schema: capdet_mc.campaign.schema)
+    .part-....parquet.tmp   a part being written (hidden: every Parquet reader ignores it)
+    _quarantine/            unreadable part files moved aside by `capdet-mc run`
+    _slurm/                 sbatch scripts and logs written by `capdet-mc submit`
+
+A part file is written to a hidden temporary name, fsync'ed, then renamed (atomic on POSIX), so a
+reader sees either the whole file or nothing; nothing is ever appended to an existing file. A part
+that is still unreadable (e.g. truncated by a disk problem) is skipped with a warning by
+:func:`read_results` and moved to ``_quarantine/`` by the runner. Files and folders starting with
+``.`` or ``_`` are ignored by pyarrow/pandas dataset discovery too, so ``pandas.read_parquet(dir)``
+also works on a healthy folder -- but use :func:`read_results`, which also drops superseded rows
+of ``--retry-failed`` (keeping the highest ``attempt`` per key).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import socket
+import threading
+import time
+import warnings
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..config import ConfigError
+from . import schema as sch
+
+META_FILE = "_campaign.json"
+CAMPAIGN_COPY = "_campaign.yaml"
+QUARANTINE_DIR = "_quarantine"
+PART_RE = re.compile(r"^part-.*\.parquet$")
+TEMP_RE = re.compile(r"^\.part-(?P<ts>\d{8}T\d{6})-(?P<host>[A-Za-z0-9]+)-(?P<pid>\d+)-.*\.tmp$")
+STALE_TEMP_SECONDS = 24 * 3600
+
+
+def _host_tag() -> str:
+    return re.sub(r"[^A-Za-z0-9]", "", socket.gethostname())[:40] or "host"
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.parent / f".{path.name}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+# --------------------------------------------------------------------------- part files
+def list_parts(out_dir: Path) -> list[Path]:
+    """Committed part files (sorted by name, i.e. by commit time then writer)."""
+    if not out_dir.is_dir():
+        return []
+    return sorted(p for p in out_dir.iterdir() if p.is_file() and PART_RE.match(p.name))
+
+
+def write_part(out_dir: Path, table: pa.Table, seq: int) -> Path:
+    """Write ``table`` as a new part file atomically; returns its final path."""
+    ts = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
+    name = f"part-{ts}-{_host_tag()}-{os.getpid()}-{seq:06d}.parquet"
+    final = out_dir / name
+    tmp = out_dir / f".{name}.tmp"
+    with open(tmp, "wb") as f:
+        pq.write_table(table, f, compression="zstd")
+        f.flush()
+        os.fsync(f.fileno())
+    os.rename(tmp, final)
+    _fsync_dir(out_dir)
+    return final
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def cleanup_temps(out_dir: Path) -> list[Path]:
+    """Delete temporary part files whose writer is gone (this host, dead pid) or that are stale."""
+    removed: list[Path] = []
+    if not out_dir.is_dir():
+        return removed
+    me = _host_tag()
+    now = time.time()
+    for p in out_dir.iterdir():
+        m = TEMP_RE.match(p.name)
+        if not m:
+            continue
+        dead = m.group("host") == me and not _pid_alive(int(m.group("pid")))
+        try:
+            stale = now - p.stat().st_mtime > STALE_TEMP_SECONDS
+        except FileNotFoundError:
+            continue
+        if dead or stale:
+            try:
+                p.unlink()
+                removed.append(p)
+            except FileNotFoundError:
+                pass
+    return removed
+
+
+def _check_part(path: Path) -> str | None:
+    """None if the part file is readable with the key/status columns, else the reason."""
+    try:
+        md = pq.read_metadata(path)
+        names = set(md.schema.to_arrow_schema().names)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is reported, never raised
+        return f"{type(e).__name__}: {e}"
+    if not {"key", "status"} <= names:
+        return "missing the key/status columns"
+    return None
+
+
+def quarantine_bad_parts(out_dir: Path) -> list[tuple[Path, str]]:
+    """Move unreadable part files to ``_quarantine/``; returns (original path, reason)."""
+    moved: list[tuple[Path, str]] = []
+    for p in list_parts(out_dir):
+        why = _check_part(p)
+        if why is None:
+            continue
+        qdir = out_dir / QUARANTINE_DIR
+        qdir.mkdir(exist_ok=True)
+        try:
+            os.rename(p, qdir / p.name)
+        except FileNotFoundError:
+            continue
+        moved.append((p, why))
+    return moved
+
+
+def _read_part(path: Path, columns: list[str] | None) -> pa.Table:
+    pf = pq.ParquetFile(path)
+    cols = columns
+    if cols is not None:
+        have = set(pf.schema_arrow.names)
+        cols = [c for c in cols if c in have]
+    return pf.read(columns=cols)
+
+
+def read_results(
+    out_dir: str | Path,
+    columns: Iterable[str] | None = None,
+    *,
+    latest_only: bool = True,
+    on_bad: Callable[[Path, str], None] | None = None,
+) -> pa.Table:
+    """All committed rows of a results folder as one table with :data:`schema.SCHEMA` columns.
+
+    Unreadable part files are skipped (``on_bad(path, reason)`` is called; default: a warning).
+    With ``latest_only`` (default) a key appears once: its row with the highest ``attempt``
+    (ties: the later commit). ``columns`` restricts the columns read (``key`` and ``attempt``
+    are read anyway when needed for ``latest_only``).
+    """
+    out = Path(out_dir)
+    want = list(columns) if columns is not None else None
+    read_cols = want
+    if latest_only and want is not None:
+        read_cols = list(dict.fromkeys([*want, "key", "attempt"]))
+    tables: list[pa.Table] = []
+    for p in list_parts(out):
+        try:
+            t = _read_part(p, read_cols)
+        except FileNotFoundError:
+            continue  # quarantined meanwhile
+        except Exception as e:  # noqa: BLE001
+            reason = f"{type(e).__name__}: {e}"
+            if on_bad is not None:
+                on_bad(p, reason)
+            else:
+                warnings.warn(f"skipping unreadable part file {p}: {reason}", stacklevel=2)
+            continue
+        tables.append(t)
+    target_schema = sch.SCHEMA if read_cols is None else pa.schema([sch.SCHEMA.field(c) for c in read_cols])
+    if not tables:
+        table = target_schema.empty_table()
+    else:
+        table = pa.concat_tables([_conform(t, target_schema) for t in tables])
+    if latest_only and table.num_rows:
+        table = _latest_per_key(table)
+    if want is not None:
+        table = table.select(want)
+    return table
+
+
+def _conform(t: pa.Table, schema: pa.Schema) -> pa.Table:
+    """Columns of ``schema`` in its order (missing ones null), cast to its types."""
+    cols = []
+    for f in schema:
+        if f.name in t.column_names:
+            cols.append(t.column(f.name).cast(f.type))
+        else:
+            cols.append(pa.nulls(t.num_rows, f.type))
+    return pa.table(cols, schema=schema.remove_metadata() if schema.metadata else schema)
+
+
+def _latest_per_key(t: pa.Table) -> pa.Table:
+    keys = t.column("key").to_pylist()
+    attempts = t.column("attempt").to_pylist()
+    best: dict[str, tuple[int, int]] = {}
+    for i, (k, a) in enumerate(zip(keys, attempts, strict=True)):
+        rank = (a if a is not None else 0, i)
+        if k not in best or rank > best[k]:
+            best[k] = rank
+    if len(best) == len(keys):
+        return t
+    idx = sorted(i for _, i in best.values())
+    return t.take(pa.array(idx, pa.int64()))
+
+
+@dataclass(frozen=True)
+class Committed:
+    status: str
+    attempt: int
+
+
+def committed(out_dir: str | Path, on_bad: Callable[[Path, str], None] | None = None) -> dict[str, Committed]:
+    """key -> (status, attempt) of the latest committed row of every key."""
+    t = read_results(out_dir, ["key", "status", "attempt"], on_bad=on_bad)
+    return {
+        k: Committed(s, a if a is not None else 1)
+        for k, s, a in zip(
+            t.column("key").to_pylist(), t.column("status").to_pylist(), t.column("attempt").to_pylist(), strict=True
+        )
+    }
+
+
+# --------------------------------------------------------------------------- the folder's owner
+def read_meta(out_dir: str | Path) -> dict[str, Any] | None:
+    p = Path(out_dir) / META_FILE
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ConfigError(f"{p}: unreadable campaign metadata ({e})") from None
+
+
+def campaign_meta(campaign: Any) -> dict[str, Any]:
+    return {
+        "fingerprint": campaign.fingerprint,
+        "name": campaign.name,
+        "source": str(Path(campaign.source).resolve()),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "schema_version": sch.SCHEMA_VERSION,
+        "n_jobs": campaign.n_jobs,
+        "n_cells": campaign.n_cells,
+        "samples": campaign.cfg.samples,
+        "root_seed": campaign.cfg.root_seed,
+        "axes": [{"path": a.path, "column": a.short, "values": list(a.values)} for a in campaign.axes],
+        "cells": campaign.cell_labels,
+        "definition": campaign.fingerprint_payload,
+    }
+
+
+def check_owner(out_dir: Path, campaign: Any) -> dict[str, Any] | None:
+    """Raise ConfigError if ``out_dir`` holds results of a different campaign; returns the meta."""
+    meta = read_meta(out_dir)
+    if meta is None:
+        if list_parts(out_dir):
+            raise ConfigError(
+                f"{out_dir}: holds result files but no {META_FILE}; refusing to mix campaigns "
+                "(choose another output folder)"
+            )
+        return None
+    if meta.get("fingerprint") != campaign.fingerprint:
+        raise ConfigError(
+            f"{campaign.source}: differs from the campaign that wrote {out_dir} "
+            f"(fingerprint {campaign.fingerprint[:12]} != {str(meta.get('fingerprint'))[:12]}, "
+            f"first run from {meta.get('source')}); use another output folder or restore the file"
+        )
+    return meta
+
+
+def init_output(out_dir: Path, campaign: Any) -> None:
+    """Create the folder and claim it for ``campaign`` (or check it is already ours)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if check_owner(out_dir, campaign) is not None:
+        return
+    atomic_write_bytes(out_dir / META_FILE, json.dumps(campaign_meta(campaign), indent=1).encode())
+    src = Path(campaign.source)
+    if src.is_file() and not (out_dir / CAMPAIGN_COPY).exists():
+        atomic_write_bytes(out_dir / CAMPAIGN_COPY, src.read_bytes())
+    # Two processes may race to claim a fresh folder: both write, the check settles it.
+    check_owner(out_dir, campaign)
+
+
+# --------------------------------------------------------------------------- the writer
+class PartWriter:
+    """Buffers rows and commits them as part files every ``flush_seconds`` or ``flush_jobs``.
+
+    Thread-safe; a background thread flushes on time even while no new row arrives. Only the
+    one process that owns the writer writes: workers return rows to it.
+    """
+
+    def __init__(
+        self,
+        out_dir: Path,
+        flush_seconds: float = 10.0,
+        flush_jobs: int = 100,
+        on_commit: Callable[[Path, int], None] | None = None,
+    ) -> None:
+        self.out_dir = out_dir
+        self.flush_seconds = flush_seconds
+        self.flush_jobs = flush_jobs
+        self.on_commit = on_commit
+        self._rows: list[dict[str, Any]] = []
+        self._first_pending = 0.0
+        self._lock = threading.Lock()
+        self._write_lock = threading.Lock()
+        self._seq = 0
+        self.committed_rows = 0
+        self.parts: list[Path] = []
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._loop, name="capdet-mc-writer", daemon=True)
+        self._thread.start()
+
+    def add(self, row: dict[str, Any]) -> None:
+        if self._error is not None:
+            raise RuntimeError(f"writing results failed: {self._error}") from self._error
+        with self._lock:
+            if not self._rows:
+                self._first_pending = time.monotonic()
+            self._rows.append(row)
+            due = len(self._rows) >= self.flush_jobs
+        if due:
+            self.flush()
+
+    def _loop(self) -> None:
+        while not self._stop.wait(0.25):
+            with self._lock:
+                due = bool(self._rows) and time.monotonic() - self._first_pending >= self.flush_seconds
+            if due:
+                try:
+                    self.flush()
+                except BaseException as e:  # noqa: BLE001 - surfaced by add()/close()
+                    self._error = e
+                    return
+
+    def flush(self) -> Path | None:
+        with self._write_lock:
+            with self._lock:
+                rows, self._rows = self._rows, []
+            if not rows:
+                return None
+            self._seq += 1
+            try:
+                path = write_part(self.out_dir, sch.rows_to_table(rows), self._seq)
+            except BaseException:
+                with self._lock:  # keep them for a later attempt
+                    self._rows = rows + self._rows
+                raise
+            self.committed_rows += len(rows)
+            self.parts.append(path)
+        if self.on_commit is not None:
+            self.on_commit(path, len(rows))
+        return path
+
+    @property
+    def pending(self) -> int:
+        with self._lock:
+            return len(self._rows)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=30)
+        self.flush()
+        if self._error is not None:
+            raise RuntimeError(f"writing results failed: {self._error}") from self._error
