@@ -1,0 +1,50 @@
+"""``capdet-mc report RESULTS_DIR [--out DIR]`` and ``capdet-mc show SOLVE_DIR [--out DIR]``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    from ..cli import guarded
+
+    @app.command("report")
+    @guarded
+    def report_cmd(
+        results_dir: Path = typer.Argument(..., help="campaign results folder (written by 'capdet-mc run')"),
+        out: Path | None = typer.Option(None, "--out", help="output folder (default: RESULTS_DIR/report)"),
+    ) -> None:
+        """Figures of the paper's Sec. 5 (Figs. 7-10) and more, with the table behind each, from a campaign."""
+        from .data import load_campaign
+        from .index import build_report
+
+        camp = load_campaign(results_dir)
+        dest = out if out is not None else Path(results_dir) / "report"
+        rep = build_report(camp, dest)
+        for f in rep.failures:
+            typer.echo(f"capdet-mc: warning: {f.splitlines()[0]}", err=True)
+        miss = camp.n_missing
+        state = "expected count unknown" if miss is None else (f"{miss} missing" if miss else "complete")
+        typer.echo(f"{camp.name}: {len(camp.df)} jobs ({state}); {len(rep.figures)} figures")
+        typer.echo(f"wrote {rep.index_md} and {rep.index_html}")
+
+    @app.command("show")
+    @guarded
+    def show_cmd(
+        solve_dir: Path = typer.Argument(..., help="folder written by 'capdet-mc solve --out'"),
+        out: Path | None = typer.Option(None, "--out", help="output folder (default: SOLVE_DIR/show)"),
+        animation: bool = typer.Option(
+            True, "--animation/--no-animation", help="also write the GIF (or MP4) animation"
+        ),
+        seconds: float = typer.Option(10.0, "--seconds", min=1.0, max=120.0, help="animation length, s"),
+    ) -> None:
+        """Pictures of one maneuver: 3-D path around the tumbling target, time histories, momenta, animation."""
+        from .show import load_solve, show
+
+        sol = load_solve(solve_dir)
+        dest = out if out is not None else Path(solve_dir) / "show"
+        written = show(sol, dest, animation=animation, seconds=seconds)
+        for p in written:
+            typer.echo(f"wrote {p}")
