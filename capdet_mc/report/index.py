@@ -68,7 +68,8 @@ def _md_table(df: pd.DataFrame, max_rows: int) -> str:
     cols = [str(c) for c in df.columns]
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
     for row in df.head(max_rows).itertuples(index=False):
-        lines.append("| " + " | ".join(_cell(v, c) for v, c in zip(row, cols, strict=True)) + " |")
+        cells = (_cell(v, c).replace("|", "\\|").replace("\n", " ") for v, c in zip(row, cols, strict=True))
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

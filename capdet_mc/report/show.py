@@ -252,6 +252,7 @@ class Histories:
     ee: np.ndarray | None
     grapple: np.ndarray
     rc_pin_error: float | None
+    h_rel: np.ndarray | None = None  # mu (r_c - r_r) x (rc_dot - rr_dot), the relative-motion term of eq. 14
 
 
 def histories(sol: Solve, kin: ChaserKinematics | None) -> Histories:
@@ -286,7 +287,9 @@ def histories(sol: Solve, kin: ChaserKinematics | None) -> Histories:
             m_c, m_r = kin.mass, tg["mass"]
             mu = m_c * m_r / (m_c + m_r) if np.isfinite(m_r) else m_c
             # eq. 14, target CoM at rest: h_comb = h_r + h_c + mu (r_c - r_r) x (rc_dot - rr_dot)
-            h_comb = h_r + h_c + mu * np.cross(rc - tg["position"], vc)
+            h_rel = mu * np.cross(rc - tg["position"], vc)
+            h_comb = h_r + h_c + h_rel
+            return Histories(t, h_r, h_c, h_comb, rc, vc, ee, grapple, err, h_rel)
     return Histories(t, h_r, h_c, h_comb, rc, vc, ee, grapple, err)
 
 
@@ -308,26 +311,68 @@ def _sphere(ax: Any, c: np.ndarray, r: float, **kw: Any) -> None:
     ax.plot_wireframe(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v), c[2] + r * np.cos(v), **kw)
 
 
-def _draw_scene(ax: Any, sol: Solve, H: Histories, kin: ChaserKinematics | None, instants: list[int]) -> None:
+_HAS_AXLIM_CLIP = tuple(int(x) for x in matplotlib.__version__.split(".")[:2]) >= (3, 10)
+
+
+def _zoom_box(H: Histories) -> tuple[np.ndarray, float]:
+    """Centre and half-size of the close-up at capture: the chaser CoM and the grapple fixture."""
+    a, b = H.rc[-1], H.grapple[-1]
+    return (a + b) / 2, float(max(2.2, 0.5 * np.linalg.norm(a - b) + 1.6))
+
+
+def _side_view(H: Histories) -> tuple[float, float]:
+    """(elev, azim) of a camera looking across the capture line (so the arm is seen from the side)."""
+    d = H.rc[-1] - H.grapple[-1]
+    d = d / (np.linalg.norm(d) or 1.0)
+    v = np.cross(d, [0.0, 0.0, 1.0])
+    if np.linalg.norm(v) < 0.2:
+        v = np.cross(d, [1.0, 0.0, 0.0])
+    v = v / np.linalg.norm(v)
+    v = v + 0.35 * np.array([0.0, 0.0, 1.0])
+    v = v / np.linalg.norm(v)
+    return float(np.degrees(np.arcsin(np.clip(v[2], -1, 1)))), float(np.degrees(np.arctan2(v[1], v[0])))
+
+
+def _clip(pts: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
+    """Points outside the cube of half-size r about c set to NaN (3-D axes do not clip lines)."""
+    out = pts.copy()
+    out[np.any(np.abs(pts - c) > r, axis=1)] = np.nan
+    return out
+
+
+def _draw_scene(
+    ax: Any, sol: Solve, H: Histories, kin: ChaserKinematics | None, instants: list[int], zoom: bool = False
+) -> None:
     tg = _target(sol.summary)
+    if zoom:
+        c, r = _zoom_box(H)
+        clip = lambda a: _clip(a, c, r)  # noqa: E731
+    else:
+        clip = lambda a: a  # noqa: E731
+    kw = {"axlim_clip": True} if zoom and _HAS_AXLIM_CLIP else {}
     qr = sol.cols("qr", ("x", "y", "z", "w"))
     cmap = plt.get_cmap("Greys")
     for j, i in enumerate(instants):
         last = j == len(instants) - 1
-        a = 0.12 + 0.5 * (j + 1) / len(instants)
-        pc = Poly3DCollection(
-            target_faces(tg, qr[i]),
-            facecolor=cmap(0.35 + 0.4 * j / max(1, len(instants) - 1)),
-            edgecolor="0.2",
-            linewidths=0.3,
-            alpha=a if not last else 0.55,
-        )
-        ax.add_collection3d(pc)
-    ax.plot(*H.rc.T, color="#1f77b4", lw=1.8, label="chaser CoM path")
-    ax.scatter(*H.rc[0], color="#1f77b4", s=20, marker="o")
-    ax.plot(*H.grapple.T, color="#d62728", lw=1.4, label="grapple fixture path")
+        if last:  # the target at capture, filled; earlier instants as light outlines
+            pc = Poly3DCollection(
+                target_faces(tg, qr[i]), facecolor=cmap(0.45), edgecolor="0.2", linewidths=0.3, alpha=0.55
+            )
+        else:
+            shade = 0.75 - 0.35 * j / max(1, len(instants) - 1)
+            pc = Poly3DCollection(
+                target_faces(tg, qr[i]),
+                facecolor=(0.6, 0.6, 0.6, 0.05),
+                edgecolor=(shade, shade, shade, 0.8),
+                linewidths=0.5,
+            )
+        ax.add_collection3d(pc, **kw)
+    ax.plot(*clip(H.rc).T, color="#1f77b4", lw=1.8, label="chaser CoM path", zorder=4)
+    if not zoom:
+        ax.scatter(*H.rc[0], color="#1f77b4", s=20, marker="o", zorder=4)
+    ax.plot(*clip(H.grapple).T, color="#d62728", lw=1.4, label="grapple fixture path", zorder=4)
     if H.ee is not None:
-        ax.plot(*H.ee.T, color="#2ca02c", lw=1.0, ls="--", label="end-effector path")
+        ax.plot(*clip(H.ee).T, color="#2ca02c", lw=1.0, ls="--", label="end-effector path", zorder=4)
     ko = sol.traj["ko_radius"].to_numpy(float) if "ko_radius" in sol.traj else None
     if ko is not None and np.isfinite(ko[-1]):
         _sphere(ax, H.rc[-1], float(ko[-1]), color="#9467bd", linewidth=0.35, alpha=0.45)
@@ -338,7 +383,7 @@ def _draw_scene(ax: Any, sol: Solve, H: Histories, kin: ChaserKinematics | None,
             Poly3DCollection(kin.box_faces(), facecolor="#aec7e8", edgecolor="#1f3b73", linewidths=0.4, alpha=0.6)
         )
         for s in kin.skeleton():
-            ax.plot(*s.T, color="#1f3b73", lw=2.2)
+            ax.plot(*s.T, color="#1f3b73", lw=2.6, zorder=5)
         ax.plot([], [], color="#1f3b73", lw=2.2, label="chaser at capture")
 
 
@@ -349,25 +394,22 @@ def fig_3d(sol: Solve, H: Histories, kin: ChaserKinematics | None, path: Path) -
         fig = plt.figure(figsize=(13, 6.2))
         for k, zoom in enumerate((False, True)):
             ax = fig.add_subplot(1, 2, k + 1, projection="3d")
-            _draw_scene(ax, sol, H, kin, instants if not zoom else [n - 1])
+            ax.computed_zorder = False
+            _draw_scene(ax, sol, H, kin, instants if not zoom else [n - 1], zoom=zoom)
             tg = _target(sol.summary)
             if zoom:
-                pts = np.vstack(
-                    [
-                        H.grapple,
-                        H.rc[-1:] + 2.0,
-                        H.rc[-1:] - 2.0,
-                        tg["position"][None] + 3.0,
-                        tg["position"][None] - 3.0,
-                    ]
-                )
-                ax.set_title("At capture (t = t_f)")
+                c, r = _zoom_box(H)
+                pts = np.vstack([c + r, c - r])
+                ax.set_title("Close-up at capture (t = t_f), seen across the capture line")
             else:
                 pts = np.vstack([H.rc, H.grapple, tg["position"][None] + 3.0, tg["position"][None] - 3.0])
                 ax.set_title(f"Chaser CoM path; target drawn at t = {', '.join(f'{H.t[i]:.0f}' for i in instants)} s")
                 ax.legend(loc="upper left", fontsize=8)
-            _equal_3d(ax, pts, pad=0.3)
-            ax.view_init(elev=22, azim=-60)
+            _equal_3d(ax, pts, pad=0.0 if zoom else 0.3)
+            if zoom:
+                ax.view_init(*_side_view(H))
+            else:
+                ax.view_init(elev=22, azim=-60)
         s = sol.summary
         fig.suptitle(
             f"{s.get('maneuver', '?')} / {s.get('strategy', '?')}: status {s.get('status', '?')}, "
@@ -532,10 +574,18 @@ def fig_momentum(sol: Solve, H: Histories, path: Path) -> Path:
         ax.plot(t, np.linalg.norm(H.h_r, axis=1), color="#d62728", label=r"target $|h_r|$")
         if H.h_c is not None:
             ax.plot(t, np.linalg.norm(H.h_c, axis=1), color="#1f77b4", label=r"chaser $|h_c|$ (about its CoM)")
+        if H.h_rel is not None:
+            ax.plot(
+                t,
+                np.linalg.norm(H.h_rel, axis=1),
+                color="#2ca02c",
+                ls="--",
+                label=r"relative motion $|\mu\,(r_c - r_r) \times \dot r_c|$",
+            )
         if H.h_comb is not None:
             ax.plot(t, np.linalg.norm(H.h_comb, axis=1), color="black", lw=2, label=r"combined $|h_{comb}|$ (eq. 14)")
         ax.set_ylabel("angular momentum [N m s]")
-        ax.set_title("Angular momentum magnitudes")
+        ax.set_title("Angular momenta about each body's CoM and of the combined system")
         ax = axes[1]
         if H.h_comb is not None:
             for k, c in enumerate("xyz"):
@@ -593,9 +643,11 @@ def animate(
     S = _interp_state(sol, times)
     tg = _target(sol.summary)
     grapple = np.einsum("nij,j->ni", quat_matrix(S["qr"]), tg["grapple"]) + tg["position"]
-    with style():
+    with style(), plt.rc_context({"savefig.bbox": "standard"}):
         fig = plt.figure(figsize=(5.6, 4.8), dpi=80)
         ax = fig.add_subplot(111, projection="3d")
+        ax.computed_zorder = False
+        fig.subplots_adjust(left=0.0, right=0.95, bottom=0.02, top=0.93)
         pts = np.vstack([H.rc, H.grapple, tg["position"][None] + 3.0, tg["position"][None] - 3.0])
         _equal_3d(ax, pts, pad=0.3)
         ax.view_init(elev=22, azim=-60)
@@ -611,7 +663,7 @@ def animate(
                 kin.box_faces(), facecolor="#aec7e8", edgecolor="#1f3b73", linewidths=0.4, alpha=0.7
             )
             ax.add_collection3d(chaser_pc)
-            seg_lines = [ax.plot(*s.T, color="#1f3b73", lw=2.0)[0] for s in kin.skeleton()]
+            seg_lines = [ax.plot(*s.T, color="#1f3b73", lw=2.4, zorder=5)[0] for s in kin.skeleton()]
         (trail,) = ax.plot([], [], [], color="#1f77b4", lw=1.4, label="chaser CoM")
         (gtrail,) = ax.plot([], [], [], color="#d62728", lw=1.0, label="grapple fixture")
         ax.plot(*H.rc.T, color="#1f77b4", lw=0.5, alpha=0.25)
@@ -635,12 +687,12 @@ def animate(
         anim = animation.FuncAnimation(fig, update, frames=n_frames, blit=False)
         written = []
         gif = out_dir / "show.gif"
-        anim.save(gif, writer=animation.PillowWriter(fps=fps))
+        anim.save(gif, writer=animation.PillowWriter(fps=fps), dpi=80)
         written.append(gif)
         if shutil.which("ffmpeg"):
             mp4 = out_dir / "show.mp4"
             try:
-                anim.save(mp4, writer=animation.FFMpegWriter(fps=fps, bitrate=900))
+                anim.save(mp4, writer=animation.FFMpegWriter(fps=fps, bitrate=900), dpi=100)
                 written.append(mp4)
             except Exception:  # noqa: BLE001 - the GIF is enough
                 pass
@@ -649,6 +701,10 @@ def animate(
 
 
 # --------------------------------------------------------------------------- entry point
+def _md(text: str) -> str:
+    return str(text).replace("|", "\\|")
+
+
 def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:.4g}" if v == 0 or 1e-3 <= abs(v) < 1e5 else f"{v:.3e}"
@@ -706,7 +762,7 @@ def show(sol: Solve, out: Path, *, animation: bool = True, seconds: float = 10.0
     lines = [f"# Maneuver: {sol.path}", ""]
     if sol.notes:
         lines += [f"- {x}" for x in sol.notes] + [""]
-    lines += ["| quantity | value |", "|---|---|"] + [f"| {k} | {_fmt(v)} |" for k, v in rows] + [""]
+    lines += ["| quantity | value |", "|---|---|"] + [f"| {_md(k)} | {_md(_fmt(v))} |" for k, v in rows] + [""]
     for p in written:
         if p.suffix in (".png", ".gif"):
             lines += [f"![{p.stem}]({p.name})", ""]
