@@ -93,8 +93,22 @@ def default_workers() -> int:
 _CODE_VERSION: str | None = None
 
 
+def _source_hash() -> str:
+    """sha256 (12 hex) of the package's Python sources: tells uncommitted code states apart."""
+    import hashlib
+
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        try:
+            h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
+        except OSError:
+            continue
+    return h.hexdigest()[:12]
+
+
 def code_version() -> str:
-    """Package version plus ``git describe --always --dirty`` of the source tree when available."""
+    """``<version>+<git describe --always --dirty>.src<hash of the package sources>``."""
     global _CODE_VERSION
     if _CODE_VERSION is None:
         from .. import __version__
@@ -112,7 +126,7 @@ def code_version() -> str:
                 v = f"{v}+{out.stdout.strip()}"
         except (OSError, subprocess.SubprocessError):
             pass
-        _CODE_VERSION = v
+        _CODE_VERSION = f"{v}.src{_source_hash()}"
     return _CODE_VERSION
 
 
@@ -274,6 +288,7 @@ class CampaignRunner:
         faults: str | None = None,
         flush_seconds: float | None = None,
         flush_jobs: int | None = None,
+        max_jobs_per_process: int | None = None,
         stream: TextIO | None = None,
     ) -> None:
         if backend not in ("loky", "dask"):
@@ -298,9 +313,11 @@ class CampaignRunner:
             raise ConfigError(str(e)) from None
         self.flush_seconds = flush_seconds if flush_seconds is not None else campaign.cfg.flush.seconds
         self.flush_jobs = flush_jobs if flush_jobs is not None else campaign.cfg.flush.jobs
+        self.max_jobs_per_process = max_jobs_per_process or campaign.cfg.max_jobs_per_process
         self.stream = stream
         self._code_version = code_version()
         self.pool_restarts = 0
+        self._client: Any = None
 
     # ---- planning
     def pending(self) -> tuple[list[tuple[Job, int]], int, int]:
@@ -343,7 +360,7 @@ class CampaignRunner:
             "scenario": sc,
             "fault": fault_for(job.key, self.faults),
             "time_limit": self.time_limit,
-            "max_jobs": self.campaign.cfg.max_jobs_per_process,
+            "max_jobs": self.max_jobs_per_process,
         }
 
     # ---- execution
@@ -351,8 +368,14 @@ class CampaignRunner:
         from joblib import Parallel
 
         if self.backend == "dask":
+            from joblib._dask import DaskDistributedBackend
+
             return Parallel(
-                n_jobs=-1, backend="dask", return_as="generator_unordered", pre_dispatch="2*n_jobs", batch_size=1
+                n_jobs=-1,
+                backend=DaskDistributedBackend(client=self._client),
+                return_as="generator_unordered",
+                pre_dispatch="2*n_jobs",
+                batch_size=1,
             )
         n = self.workers if n_tasks_hint is None else max(2, self.workers)
         return Parallel(
@@ -446,7 +469,7 @@ class CampaignRunner:
         with ExitStack() as stack:
             self._install_sigterm(stack)
             if self.backend == "dask" and todo:
-                stack.enter_context(self._dask_client())
+                self._client = stack.enter_context(self._dask_client())
             try:
                 for row in self.execute(todo, prog.log):
                     writer.add(row)

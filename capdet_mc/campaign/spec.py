@@ -113,7 +113,7 @@ class CampaignFile(_Strict):
     description: str = ""
     base_scenario: str | None = None
     overrides: dict[str, Any] = Field(default_factory=dict)
-    sweep: dict[str, list[Any] | RangeAxis] = Field(default_factory=dict)
+    sweep: dict[str, Any] = Field(default_factory=dict)
     samples: int = Field(1, ge=1)
     root_seed: int = Field(0, ge=0)
     output: str | None = None
@@ -133,13 +133,11 @@ class CampaignFile(_Strict):
     @field_validator("sweep")
     @classmethod
     def _axes(cls, v: dict[str, Any]) -> dict[str, Any]:
-        for axis, vals in v.items():
+        for axis in v:
             if axis in RESERVED_AXES:
                 raise ValueError(f"axis '{axis}' is reserved (set by root_seed and samples)")
             if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$", axis):
                 raise ValueError(f"axis '{axis}' is not a dotted scenario field path")
-            if isinstance(vals, list) and not vals:
-                raise ValueError(f"axis '{axis}' has no values")
         return v
 
 
@@ -316,14 +314,26 @@ class Campaign:
 
 
 # --------------------------------------------------------------------------- loading
-def _axis_values(path: str, spec: list[Any] | RangeAxis, base: Scenario) -> tuple[Any, ...]:
-    if isinstance(spec, RangeAxis):
-        cur = base.model_dump()
-        for part in path.split("."):
-            cur = cur.get(part) if isinstance(cur, dict) else None
-        ints = isinstance(cur, int) and not isinstance(cur, bool)
-        return tuple(spec.values(ints))
-    return tuple(spec)
+def _axis_values(path: str, raw: Any, base: Scenario, source: str) -> tuple[Any, ...]:
+    where = f"{source}: field 'sweep.{path}'"
+    if isinstance(raw, list):
+        if not raw:
+            raise ConfigError(f"{where}: has no values")
+        return tuple(raw)
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where}: expected a list of values or a range {{start, stop, step | num}}")
+    try:
+        spec = RangeAxis.model_validate(raw)
+    except ValidationError as e:
+        first = e.errors()[0]
+        loc = ".".join(str(x) for x in first["loc"])
+        msg = "unknown key" if first["type"] == "extra_forbidden" else first["msg"]
+        raise ConfigError(f"{where}{'.' + loc if loc else ''}: {msg}") from None
+    cur: Any = base.model_dump()
+    for part in path.split("."):
+        cur = cur.get(part) if isinstance(cur, dict) else None
+    ints = isinstance(cur, int) and not isinstance(cur, bool)
+    return tuple(spec.values(ints))
 
 
 def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> Campaign:
@@ -358,7 +368,7 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
         short = path.rsplit(".", 1)[-1]
         if lasts.count(short) > 1 or short == "sample":
             short = path
-        vals = _axis_values(path, spec, base)
+        vals = _axis_values(path, spec, base, source)
         texts = [format_value(v) for v in vals]
         if len(set(texts)) != len(texts):
             dup = next(t for t in texts if texts.count(t) > 1)

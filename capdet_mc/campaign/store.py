@@ -337,6 +337,7 @@ class PartWriter:
         self.flush_jobs = flush_jobs
         self.on_commit = on_commit
         self._rows: list[dict[str, Any]] = []
+        self._writing = 0
         self._first_pending = 0.0
         self._lock = threading.Lock()
         self._write_lock = threading.Lock()
@@ -374,6 +375,7 @@ class PartWriter:
         with self._write_lock:
             with self._lock:
                 rows, self._rows = self._rows, []
+                self._writing = len(rows)
             if not rows:
                 return None
             self._seq += 1
@@ -382,7 +384,10 @@ class PartWriter:
             except BaseException:
                 with self._lock:  # keep them for a later attempt
                     self._rows = rows + self._rows
+                    self._writing = 0
                 raise
+            with self._lock:
+                self._writing = 0
             self.committed_rows += len(rows)
             self.parts.append(path)
         if self.on_commit is not None:
@@ -391,8 +396,9 @@ class PartWriter:
 
     @property
     def pending(self) -> int:
+        """Rows not yet committed (buffered or being written)."""
         with self._lock:
-            return len(self._rows)
+            return len(self._rows) + self._writing
 
     def close(self) -> None:
         self._stop.set()

@@ -1,0 +1,195 @@
+"""Campaign files: validation (one-line errors, exit 2), sweep expansion, keys, seeds, fingerprint.
+
+No solver needed: these run in well under a second each.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from capdet_mc.campaign.cli import make_app
+from capdet_mc.campaign.spec import campaign_from_dict, format_value, load_campaign, parse_shard
+from capdet_mc.config import ConfigError
+from capdet_mc.target import initial_state
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "campaigns" / "paper-fig7.yaml"
+QUICK = ROOT / "campaigns" / "quick.yaml"
+
+
+def _write(tmp_path: Path, text: str, name: str = "c.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_paper_fig7_expands_to_exactly_24200_unique_keys() -> None:
+    camp = load_campaign(PAPER)
+    keys = camp.all_keys()
+    assert len(keys) == 24_200 == camp.n_jobs
+    assert len(set(keys)) == 24_200
+    assert camp.n_cells == 242
+    axes = {a.path: a.values for a in camp.axes}
+    assert list(axes["maneuver.t_f"]) == [80, 82, 84, 86, 88, 90, 92, 94, 96, 98, 100]
+    assert list(axes["target.rate_deg_s"]) == list(range(11))
+    assert list(axes["maneuver.strategy"]) == ["nowait", "wait"]
+    assert camp.cfg.samples == 100
+    assert camp.base.guidance.step1.nodes == 101 and camp.base.guidance.step2.nodes == 101
+    # the rest is Table 1
+    assert camp.base.limits.force_max == 6.25 and camp.base.maneuver.max_preset == 10.0
+    assert "t_f=80|rate_deg_s=0|strategy=nowait|sample=0" in keys
+    assert "t_f=100|rate_deg_s=10|strategy=wait|sample=99" in keys
+
+
+def test_quick_is_small() -> None:
+    camp = load_campaign(QUICK)
+    assert camp.n_jobs == 36 and camp.n_cells == 12
+
+
+def test_keys_are_a_pure_function_of_axis_values_and_sample(tmp_path: Path) -> None:
+    a = _write(
+        tmp_path, "name: k\nsweep:\n  maneuver.t_f: [80, 90.0]\n  target.rate_deg_s: [2.5]\nsamples: 2\n", "a.yaml"
+    )
+    b = _write(
+        tmp_path,
+        "name: k\nsweep:\n  maneuver.t_f: [80.0, 90]\n"
+        "  target.rate_deg_s: {start: 2.5, stop: 2.5, num: 1}\nsamples: 2\n",
+        "b.yaml",
+    )
+    ka, kb = load_campaign(a).all_keys(), load_campaign(b).all_keys()
+    assert ka == kb
+    assert ka[0] == "t_f=80|rate_deg_s=2.5|sample=0"
+    assert load_campaign(a).fingerprint == load_campaign(b).fingerprint
+
+
+def test_shards_partition_the_jobs() -> None:
+    camp = load_campaign(PAPER)
+    every = camp.all_keys()
+    parts = [[j.key for j in camp.jobs((i, 7))] for i in range(7)]
+    assert sorted(k for p in parts for k in p) == sorted(every)
+    assert max(map(len, parts)) - min(map(len, parts)) <= 1
+
+
+def test_sample_i_is_the_same_target_state_in_every_cell() -> None:
+    camp = load_campaign(QUICK)
+    jobs = [j for j in camp.jobs() if j.sample == 1]
+    states = []
+    for j in jobs:
+        sc = camp.scenario(j)
+        assert sc.maneuver.seed == camp.cfg.root_seed == 2019
+        assert sc.maneuver.sample == 1
+        q, w = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
+        states.append((q, w / np.linalg.norm(w)))
+    for q, d in states[1:]:
+        np.testing.assert_array_equal(q, states[0][0])
+        np.testing.assert_allclose(d, states[0][1], rtol=0, atol=1e-15)
+    # a different sample is a different state
+    j0 = next(j for j in camp.jobs() if j.sample == 0)
+    q0, _ = initial_state(camp.scenario(j0).target, 2019, 0)
+    assert not np.allclose(q0, states[0][0])
+
+
+def test_axis_values_reach_the_scenario(tmp_path: Path) -> None:
+    p = _write(
+        tmp_path,
+        "name: ax\nsweep:\n  limits.force_max: [3, 6.25]\n  guidance.backend: [clarabel, osqp]\n"
+        "  guidance.step1.nodes: [21]\n  guidance.step2.nodes: [31]\nsamples: 1\n",
+    )
+    camp = load_campaign(p)
+    jobs = list(camp.jobs())
+    assert len(jobs) == 4
+    # colliding last components use the full dotted path
+    assert jobs[0].key == "force_max=3|backend=clarabel|guidance.step1.nodes=21|guidance.step2.nodes=31|sample=0"
+    sc = camp.scenario(jobs[-1])
+    assert sc.limits.force_max == 6.25 and sc.guidance.backend == "osqp"
+    assert sc.guidance.step1.nodes == 21 and sc.guidance.step2.nodes == 31
+
+
+def test_base_scenario_is_relative_to_the_campaign_file(tmp_path: Path) -> None:
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "base.yaml").write_text("maneuver: {t_f: 77}\ntarget: {rate_deg_s: 3}\n")
+    p = _write(tmp_path / "sub", "name: rel\nbase_scenario: base.yaml\noverrides: {maneuver: {strategy: wait}}\n")
+    camp = load_campaign(p)
+    assert camp.base.maneuver.t_f == 77 and camp.base.target.rate_deg_s == 3
+    assert camp.base.maneuver.strategy == "wait"
+    assert camp.all_keys() == ["sample=0"]
+
+
+@pytest.mark.parametrize(
+    ("text", "expect"),
+    [
+        ("name: x\nsweep: {maneuver.t_ff: [1]}\n", "field 'sweep.maneuver.t_f"),
+        ("name: x\nsweep: {maneuver.t_f: [-1]}\n", "sweep.maneuver.t_f"),
+        ("name: x\nsweep: {maneuver.strategy: [now]}\n", "sweep.maneuver.strategy"),
+        ("name: x\nsweep: {maneuver.seed: [1, 2]}\n", "reserved"),
+        ("name: x\nsweep: {maneuver.t_f: [80, 80.0]}\n", "appears twice"),
+        ("name: x\nsweep: {maneuver.t_f: []}\n", "no values"),
+        ("name: x\nsamples: 0\n", "field 'samples'"),
+        ("name: x\nsampels: 3\n", "field 'sampels': unknown key"),
+        ("name: 'a b'\n", "field 'name'"),
+        ("name: x\nbase_scenario: nope.yaml\n", "field 'base_scenario': no such file"),
+        ("name: x\noverrides: {limits.force_max: 0}\n", "overrides: field 'limits.force_max'"),
+        ("name: x\nsweep: {target.rate_deg_s: {start: 0, stop: 1}}\n", "exactly one of 'step' or 'num'"),
+        ("name: x\ntime_limit: 0\n", "field 'time_limit'"),
+        ("- 1\n- 2\n", "expected a mapping"),
+    ],
+)
+def test_bad_campaigns_are_one_line_errors_naming_file_and_field(tmp_path: Path, text: str, expect: str) -> None:
+    p = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as ei:
+        load_campaign(p)
+    msg = str(ei.value)
+    assert "\n" not in msg
+    assert msg.startswith(str(p))
+    assert expect in msg
+
+
+def test_cli_bad_campaign_exits_2_with_one_stderr_line(tmp_path: Path) -> None:
+    p = _write(tmp_path, "name: x\nsweep: {maneuver.t_ff: [1]}\n")
+    runner = CliRunner()
+    for cmd in (["plan", str(p)], ["run", str(p)], ["status", str(p)], ["submit", str(p), "--dry-run"]):
+        r = runner.invoke(make_app(), cmd)
+        assert r.exit_code == 2, (cmd, r.output)
+        err = r.stderr.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("capdet-mc: error: ") and str(p) in err[0]
+    r = runner.invoke(make_app(), ["run", str(tmp_path / "missing.yaml")])
+    assert r.exit_code == 2 and "no such file" in r.stderr
+    r = runner.invoke(make_app(), ["run", str(QUICK), "--shard", "3/2"])
+    assert r.exit_code == 2 and "--shard" in r.stderr
+
+
+def test_plan_prints_counts_and_writes_nothing(tmp_path: Path) -> None:
+    r = CliRunner().invoke(
+        make_app(), ["plan", str(PAPER), "--shards", "50", "--workers", "2", "--out", str(tmp_path / "o")]
+    )
+    assert r.exit_code == 0, r.output
+    assert "jobs: 24200  cells: 242  samples: 100" in r.stdout
+    assert "shards: 50 (jobs per shard 484..484)" in r.stdout
+    assert "local, 2 worker(s)" in r.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_fingerprint_ignores_formatting_but_not_content(tmp_path: Path) -> None:
+    base = "name: f\nsweep:\n  maneuver.t_f: [80, 90]\nsamples: 2\nroot_seed: 1\n"
+    f0 = load_campaign(_write(tmp_path, base, "a.yaml")).fingerprint
+    f1 = load_campaign(_write(tmp_path, "# comment\n" + base + "time_limit: 5\n", "b.yaml")).fingerprint
+    f2 = load_campaign(_write(tmp_path, base.replace("root_seed: 1", "root_seed: 2"), "c.yaml")).fingerprint
+    f3 = load_campaign(_write(tmp_path, base + "overrides: {limits.force_max: 5}\n", "d.yaml")).fingerprint
+    assert f0 == f1  # comments and the execution-only time limit do not change what a job computes
+    assert len({f0, f2, f3}) == 3
+
+
+def test_helpers() -> None:
+    assert [format_value(v) for v in (80.0, 2.5, True, "wait", [1.0, 2])] == ["80", "2.5", "true", "wait", "[1 2]"]
+    assert parse_shard("1/4") == (1, 4) and parse_shard(None) is None
+    with pytest.raises(ConfigError):
+        parse_shard("4/4")
+    camp = campaign_from_dict(
+        {"name": "d", "sweep": {"target.rate_deg_s": {"start": 0, "stop": 1, "step": 0.1}}}, "<d>"
+    )
+    assert [a.values for a in camp.axes][0][3] == 0.3  # no 0.30000000000000004
+    assert len(camp.axes[0].values) == 11
