@@ -194,6 +194,18 @@ class ChaserModel:
             lever=lever,
         )
 
+    def inertia_and_bias(self, data: pin.Data, s: ChaserState) -> tuple[Array, Array, Array]:
+        """(H [(6+n) x (6+n)], C u [6+n], lever [3]) in paper coordinates: the lean path for dynamics."""
+        model = self.pin_model
+        q = s.q_pin()
+        R0 = s.R0
+        u = s.u if s.u is not None else np.zeros(6 + self.n)
+        v = cv.pin_velocity(R0, u)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        nle = pin.nonLinearEffects(model, data, q, v)
+        return cv.paper_inertia(M, R0), cv.paper_convective(M, nle, R0, u), R0 @ model.inertias[1].lever
+
     def positions(self, data: pin.Data, s: ChaserState) -> tuple[Array, Array]:
         """(r_c, r_e): chaser CoM and end-effector point, inertial [3] each."""
         q = s.q_pin()

@@ -85,10 +85,12 @@ def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: 
 
 @dataclass(frozen=True)
 class Controls:
-    """Open-loop controls: piecewise-constant force on `f_knots` and interpolated torques.
+    """Open-loop controls as the guidance defines them.
 
-    f_knots [K+1] with f0 [K x 3] constant on [f_knots[k], f_knots[k+1]); torque samples
-    t_tau [L], n0 [L x 3], tau_m [L x n], linearly interpolated.
+    * f0: zero-order hold on Step 1's grid: ``f0[k]`` on ``[f_knots[k], f_knots[k+1])`` (eq. 45-47).
+    * n0, tau_m at samples ``t_tau``: zero-order hold before ``t_hold_end`` (Step 2's transcription holds
+      the accelerations, hence to first order the torques, constant on each node interval, eq. 64-69) and
+      linear interpolation after it (the pre-set period's torques are continuous inverse-dynamics samples).
     """
 
     f_knots: Array
@@ -96,22 +98,26 @@ class Controls:
     t_tau: Array
     n0: Array
     tau_m: Array
+    t_hold_end: float = -np.inf
 
     def force(self, t: float) -> Array:
         k = int(np.clip(np.searchsorted(self.f_knots, t, side="right") - 1, 0, len(self.f0) - 1))
         return self.f0[k]
 
     def torques(self, t: float) -> tuple[Array, Array]:
-        n0 = np.array([np.interp(t, self.t_tau, self.n0[:, i]) for i in range(3)])
-        tm = np.array([np.interp(t, self.t_tau, self.tau_m[:, i]) for i in range(self.tau_m.shape[1])])
-        return n0, tm
+        tt = self.t_tau
+        k = int(np.clip(np.searchsorted(tt, t, side="right") - 1, 0, len(tt) - 1))
+        if t < self.t_hold_end or k == len(tt) - 1:
+            return self.n0[k], self.tau_m[k]
+        w = (t - tt[k]) / (tt[k + 1] - tt[k])
+        return (1 - w) * self.n0[k] + w * self.n0[k + 1], (1 - w) * self.tau_m[k] + w * self.tau_m[k + 1]
 
 
 def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: float, rtol: float = 1e-9,
              t_eval: Array | None = None) -> tuple[Array, Array]:
     """Open-loop forward simulation of eq. 1 from s0 over [0, t_end]; returns (t [k], x [k x dim]).
 
-    Integrates piecewise between force knots so the zero-order-hold force never straddles a step.
+    Integrates piecewise between control knots so no zero-order-hold step is straddled.
     """
     data = model.new_data()
     x = state_vector(s0)
@@ -120,7 +126,9 @@ def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: flo
         n0, tm = controls.torques(t)
         return forward_rhs(model, data, y, controls.force(t), n0, tm)
 
-    knots = np.unique(np.concatenate([[0.0], controls.f_knots[(controls.f_knots > 0) & (controls.f_knots < t_end)], [t_end]]))
+    hold = controls.t_tau[controls.t_tau <= controls.t_hold_end]
+    inner = np.concatenate([controls.f_knots, hold])
+    knots = np.unique(np.concatenate([[0.0], inner[(inner > 0) & (inner < t_end)], [t_end]]))
     ts, xs = [0.0], [x.copy()]
     for a, b in zip(knots[:-1], knots[1:], strict=True):
         ev = None if t_eval is None else t_eval[(t_eval > a) & (t_eval <= b)]

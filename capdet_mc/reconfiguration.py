@@ -1,0 +1,470 @@
+"""Step 2: internal re-configuration (Sec. 4.2, Problem 2).
+
+N2 uniform nodes over [0, t_ps]. Per node the variables are ``u_bar = [w0; u_m]`` (eq. 60),
+``theta_m``, ``q0`` (xyzw), the generalised accelerations ``a = du_bar/dt`` (the transcription's
+decision variables) and the controls ``tau_bar = [n0; tau_m]``.
+
+* Propagation (eq. 64-69): ``u_bar[n+1] = u_bar[n] + dt a[n]``,
+  ``theta[n+1] = theta[n] + dt u_m[n] + dt^2/2 a_m[n]``.
+* Quaternion step (eq. 70-74): ``q[n+1] = exp(w_mid dt/2) (x) q[n]`` linearised about the
+  reference, ``w_mid = (w[n] + w[n+1]) / 2``.
+* Dynamics (eq. 59, 75): in the CoM frame C the chaser's linear momentum is zero, so eliminating
+  the base translation from eq. 59 gives ``tau_bar = H_bar(q) a + b_bar(q, u_bar, f0)`` with
+  ``H_bar = H_uu - H_ur H_rr^-1 H_ru`` and ``b_bar = c_u - H_ur H_rr^-1 (c_r - f0) - [l x f0; 0]``
+  (``l`` = base CoM lever; ``H_ur H_rr^-1 f0 = J_c^T f0`` is the inertial force of eq. 57-58). As in
+  the paper's partial linearisation, H_bar and b_bar are evaluated on the reference trajectory
+  (previous iterate) and the constraint is linear in ``(a, tau_bar)``; at convergence the reference
+  and the solution coincide and the exact dynamics hold (the residual is reported).
+* Limits: joint angles (eq. 76, continuous joints have none), joint torques (eq. 77),
+  ``|n0| <= n0_max`` as a second-order cone (eq. 78).
+* Entry conditions of the pre-set period (eq. 79-82). Eq. 81 is imposed as
+  ``vec(q_ps^* (x) q[N2]) = 0``: three equations, linear in ``q``, equivalent to eq. 81 for unit
+  quaternions but well-posed for the linearised chain (four equations on a 3-D tangent space are
+  inconsistent whenever the linearised quaternion leaves the unit sphere). The acceleration at the
+  last node is the pre-set's initial acceleration, so the cost's last torque is the physical one.
+* Trust regions (eq. 61-62): L1 balls per node on theta_m and w0 around the reference.
+* Cost (eq. 63, trapezoidal): ``sum_n (tau[n+1]^T W2 tau[n+1] + tau[n]^T W2 tau[n]) dt / 2``.
+
+Initial guess (Sec. 4.2): an eigenaxis rotation of the base (blended to the entry rate) and a
+straight joint-space path, both with smooth time scaling and discretely consistent with the
+propagation, so the first convex problem is built around a trajectory that meets every boundary
+condition.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from . import conventions as cv
+from .chaser import ChaserModel, ChaserState
+from .config import Step2Config
+from .conic import Builder, Structure, Subproblem
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ReconfigurationProblem:
+    """Data of Problem 2. t [N2] nodes; f0 [N2 x 3] Step-1 force at the nodes (inertial).
+
+    Boundary values: q_init [4], theta_init [n] (at rest); q_ps [4], w_ps [3], theta_ps [n],
+    a_ps [3+n] (pre-set entry, eq. 79-82). Limits: joint_min/max [n], continuous [n] mask,
+    tau_max [n], n0_max.
+    """
+
+    t: Array
+    f0: Array
+    q_init: Array
+    theta_init: Array
+    q_ps: Array
+    w_ps: Array
+    theta_ps: Array
+    a_ps: Array
+    joint_min: Array
+    joint_max: Array
+    continuous: NDArray[np.bool_]
+    tau_max: Array
+    n0_max: float
+
+
+@dataclass
+class Trajectory2:
+    """Step 2 trajectory at the nodes: w0 [N x 3], u_m [N x n], theta [N x n], q0 [N x 4],
+    a [N x (3+n)], tau_bar [N x (3+n)] = [n0; tau_m]. Inertial, q0 xyzw."""
+
+    w0: Array
+    u_m: Array
+    theta: Array
+    q0: Array
+    a: Array
+    tau: Array
+
+
+@dataclass
+class ReconfigurationResult:
+    status: str
+    iterations: int
+    cost_history: list[float] = field(default_factory=list)
+    solve_time: float = 0.0
+    solver_time: float = 0.0
+    trajectory: Trajectory2 | None = None
+    dynamics_residual: float | None = None
+    quaternion_norm_error: float | None = None
+    message: str = ""
+
+    @property
+    def cost(self) -> float | None:
+        return self.cost_history[-1] if self.cost_history and self.status == "optimal" else None
+
+
+def reduced_terms(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> tuple[Array, Array, Array]:
+    """(H_bar, c_bar, K) with ``tau_bar = H_bar a + c_bar + K f0``: the CoM-frame dynamics of eq. 59.
+
+    H_bar [(3+n) x (3+n)], c_bar [3+n], K [(3+n) x 3] (``K f0`` is the inertial force ``J_c^T f0`` of
+    eq. 57-58, plus the moment of f0 about the base CoM). Inertial, u_bar = [w0; u_m].
+    """
+    u = np.concatenate([np.zeros(3), ubar])  # convective terms do not depend on r0_dot (Galilean invariance)
+    H, c, lever = model.inertia_and_bias(data, ChaserState(np.zeros(3), q0, theta, u))  # type: ignore[arg-type]
+    G = H[3:, :3] @ np.linalg.inv(H[:3, :3])
+    Hbar = H[3:, 3:] - G @ H[:3, 3:]
+    cbar = c[3:] - G @ c[:3]
+    K = G.copy()
+    K[:3] -= cv.skew(lever)
+    return Hbar, cbar, K
+
+
+def reduced_dynamics(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array,
+                     f0: Array) -> tuple[Array, Array]:
+    """(H_bar, b_bar) with tau_bar = H_bar a + b_bar for the force f0 (see :func:`reduced_terms`)."""
+    Hbar, cbar, K = reduced_terms(model, data, q0, theta, ubar)
+    return Hbar, cbar + K @ f0
+
+
+def linearized_dynamics(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, a: Array,
+                        f0: Array, h: float = 1e-6) -> tuple[Array, Array, Array, Array, Array]:
+    """tau_bar at the reference and its derivatives: (tau, H_bar, B_u, B_theta, B_q).
+
+    ``tau ~ tau_ref + H_bar (a - a_ref) + B_u (u - u_ref) + B_theta (theta - theta_ref) + B_q (q - q_ref)``.
+    B_u and B_theta by forward differences; B_q from three inertial rotations of the whole chaser
+    (``dq = 1/2 [dphi; 0] (x) q``, so ``dphi = 2 vec(dq (x) q^*)``).
+    """
+    Hbar, cbar, K = reduced_terms(model, data, q0, theta, ubar)
+    tau = Hbar @ a + cbar + K @ f0
+    m = len(ubar)
+    n = len(theta)
+    B_u = np.empty((m, m))
+    for j in range(m):
+        up = ubar.copy()
+        up[j] += h
+        _, c2, _ = reduced_terms(model, data, q0, theta, up)
+        B_u[:, j] = (c2 - cbar) / h
+    B_th = np.empty((m, n))
+    for j in range(n):
+        tp = theta.copy()
+        tp[j] += h
+        H2, c2, K2 = reduced_terms(model, data, q0, tp, ubar)
+        B_th[:, j] = (H2 @ a + c2 + K2 @ f0 - tau) / h
+    B_phi = np.empty((m, 3))
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = h
+        qp = cv.quat_mul(cv.quat_exp(0.5 * e), q0)
+        H2, c2, K2 = reduced_terms(model, data, qp, theta, ubar)
+        B_phi[:, j] = (H2 @ a + c2 + K2 @ f0 - tau) / h
+    B_q = B_phi @ (2.0 * cv.quat_right_matrix(cv.quat_conj(q0))[:3])
+    return tau, Hbar, B_u, B_th, B_q
+
+
+def _smoothstep(tau: Array) -> tuple[Array, Array]:
+    """Cubic 0 -> 1 with zero end slopes, and its derivative (per unit tau); tau clipped to [0, 1]."""
+    tau = np.clip(tau, 0.0, 1.0)
+    return 3 * tau**2 - 2 * tau**3, 6 * tau * (1 - tau)
+
+
+def initial_guess(prob: ReconfigurationProblem, spin_inertia: float | None = None) -> Trajectory2:
+    """Initial guess of Sec. 4.2: straight joint-space path and an eigenaxis base rotation.
+
+    Joints: ``theta_init -> theta_ps`` along a straight line with a smooth (cubic) time scaling,
+    integrated with the transcription's own rule so eq. 67 holds exactly. Base: the eigenaxis
+    rotation that brings ``q_init`` to the attitude needed at t_ps is done first, in the body frame;
+    the base is then spun up to the entry rate ``w_ps`` about a fixed axis over the last ``T_b``
+    seconds, ``T_b`` sized so the guess needs at most about half the base torque
+    (``spin_inertia`` * |w_ps| / n0_max). The attitude path is the exact composition
+    ``q(t) = q_spin(t) (x) q_eig(t)``-like closed form ``q_a(t) (x) delta(t)``; its rate is analytic,
+    so every boundary condition (eq. 79-82) holds at the guess.
+    """
+    t = prob.t
+    N = len(t)
+    dt = np.diff(t)
+    T = t[-1] - t[0]
+    tau = (t - t[0]) / T
+    s, ds = _smoothstep(tau)
+    ds = ds / T
+
+    def integrate_rates(rate: Array) -> Array:
+        return np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt)])
+
+    unit = integrate_rates(ds)[-1]
+    u_m = np.outer(ds / unit, prob.theta_ps - prob.theta_init)
+    theta = prob.theta_init + np.vstack([integrate_rates(u_m[:, i]) for i in range(u_m.shape[1])]).T
+    # spin-up about the fixed axis of w_ps over the last T_b seconds
+    w_ps_norm = float(np.linalg.norm(prob.w_ps))
+    inertia = spin_inertia if spin_inertia is not None else 50.0
+    T_b = float(np.clip(3.0 * inertia * w_ps_norm / prob.n0_max, 0.3 * T, 0.7 * T))
+    tb = (t - (t[-1] - T_b)) / T_b
+    beta, _ = _smoothstep(tb)
+    # B(t) = int beta dt over the ramp (closed form of the cubic): T_b (tb^3 - tb^4 / 2) for tb in [0, 1]
+    tbc = np.clip(tb, 0.0, 1.0)
+    B = T_b * (tbc**3 - 0.5 * tbc**4)
+    q_a = cv.quat_mul(cv.quat_exp(0.5 * B[:, None] * prob.w_ps[None, :]), prob.q_init[None, :])
+    # body-frame eigenaxis correction over the first T - T_b seconds
+    q_a_end = q_a[-1]
+    delta_end = cv.quat_mul(cv.quat_conj(q_a_end), prob.q_ps)
+    if delta_end[3] < 0:
+        delta_end = -delta_end
+    psi = Rotation.from_quat(delta_end).as_rotvec()
+    sc, dsc = _smoothstep((t - t[0]) / (T - T_b))
+    dsc = dsc / (T - T_b)
+    delta = cv.quat_exp(0.5 * sc[:, None] * psi[None, :])
+    q = cv.quat_mul(q_a, delta)
+    R_a = cv.quat_to_matrix(q_a)
+    w = beta[:, None] * prob.w_ps[None, :] + np.einsum("kij,j->ki", R_a, psi) * dsc[:, None]
+    w[0] = 0.0
+    w[-1] = prob.w_ps
+    ubar = np.hstack([w, u_m])
+    a = np.zeros_like(ubar)
+    a[:-1] = np.diff(ubar, axis=0) / dt[:, None]
+    a[-1] = prob.a_ps
+    return Trajectory2(w, u_m, theta, q, a, np.zeros_like(ubar))
+
+
+class _Layout:
+    """Variable indices of Problem 2 for N nodes and n joints."""
+
+    def __init__(self, N: int, n: int) -> None:
+        m = 3 + n
+        self.N, self.n, self.m = N, n, m
+        off = 0
+
+        def take(width: int) -> Array:
+            nonlocal off
+            idx = off + np.arange(N * width).reshape(N, width)
+            off += N * width
+            return idx
+
+        self.U = take(m)
+        self.TH = take(n)
+        self.Q = take(4)
+        self.A = take(m)
+        self.TAU = take(m)
+        self.STH = take(n)
+        self.SW = take(3)
+        self.size = off
+
+
+class _Problem2:
+    """Structure of Problem 2, built once per maneuver; numbers updated per SCP iteration."""
+
+    def __init__(self, prob: ReconfigurationProblem, cfg: Step2Config, backend: str, facets: int) -> None:
+        N = len(prob.t)
+        n = len(prob.theta_init)
+        L = _Layout(N, n)
+        self.L = L
+        self.prob = prob
+        m = L.m
+        dt = np.diff(prob.t)
+        self.dt = dt
+        B = Builder(L.size)
+        vals: list[Array] = []
+        b: list[Array] = []
+        I = lambda k: np.ones(k)  # noqa: E731
+
+        def dense(rows: Array, cols: Array) -> slice:
+            RR, CC = np.meshgrid(rows, cols, indexing="ij")
+            return B.block(RR, CC)
+
+        def eye_block(rows: Array, cols: Array, value: float | Array, rhs: Array) -> None:
+            B.block(rows, cols)
+            vals.append(np.broadcast_to(np.asarray(value, float), (len(rows),)).copy())
+            b.append(np.asarray(rhs, float))
+
+        # ---------------- zero cone
+        r = B.add_rows(m)
+        eye_block(r + np.arange(m), L.U[0], 1.0, np.zeros(m))
+        r = B.add_rows(n)
+        eye_block(r + np.arange(n), L.TH[0], 1.0, prob.theta_init)
+        r = B.add_rows(4)
+        eye_block(r + np.arange(4), L.Q[0], 1.0, prob.q_init)
+        for k in range(N - 1):  # eq. 64
+            rows = B.add_rows(m) + np.arange(m)
+            B.block(np.concatenate([rows, rows, rows]), np.concatenate([L.U[k + 1], L.U[k], L.A[k]]))
+            vals.append(np.concatenate([I(m), -I(m), -dt[k] * I(m)]))
+            b.append(np.zeros(m))
+        for k in range(N - 1):  # eq. 67
+            rows = B.add_rows(n) + np.arange(n)
+            B.block(np.concatenate([rows] * 4), np.concatenate([L.TH[k + 1], L.TH[k], L.U[k, 3:], L.A[k, 3:]]))
+            vals.append(np.concatenate([I(n), -I(n), -dt[k] * I(n), -0.5 * dt[k] ** 2 * I(n)]))
+            b.append(np.zeros(n))
+        # eq. 74 (values per iteration)
+        self.q_rows = []
+        self.q_slices = []
+        for k in range(N - 1):
+            rows = B.add_rows(4) + np.arange(4)
+            self.q_rows.append(rows)
+            s1 = B.block(rows, L.Q[k + 1])
+            vals.append(I(4))
+            s2 = dense(rows, L.Q[k])
+            s3 = dense(rows, L.U[k, :3])
+            s4 = dense(rows, L.U[k + 1, :3])
+            vals.append(np.zeros(16 + 12 + 12))
+            b.append(np.zeros(4))
+            self.q_slices.append((s2, s3, s4))
+            del s1
+        # eq. 75 (values per iteration)
+        self.d_rows = []
+        self.d_slices = []
+        for k in range(N):
+            rows = B.add_rows(m) + np.arange(m)
+            self.d_rows.append(rows)
+            B.block(rows, L.TAU[k])
+            vals.append(I(m))
+            self.d_slices.append((dense(rows, L.A[k]), dense(rows, L.U[k]), dense(rows, L.TH[k]), dense(rows, L.Q[k])))
+            vals.append(np.zeros(m * m + m * m + m * n + m * 4))
+            b.append(np.zeros(m))
+        # eq. 79-82 and the entry acceleration
+        r = B.add_rows(n)
+        eye_block(r + np.arange(n), L.TH[N - 1], 1.0, prob.theta_ps)
+        r = B.add_rows(n)
+        eye_block(r + np.arange(n), L.U[N - 1, 3:], 1.0, np.zeros(n))
+        r = B.add_rows(3)
+        eye_block(r + np.arange(3), L.U[N - 1, :3], 1.0, prob.w_ps)
+        rows = B.add_rows(3) + np.arange(3)
+        dense(rows, L.Q[N - 1])
+        vals.append(cv.quat_left_matrix(cv.quat_conj(prob.q_ps))[:3].ravel())
+        b.append(np.zeros(3))
+        r = B.add_rows(m)
+        eye_block(r + np.arange(m), L.A[N - 1], 1.0, prob.a_ps)
+        n_zero = B.n_rows
+
+        # ---------------- non-negative cone
+        lim = np.where(~prob.continuous)[0]
+        for k in range(N):  # eq. 76
+            if len(lim):
+                r = B.add_rows(len(lim))
+                eye_block(r + np.arange(len(lim)), L.TH[k, lim], 1.0, prob.joint_max[lim])
+                r = B.add_rows(len(lim))
+                eye_block(r + np.arange(len(lim)), L.TH[k, lim], -1.0, -prob.joint_min[lim])
+        for k in range(N):  # eq. 77
+            r = B.add_rows(n)
+            eye_block(r + np.arange(n), L.TAU[k, 3:], 1.0, prob.tau_max)
+            r = B.add_rows(n)
+            eye_block(r + np.arange(n), L.TAU[k, 3:], -1.0, prob.tau_max)
+        rho_th = np.deg2rad(cfg.rho_theta_deg)
+        rho_w = np.deg2rad(cfg.rho_omega_deg_s)
+        self.tr_th_rows, self.tr_w_rows = [], []
+        for k in range(N):  # eq. 61-62: |x - x_ref| <= s, sum s <= rho
+            for var, aux, width, rho, store in ((L.TH[k], L.STH[k], n, rho_th, self.tr_th_rows),
+                                                (L.U[k, :3], L.SW[k], 3, rho_w, self.tr_w_rows)):
+                up = B.add_rows(width) + np.arange(width)
+                B.block(np.concatenate([up, up]), np.concatenate([var, aux]))
+                vals.append(np.concatenate([I(width), -I(width)]))
+                b.append(np.zeros(width))
+                lo = B.add_rows(width) + np.arange(width)
+                B.block(np.concatenate([lo, lo]), np.concatenate([var, aux]))
+                vals.append(np.concatenate([-I(width), -I(width)]))
+                b.append(np.zeros(width))
+                store.append((up, lo))
+                r = B.add_rows(1)
+                B.block(np.full(width, r), aux)
+                vals.append(I(width))
+                b.append(np.array([rho]))
+        n_nonneg = B.n_rows - n_zero
+        # ---------------- second-order cones: |n0| <= n0_max (eq. 78)
+        for k in range(N):
+            r = B.add_rows(4)
+            B.block(r + 1 + np.arange(3), L.TAU[k, :3])
+            vals.append(-I(3))
+            b.append(np.array([prob.n0_max, 0.0, 0.0, 0.0]))
+        A_pat, perm = B.pattern()
+        # ---------------- cost (eq. 63)
+        wts = np.full(N, 0.0)
+        wts[:-1] += 0.5 * dt
+        wts[1:] += 0.5 * dt
+        pdiag = np.zeros(L.size)
+        pdiag[L.TAU] = 2.0 * cfg.weight * wts[:, None]
+        P = sp.triu(sp.diags(pdiag)).tocsc()
+        self.values = np.concatenate(vals)
+        self.b = np.concatenate(b)
+        self.q = np.zeros(L.size)
+        self.sub = Subproblem(Structure(L.size, P, A_pat, perm, n_zero, n_nonneg, [4] * N), backend, facets)
+
+    def update(self, model: ChaserModel, data: object, ref: Trajectory2) -> None:
+        """Re-linearise about the reference trajectory (eq. 74, 75) and move the trust regions."""
+        prob, L, dt = self.prob, self.L, self.dt
+        qn = ref.q0 / np.linalg.norm(ref.q0, axis=1, keepdims=True)
+        wm = 0.5 * (ref.w0[1:] + ref.w0[:-1])
+        half = wm * dt[:, None] / 2
+        E = cv.quat_exp(half)
+        Lm = cv.quat_left_matrix(E)  # d(E (x) q)/dq
+        G = np.einsum("kij,kjl->kil", cv.quat_right_matrix(qn[:-1]), cv.quat_exp_jacobian(half)) * (dt[:, None, None] / 2)
+        for k in range(L.N - 1):
+            s2, s3, s4 = self.q_slices[k]
+            self.values[s2] = -Lm[k].ravel()
+            self.values[s3] = -0.5 * G[k].ravel()
+            self.values[s4] = -0.5 * G[k].ravel()
+            # q[k+1] - Lm q[k] - G w_mid = E (x) q_ref - Lm q_ref - G w_mid_ref = -G w_mid_ref
+            self.b[self.q_rows[k]] = -G[k] @ wm[k]
+        ubar = np.hstack([ref.w0, ref.u_m])
+        for k in range(L.N):
+            tau, Hbar, B_u, B_th, B_q = linearized_dynamics(model, data, qn[k], ref.theta[k], ubar[k], ref.a[k],
+                                                            prob.f0[k])
+            sa, su, st, sq = self.d_slices[k]
+            self.values[sa] = -Hbar.ravel()
+            self.values[su] = -B_u.ravel()
+            self.values[st] = -B_th.ravel()
+            self.values[sq] = -B_q.ravel()
+            # tau - H a - B_u u - B_th th - B_q q = tau_ref - H a_ref - B_u u_ref - B_th th_ref - B_q q_ref
+            self.b[self.d_rows[k]] = tau - Hbar @ ref.a[k] - B_u @ ubar[k] - B_th @ ref.theta[k] - B_q @ qn[k]
+        for k in range(L.N):
+            up, lo = self.tr_th_rows[k]
+            self.b[up] = ref.theta[k]
+            self.b[lo] = -ref.theta[k]
+            up, lo = self.tr_w_rows[k]
+            self.b[up] = ref.w0[k]
+            self.b[lo] = -ref.w0[k]
+
+    def unpack(self, z: Array) -> Trajectory2:
+        L = self.L
+        U = z[L.U]
+        return Trajectory2(U[:, :3].copy(), U[:, 3:].copy(), z[L.TH].copy(), z[L.Q].copy(), z[L.A].copy(), z[L.TAU].copy())
+
+
+def dynamics_residual(model: ChaserModel, data: object, prob: ReconfigurationProblem, tr: Trajectory2) -> float:
+    """max |tau_bar - (H_bar a + b_bar)| over nodes with the exact dynamics at the trajectory itself (N m)."""
+    worst = 0.0
+    qn = tr.q0 / np.linalg.norm(tr.q0, axis=1, keepdims=True)
+    for k in range(len(prob.t)):
+        Hbar, bbar = reduced_dynamics(model, data, qn[k], tr.theta[k], np.concatenate([tr.w0[k], tr.u_m[k]]), prob.f0[k])
+        worst = max(worst, float(np.max(np.abs(tr.tau[k] - Hbar @ tr.a[k] - bbar))))
+    return worst
+
+
+def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg: Step2Config, backend: str,
+                          facets: int = 64, spin_inertia: float | None = None) -> ReconfigurationResult:
+    """Solve Problem 2 by SCP; stop when |J_k - J_k-1| <= eps |J_k-1| (eq. 44)."""
+    t0 = time.perf_counter()
+    data = model.new_data()
+    res = ReconfigurationResult(status="error", iterations=0)
+    ref = initial_guess(prob, spin_inertia)
+    p2 = _Problem2(prob, cfg, backend, facets)
+    prev = None
+    for k in range(1, cfg.max_iter + 1):
+        p2.update(model, data, ref)
+        out = p2.sub.solve(p2.values, p2.b, p2.q)
+        res.iterations = k
+        res.solver_time += out.solver_time
+        if out.status != "optimal":
+            res.status = "infeasible" if out.status == "infeasible" else "error"
+            res.message = f"step 2 iteration {k}: solver status {out.detail}"
+            break
+        ref = p2.unpack(out.z)
+        res.trajectory = ref
+        res.cost_history.append(out.cost)
+        if prev is not None and abs(out.cost - prev) <= cfg.eps_rel * abs(prev):
+            res.status = "optimal"
+            break
+        prev = out.cost
+    else:
+        res.status = "not_converged"
+        res.message = f"step 2: no convergence in {cfg.max_iter} iterations"
+    if res.trajectory is not None:
+        res.dynamics_residual = dynamics_residual(model, data, prob, res.trajectory)
+        res.quaternion_norm_error = float(np.max(np.abs(np.linalg.norm(res.trajectory.q0, axis=1) - 1.0)))
+    res.solve_time = time.perf_counter() - t0
+    return res
