@@ -106,6 +106,7 @@ def grouped_feasibility(
         for ax, pv in zip(axes[0], panels, strict=True):
             t = table if pv is None else table[table[panel] == pv]
             svals = list(dict.fromkeys(t[series]))
+            order = list(dict.fromkeys(table[series]))
             xs = np.sort(t[x].unique()) * x_scale
             step = width if width is not None else (np.min(np.diff(xs)) if len(xs) > 1 else 1.0)
             w = 0.8 * step / max(1, len(svals))
@@ -120,22 +121,33 @@ def grouped_feasibility(
                     xx[ok],
                     p[ok],
                     width=w,
-                    color=color_of(s, svals),
+                    color=color_of(s, order),
                     alpha=0.85,
                     label=f"{series} = {s}",
                     edgecolor="white",
                 )
                 ax.errorbar(
-                    xx[ok], p[ok], yerr=[lo[ok], hi[ok]], fmt="none", ecolor="black", elinewidth=0.9, capsize=2.5
+                    xx[ok],
+                    p[ok],
+                    yerr=[lo[ok], hi[ok]],
+                    fmt="o",
+                    color="black",
+                    markersize=2.5,
+                    elinewidth=0.9,
+                    capsize=2.5,
                 )
+                nn = d["decided"].to_numpy(int)
+                for xv, top, k in zip(xx[ok], (p + hi)[ok], nn[ok], strict=True):
+                    ax.text(xv, top + 1.5, f"{k}", ha="center", va="bottom", fontsize=6.5, color="0.3")
                 for xv in xx[~ok]:
                     ax.text(xv, 2, "n/a", ha="center", va="bottom", fontsize=7, rotation=90, color="0.4")
-            ax.set_ylim(0, 105)
-            ax.set_xlabel(xlabel)
+            ax.set_ylim(0, 112)
+            ax.set_yticks(range(0, 101, 20))
+            ax.set_xlabel(xlabel + "\n(small numbers: decided jobs behind each bar)")
             ax.set_xticks(xs)
             ax.set_xticklabels([f"{v:.3g}" for v in xs], rotation=45 if len(xs) > 8 and x_scale != 1 else 0)
             ax.set_title(title if pv is None else f"{title}\n{panel} = {pv}")
-            ax.legend(loc="lower left")
+            ax.legend(loc="best")
         axes[0][0].set_ylabel("feasible maneuvers [%]\n(Wilson 95 % interval)")
         return _save(fig, path)
 
@@ -274,7 +286,7 @@ def convergence(tables: dict[int, pd.DataFrame], thresholds: dict[int, float], p
                     0.5, 0.5, "no converged case with 2+ iterations", transform=ax.transAxes, ha="center", color="0.4"
                 )
             ax.xaxis.get_major_locator().set_params(integer=True)
-            ax.legend(loc="upper right")
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, fontsize=8)
         fig.suptitle("Convergence rate over the converged (feasible) cases (Fig. 10)", fontsize=12)
         fig.tight_layout()
         return _save(fig, path)
