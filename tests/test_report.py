@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -30,17 +31,26 @@ def _engine_missing() -> str | None:
     return None
 
 
-def run_cli(*args: str | Path, cwd: Path | None = None, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+def run_cli(
+    *args: str | Path, timeout: float = 300, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [*CLI, *map(str, args)], capture_output=True, text=True, cwd=cwd or ROOT, timeout=timeout, check=False
+        [*CLI, *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=timeout,
+        check=False,
+        env={**os.environ, **(env or {})},
     )
 
 
-def _campaign(tmp: Path, name: str, body: str) -> Path:
+def _campaign(tmp: Path, name: str, body: str, faults: str = "") -> Path:
     out = tmp / name
     yaml = tmp / f"{name}.yaml"
     yaml.write_text(f"name: {name}\noutput: {out}\n" + textwrap.dedent(body))
-    r = run_cli("run", yaml, "--workers", "2", "--progress", "none", timeout=600)
+    env = {"CAPDET_MC_FAULT_INJECT": faults} if faults else None
+    r = run_cli("run", yaml, "--workers", "2", "--progress", "none", timeout=600, env=env)
     assert r.returncode == 0, f"capdet-mc run failed:\n{r.stdout}\n{r.stderr}"
     return out
 
@@ -79,9 +89,20 @@ samples: 2
     )
 
 
+# Runner failures injected through the engine's own fault hook (a real error / crash / timeout row)
+FAULTS = {
+    "error": "rate_deg_s=6|kind=capture_detumble|terminal_velocity=paper|sample=1",
+    "crashed": "rate_deg_s=1|kind=capture_only|terminal_velocity=exact_linear|sample=1",
+    "timeout": "rate_deg_s=6|kind=capture_only|terminal_velocity=exact_linear|sample=0",
+}
+
+
 @pytest.fixture(scope="session")
 def single(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One t_f, one strategy; both maneuver kinds and both terminal-velocity formulations."""
+    """One t_f, one strategy; both maneuver kinds and both terminal-velocity formulations.
+
+    Three jobs fail in the runner (error, crashed, timeout): the report must show them as such.
+    """
     why = _engine_missing()
     if why:
         pytest.skip(why)
@@ -89,7 +110,7 @@ def single(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return _campaign(
         tmp,
         "single",
-        COMMON
+        COMMON.replace("time_limit: 120", "time_limit: 15")
         + """\
 sweep:
   target.rate_deg_s: [1, 6]
@@ -97,6 +118,7 @@ sweep:
   maneuver.terminal_velocity: [paper, exact_linear]
 samples: 2
 """,
+        faults=f"raise:{FAULTS['error']},segv:{FAULTS['crashed']},hang:{FAULTS['timeout']}",
     )
 
 
@@ -347,6 +369,35 @@ def test_single_strategy_single_tf_campaign_reports(single: Path, tmp_path: Path
         assert c["feasible"] == (g["status"] == "feasible").sum()
     mm = table(out, "contact_mismatch")
     assert set(mm["terminal_velocity"]) == {"paper", "exact_linear"}
+
+
+def test_runner_failures_are_visible_never_infeasible(single: Path, tmp_path: Path) -> None:
+    out = tmp_path / "rep"
+    assert run_cli("report", single, "--out", out).returncode == 0
+    rows = pd.read_parquet(single).set_index("key")
+    for status, key in FAULTS.items():
+        assert rows.loc[key, "status"] == status, (key, rows.loc[key, "status"])
+    cells = table(out, "status_by_cell")
+    for status, key in FAULTS.items():
+        parts = dict(p.split("=") for p in key.split("|"))
+        c = cells[
+            np.isclose(cells["rate_deg_s"], float(parts["rate_deg_s"]))
+            & (cells["maneuver"] == parts["kind"])
+            & (cells["terminal_velocity"] == parts["terminal_velocity"])
+        ].iloc[0]
+        assert c[status] == 1 and c["done"] == 2
+        assert c["infeasible_step1"] + c["infeasible_step2"] + c["feasible"] + c["not_converged"] == 1
+    # Fig. 7A (capture_detumble, paper): the error job is out of the denominator, counted in run_failed
+    f7 = table(out, "fig7a_feasibility_vs_rate")
+    r6 = f7[np.isclose(f7["rate_deg_s"], 6)].iloc[0]
+    assert (r6["decided"], r6["run_failed"]) == (1, 1)
+    assert r6["infeasible"] + r6["feasible"] + r6["not_converged"] == 1
+    total = table(out, "status_total").iloc[0]
+    assert (total["error"], total["crashed"], total["timeout"]) == (1, 1, 1)
+    msgs = table(out, "failure_messages")
+    assert set(msgs["status"]) == {"error", "crashed", "timeout"} and msgs["jobs"].sum() == 3
+    for name in ("status_by_rate",):
+        _valid_png(out / "figures" / f"{name}.png")
 
 
 # --------------------------------------------------------------------------- bad input

@@ -101,14 +101,17 @@ class Campaign:
 
 # --------------------------------------------------------------------------- part files
 def _part_files(root: Path) -> list[Path]:
-    """Parquet files under root, hidden/temporary names (``.x``, ``_x``, ``*.tmp``) excluded."""
-    files = []
-    for p in sorted(root.rglob("*.parquet")):
-        rel = p.relative_to(root).parts
-        if any(part.startswith((".", "_")) for part in rel):
-            continue
-        files.append(p)
-    return files
+    """Parquet files directly in root, hidden/temporary names (``.x``, ``_x``) excluded."""
+    return sorted(p for p in root.glob("*.parquet") if p.is_file() and not p.name.startswith((".", "_")))
+
+
+def _nested_campaigns(root: Path) -> list[str]:
+    """Sub-folders that are campaign results folders themselves (e.g. ``results/`` was given)."""
+    out = []
+    for d in sorted(p for p in root.iterdir() if p.is_dir()):
+        if (d / META_FILE).is_file() or any(d.glob("part-*.parquet")):
+            out.append(d.name)
+    return out
 
 
 def _read_parts(files: list[Path], notes: list[str]) -> pd.DataFrame:
@@ -393,6 +396,11 @@ def load_campaign(results_dir: str | Path) -> Campaign:
     if raw is None:
         files = _part_files(root)
         if not files:
+            nested = _nested_campaigns(root)
+            if nested:
+                raise ConfigError(
+                    f"{root}: no results in it, but campaign folder(s) {', '.join(nested[:6])} inside; pass one"
+                )
             raise ConfigError(f"{root}: no Parquet results found (expected the output folder of 'capdet-mc run')")
         raw = _read_parts(files, notes)
     if raw is None or raw.empty:
@@ -422,7 +430,7 @@ def load_campaign(results_dir: str | Path) -> Campaign:
             "|h_r| normalised by the chaser's largest moment of inertia is not in the dataset: Fig. 7B skipped"
         )
     return Campaign(
-        path=root,
+        path=root.resolve(),
         name=name,
         df=df,
         axes=axes,

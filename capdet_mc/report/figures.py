@@ -210,11 +210,17 @@ def lines_per_tf(
     title: str,
     panel: str = "strategy",
     value: str = "mean",
+    rates: Sequence[float] | None = None,
+    panels: Sequence[object] | None = None,
 ) -> Path:
-    """Rows = ``panel`` values, columns = steps; in each axes a line per t_f of ``value`` vs rate."""
+    """Rows = ``panel`` values, columns = steps; in each axes a line per t_f of ``value`` vs rate.
+
+    ``rates``: every tumbling rate of the campaign (x ticks, even where no case converged);
+    ``panels``: every panel value (a panel without a converged case says so).
+    """
     steps = sorted(tables)
     pvals = list(dict.fromkeys(v for t in tables.values() for v in t[panel])) if tables else []
-    pvals = pvals or ["(none)"]
+    pvals = list(dict.fromkeys([*(panels or []), *pvals])) or ["(none)"]
     tfs = sorted({float(v) for t in tables.values() for v in t["t_f"]})
     colors = _tf_colors(tfs)
     with style():
@@ -237,6 +243,13 @@ def lines_per_tf(
                     )
                 ax.set_title(f"{STEP_LABEL[k]}\n{panel} = {pv}", fontsize=10)
                 ax.set_ylabel(ylabels[k])
+                if rates is not None and len(rates):
+                    rr = sorted(float(r) for r in rates)
+                    pad = 0.5 if len(rr) == 1 else 0.05 * (rr[-1] - rr[0])
+                    ax.set_xlim(rr[0] - pad, rr[-1] + pad)
+                    if len(rr) <= 15:
+                        ax.set_xticks(rr)
+                        ax.set_xticklabels([_fmt(r) for r in rr])
                 if i == len(pvals) - 1:
                     ax.set_xlabel("initial tumbling rate $|\\omega_r(0)|$ [deg/s]")
         handles, labels = [], []
@@ -246,10 +259,11 @@ def lines_per_tf(
                 if ll not in labels:
                     handles.append(hh)
                     labels.append(ll)
+        fig.suptitle(title, fontsize=12)
+        n_rows = 1 + (max(1, len(labels)) - 1) // 6
+        fig.tight_layout(rect=(0, 0.035 + 0.035 * n_rows, 1, 1))
         if handles:
-            fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 6), bbox_to_anchor=(0.5, 1.0 + 0.02))
-        fig.suptitle(title, y=1.0 + 0.02 + 0.035 * (1 + (len(labels) - 1) // 6), fontsize=12)
-        fig.tight_layout()
+            fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), bbox_to_anchor=(0.5, 0.0))
         return _save(fig, path)
 
 
@@ -368,7 +382,7 @@ def median_iqr_lines(
         return _save(fig, path)
 
 
-def log_hist(values: dict[str, np.ndarray], path: Path, *, xlabel: str, title: str, floor: float = 1e-12) -> Path:
+def log_hist(values: dict[str, np.ndarray], path: Path, *, xlabel: str, title: str, floor: float = 1e-15) -> Path:
     """Histograms of positive values on log-spaced bins, one per series (values <= floor clipped)."""
     with style():
         fig, ax = plt.subplots(figsize=(6.4, 3.9))
@@ -393,7 +407,7 @@ def log_hist(values: dict[str, np.ndarray], path: Path, *, xlabel: str, title: s
                 linewidth=0.3,
             )
         ax.set_xscale("log")
-        ax.set_xlabel(xlabel)
+        ax.set_xlabel(xlabel + (f"\n(values below {floor:g} drawn at {floor:g})" if (allv <= floor).any() else ""))
         ax.set_ylabel("maneuvers [count]")
         ax.set_title(title)
         ax.legend()

@@ -391,6 +391,8 @@ def _fig8_9(c: Campaign, w: _Writer, df: pd.DataFrame) -> None:
         p = F.lines_per_tf(
             tables,
             w.fig_path(name),
+            rates=sorted(dd["rate_deg_s"].dropna().unique()),
+            panels=list(dict.fromkeys(dd["strategy"].dropna())),
             ylabels={k: ylabels[k] for k in steps},
             title=f"{what.capitalize()} vs tumbling rate, feasible cases only (Fig. {fig_no})",
         )
