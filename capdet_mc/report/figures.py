@@ -101,8 +101,13 @@ def grouped_feasibility(
     ``panel``: a column whose values get one subplot each (e.g. strategy).
     """
     panels = [None] if panel is None else list(dict.fromkeys(table[panel]))
+    n_bars = table[x].nunique() * max(1, table[series].nunique())
+    crowded = n_bars > 12
+    width_in = max(6.4 if panel is None else 4.6, min(14.0, 0.42 * n_bars + 2.5))
     with style():
-        fig, axes = plt.subplots(1, len(panels), figsize=(max(6.4, 4.6 * len(panels)), 4.0), squeeze=False, sharey=True)
+        fig, axes = plt.subplots(
+            1, len(panels), figsize=(min(18.0, width_in * len(panels)), 4.2), squeeze=False, sharey=True
+        )
         for ax, pv in zip(axes[0], panels, strict=True):
             t = table if pv is None else table[table[panel] == pv]
             svals = list(dict.fromkeys(t[series]))
@@ -138,10 +143,19 @@ def grouped_feasibility(
                 )
                 nn = d["decided"].to_numpy(int)
                 for xv, top, k in zip(xx[ok], (p + hi)[ok], nn[ok], strict=True):
-                    ax.text(xv, top + 1.5, f"{k}", ha="center", va="bottom", fontsize=6.5, color="0.3")
+                    ax.text(
+                        xv,
+                        top + 1.5,
+                        f"{k}",
+                        ha="center",
+                        va="bottom",
+                        fontsize=6.5,
+                        color="0.3",
+                        rotation=90 if crowded else 0,
+                    )
                 for xv in xx[~ok]:
                     ax.text(xv, 2, "n/a", ha="center", va="bottom", fontsize=7, rotation=90, color="0.4")
-            ax.set_ylim(0, 112)
+            ax.set_ylim(0, 118 if crowded else 112)
             ax.set_yticks(range(0, 101, 20))
             ax.set_xlabel(xlabel + "\n(small numbers: decided jobs behind each bar)")
             ax.set_xticks(xs)
