@@ -228,5 +228,12 @@ def test_slurm_array_run_gives_the_same_rows(camp_file: Path, reference: dict[st
     logs = sorted((out / "_slurm" / "logs").glob("run-*.out"))
     assert len(store.read_results(out, ["key"])) == 8, [lg.read_text()[-2000:] for lg in logs]
     assert_same_results(_table(out, latest_only=False), reference)
-    hosts = {r["host"] for r in _table(out).values()}
-    assert hosts  # ran under slurmd on this node
+    # the follow-up job (afterok) starts only once both array tasks succeeded: it prints the totals first
+    deadline = time.monotonic() + 120
+    report_log: list[Path] = []
+    while time.monotonic() < deadline:
+        report_log = sorted((out / "_slurm" / "logs").glob("report-*.out"))
+        if report_log and "done 8" in report_log[0].read_text():
+            break
+        time.sleep(1)
+    assert report_log and "missing 0" in report_log[0].read_text()

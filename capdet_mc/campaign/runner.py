@@ -13,6 +13,9 @@
 * If a pool worker dies anyway (killed, out of memory), joblib raises; the parent re-runs the
   jobs that were in flight one at a time on a fresh pool, and a job that kills its worker again
   gets a ``crashed`` row; the campaign goes on.
+* With ``workers=1`` joblib runs the tasks from the campaign process itself (its sequential
+  backend); the solver still runs in its own process, so time limits and solver crashes are
+  handled the same way (only the ``crash`` fault injection, which kills a pool worker, needs 2+).
 * A job's row depends only on the campaign and its key: the scenario, seed and sample are fixed
   by the key, and each solver process runs single-threaded BLAS.
 """
@@ -53,6 +56,13 @@ def _job_process(max_jobs: int) -> JobProcess:
     return jp
 
 
+def _stop_local_job_process() -> None:
+    jp = getattr(_LOCAL, "jp", None)
+    if jp is not None:
+        jp.stop()
+        _LOCAL.jp = None
+
+
 def run_job(payload: dict[str, Any]) -> dict[str, Any]:
     """Executed in a pool worker: one job -> one finished row (never raises for a job failure)."""
     row = dict(payload["row"])
@@ -66,6 +76,10 @@ def run_job(payload: dict[str, Any]) -> dict[str, Any]:
     except Exception as e:  # noqa: BLE001 - e.g. the solver process could not start
         kind, data = "error", f"{type(e).__name__}: {e}"
     if kind == "result":
+        row["solver_rss_mb"] = data.get("rss_mb")
+        row["solver_peak_rss_mb"] = data.get("peak_rss_mb")
+        row["solver_process_jobs"] = jp.jobs
+        row["solver_pid"] = jp.info.get("pid")
         if data.get("ok"):
             sch.summary_to_row(row, data["summary"])
         else:
@@ -311,6 +325,8 @@ class CampaignRunner:
             self.faults = parse_faults(faults if faults is not None else os.environ.get(FAULT_ENV))
         except ValueError as e:
             raise ConfigError(str(e)) from None
+        if self.backend == "loky" and self.workers == 1 and any(k == "crash" for k, _ in self.faults):
+            raise ConfigError(f"{FAULT_ENV}: 'crash' kills a pool worker and needs --workers 2 or more")
         self.flush_seconds = flush_seconds if flush_seconds is not None else campaign.cfg.flush.seconds
         self.flush_jobs = flush_jobs if flush_jobs is not None else campaign.cfg.flush.jobs
         self.max_jobs_per_process = max_jobs_per_process or campaign.cfg.max_jobs_per_process
@@ -480,6 +496,7 @@ class CampaignRunner:
             finally:
                 prog.stop()
                 writer.close()
+                _stop_local_job_process()  # --workers 1 runs jobs from this process (joblib sequential)
         res.finished = writer.committed_rows
         res.parts = len(writer.parts)
         res.counts = dict(counts)

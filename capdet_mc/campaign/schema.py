@@ -24,6 +24,9 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
   solver), ``terminal_time``, ``verify_time``, ``total_time`` (the solver's own total) and
   ``wall_time`` (the job as measured by the campaign runner, including process overhead);
+* resources: ``solver_rss_mb`` / ``solver_peak_rss_mb`` (resident / peak resident memory of the
+  solver process after the job, MB) and ``solver_process_jobs`` (jobs that process has run,
+  this one included; processes are recycled after ``max_jobs_per_process``), ``solver_pid``;
 * provenance: ``message``, ``host``, ``code_version``, ``attempt`` (1, then 2, ... after
   ``--retry-failed``), ``finished_at`` (UTC), ``summary_schema_version``, ``schema_version``.
 
@@ -114,6 +117,11 @@ SCHEMA = pa.schema(
         pa.field("verify_time", _F),
         pa.field("total_time", _F),
         pa.field("wall_time", _F),
+        # resources of the solver process that ran the job (benchmarks: memory must stay flat)
+        pa.field("solver_rss_mb", _F),
+        pa.field("solver_peak_rss_mb", _F),
+        pa.field("solver_process_jobs", _I),
+        pa.field("solver_pid", _L),
         # provenance
         pa.field("message", _S),
         pa.field("host", _S),
@@ -139,6 +147,10 @@ NONDETERMINISTIC_COLUMNS = frozenset(
         "verify_time",
         "total_time",
         "wall_time",
+        "solver_rss_mb",
+        "solver_peak_rss_mb",
+        "solver_process_jobs",
+        "solver_pid",
         "host",
         "code_version",
         "attempt",

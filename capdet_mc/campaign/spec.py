@@ -255,18 +255,31 @@ class Campaign:
     def jobs(self, shard: tuple[int, int] | None = None) -> Iterator[Job]:
         """All jobs, sample-major (every cell's sample 0 first), optionally one shard's share.
 
-        Shard ``(i, n)`` holds the jobs whose index is ``i`` modulo ``n`` (round robin, so every
-        shard sees every cell).
+        Shard ``(i, n)`` holds the jobs ranked ``i, i + n, i + 2n, ...`` when all jobs are sorted
+        by the SHA-256 of their key: shard sizes differ by at most one, every shard gets a
+        well-mixed share of the cells (cheap and expensive ones alike), and membership depends
+        on nothing but the keys.
         """
-        i_shard, n_shard = shard if shard is not None else (0, 1)
         labels = self.cell_labels
         n_cells = len(labels)
+        member: set[int] | None = None
+        if shard is not None and shard[1] > 1:
+            member = self._shard_members(*shard)
         for s in range(self.cfg.samples):
             for c in range(n_cells):
                 idx = s * n_cells + c
-                if idx % n_shard != i_shard:
+                if member is not None and idx not in member:
                     continue
                 yield Job(idx, self.job_key(labels[c], s), labels[c], c, self.cells[c], s)
+
+    def _shard_members(self, i_shard: int, n_shard: int) -> set[int]:
+        labels = self.cell_labels
+        n_cells = len(labels)
+        ranked = sorted(
+            range(self.n_jobs),
+            key=lambda idx: hashlib.sha256(self.job_key(labels[idx % n_cells], idx // n_cells).encode()).digest(),
+        )
+        return set(ranked[i_shard::n_shard])
 
     def all_keys(self) -> list[str]:
         return [j.key for j in self.jobs()]
