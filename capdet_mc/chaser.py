@@ -12,6 +12,7 @@ SPART's convention: the URDF root link is the base; fixed joints are merged into
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
@@ -38,7 +39,7 @@ class ChaserState:
     theta: Array
     u: Array | None = None
 
-    @property
+    @cached_property
     def R0(self) -> Array:
         return cv.quat_to_matrix(self.q0)
 
@@ -174,8 +175,7 @@ class ChaserModel:
         u = s.u if s.u is not None else np.zeros(6 + self.n)
         v = cv.pin_velocity(R0, u)
         pin.computeAllTerms(model, data, q, v)  # M (upper), nle (gravity zero below), J, com, Jcom
-        M = data.M.copy()
-        M = np.triu(M) + np.triu(M, 1).T
+        M = symmetric(data.M)
         T = cv.velocity_transform(R0, self.n)
         c = cv.paper_convective(M, data.nle.copy(), R0, u)  # gravity is zero in the model
         pin.updateFramePlacements(model, data)
@@ -201,10 +201,21 @@ class ChaserModel:
         R0 = s.R0
         u = s.u if s.u is not None else np.zeros(6 + self.n)
         v = cv.pin_velocity(R0, u)
-        M = pin.crba(model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = symmetric(pin.crba(model, data, q))
         nle = pin.nonLinearEffects(model, data, q, v)
         return cv.paper_inertia(M, R0), cv.paper_convective(M, nle, R0, u), R0 @ model.inertias[1].lever
+
+    def convective_jacobian(self, data: pin.Data, s: ChaserState) -> Array:
+        """d(C u)/du [(6+n) x (6+n)] in paper coordinates at a state with r0_dot = 0 (Pinocchio's RNEA
+        derivatives; at r0_dot = 0 the dT/dt u term of the conversion has no first-order variation in w0)."""
+        model = self.pin_model
+        q = s.q_pin()
+        R0 = s.R0
+        u = s.u if s.u is not None else np.zeros(6 + self.n)
+        v = cv.pin_velocity(R0, u)
+        _, dtau_dv, _ = pin.computeRNEADerivatives(model, data, q, v, np.zeros(model.nv))
+        T = cv.velocity_transform(R0, self.n)
+        return T.T @ dtau_dv @ T
 
     def positions(self, data: pin.Data, s: ChaserState) -> tuple[Array, Array]:
         """(r_c, r_e): chaser CoM and end-effector point, inertial [3] each."""
@@ -251,6 +262,14 @@ class ChaserModel:
             best = max(best, -float(res.fun))
         return best
 
+
+
+def symmetric(M_upper: Array) -> Array:
+    """Full symmetric matrix from Pinocchio's upper-triangular CRBA output (a copy)."""
+    M = np.array(M_upper, dtype=float, copy=True)
+    il = np.tril_indices(M.shape[0], -1)
+    M[il] = M.T[il]
+    return M
 
 
 def wrap_to_range(theta: Array, model: ChaserModel, reference: Array) -> Array:

@@ -110,6 +110,14 @@ def quat_exp_jacobian(half_rotvec: Array) -> Array:
 def quat_to_matrix(q: Array) -> Array:
     """Rotation matrix (body to inertial) of a scalar-last quaternion, [..., 4] -> [..., 3, 3]."""
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:  # fast path for one quaternion (hot in the SCP loops)
+        x, y, z, w = (float(c) for c in q)
+        k = 1.0 / (x * x + y * y + z * z + w * w)
+        return np.array([
+            [1 - 2 * k * (y * y + z * z), 2 * k * (x * y - z * w), 2 * k * (x * z + y * w)],
+            [2 * k * (x * y + z * w), 1 - 2 * k * (x * x + z * z), 2 * k * (y * z - x * w)],
+            [2 * k * (x * z - y * w), 2 * k * (y * z + x * w), 1 - 2 * k * (x * x + y * y)],
+        ])
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     x, y, z, w = np.moveaxis(q, -1, 0)
     return np.stack(
@@ -125,6 +133,11 @@ def quat_to_matrix(q: Array) -> Array:
 def skew(a: Array) -> Array:
     """Cross-product matrix of eq. 13, [3] -> [3 x 3]."""
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def cross(a: Array, b: Array) -> Array:
+    """a x b for two 3-vectors (np.cross is slow on tiny arrays)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 # --------------------------------------------------------------------------- Pinocchio <-> paper
@@ -175,9 +188,8 @@ def paper_convective(M: Array, nle: Array, R0: Array, u: Array) -> Array:
     ``nle`` is Pinocchio's nonLinearEffects at ``v = T u`` with zero gravity.
     """
     T = velocity_transform(R0, M.shape[0] - 6)
-    Tdot_u = np.zeros_like(u, dtype=float)
-    Tdot_u[:3] = -R0.T @ np.cross(u[3:6], u[:3])
-    return T.T @ (M @ Tdot_u + nle)
+    inner = M[:, :3] @ (-(R0.T @ cross(u[3:6], u[:3]))) + nle
+    return T.T @ inner
 
 
 def pin_generalized_force(R0: Array, tau_paper: Array) -> Array:
@@ -196,4 +208,4 @@ def base_generalized_force(f0: Array, n0: Array, lever: Array) -> tuple[Array, A
 
     ``lever`` is the base CoM minus the base-link frame origin, inertial [3].
     """
-    return np.asarray(f0, float), np.asarray(n0, float) + np.cross(lever, f0)
+    return np.asarray(f0, float), np.asarray(n0, float) + cross(lever, f0)

@@ -8,13 +8,15 @@ decision variables) and the controls ``tau_bar = [n0; tau_m]``.
   ``theta[n+1] = theta[n] + dt u_m[n] + dt^2/2 a_m[n]``.
 * Quaternion step (eq. 70-74): ``q[n+1] = exp(w_mid dt/2) (x) q[n]`` linearised about the
   reference, ``w_mid = (w[n] + w[n+1]) / 2``.
-* Dynamics (eq. 59, 75): in the CoM frame C the chaser's linear momentum is zero, so eliminating
+* Dynamics (eq. 59, 75), imposed at each interval's midpoint state (second-order accurate for the
+  held torque; the last node carries the pre-set's entry torque): in the CoM frame C the chaser's linear momentum is zero, so eliminating
   the base translation from eq. 59 gives ``tau_bar = H_bar(q) a + b_bar(q, u_bar, f0)`` with
   ``H_bar = H_uu - H_ur H_rr^-1 H_ru`` and ``b_bar = c_u - H_ur H_rr^-1 (c_r - f0) - [l x f0; 0]``
-  (``l`` = base CoM lever; ``H_ur H_rr^-1 f0 = J_c^T f0`` is the inertial force of eq. 57-58). As in
-  the paper's partial linearisation, H_bar and b_bar are evaluated on the reference trajectory
-  (previous iterate) and the constraint is linear in ``(a, tau_bar)``; at convergence the reference
-  and the solution coincide and the exact dynamics hold (the residual is reported).
+  (``l`` = base CoM lever; ``H_ur H_rr^-1 f0 = J_c^T f0`` is the inertial force of eq. 57-58).
+  Eq. 75 linearises about the reference (previous iterate) in accelerations and velocities; we also
+  linearise in joint angles and attitude (finite differences of the exact reduced dynamics), since
+  the attitude is free to move far between iterations and frozen inertial-frame inertias make the
+  SCP cycle. The exact-dynamics residual of the returned trajectory is reported.
 * Limits: joint angles (eq. 76, continuous joints have none), joint torques (eq. 77),
   ``|n0| <= n0_max`` as a second-order cone (eq. 78).
 * Entry conditions of the pre-set period (eq. 79-82). Eq. 81 is imposed as
@@ -23,7 +25,10 @@ decision variables) and the controls ``tau_bar = [n0; tau_m]``.
   inconsistent whenever the linearised quaternion leaves the unit sphere). The acceleration at the
   last node is the pre-set's initial acceleration, so the cost's last torque is the physical one.
 * Trust regions (eq. 61-62): L1 balls per node on theta_m and w0 around the reference.
-* Cost (eq. 63, trapezoidal): ``sum_n (tau[n+1]^T W2 tau[n+1] + tau[n]^T W2 tau[n]) dt / 2``.
+* Cost (eq. 63): the integral of ``tau^T W2 tau``. The torque of node n is *held* on
+  [t_n, t_n+1) (the transcription holds the acceleration constant there), so the integral is exactly
+  ``sum_n tau[n]^T W2 tau[n] dt`` (eq. 63 is the trapezoidal rule of the same integral for torques
+  that vary linearly between nodes, which the constant-acceleration transcription does not produce).
 
 Initial guess (Sec. 4.2): an eigenaxis rotation of the base (blended to the entry rate) and a
 straight joint-space path, both with smooth time scaling and discretely consistent with the
@@ -51,7 +56,8 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class ReconfigurationProblem:
-    """Data of Problem 2. t [N2] nodes; f0 [N2 x 3] Step-1 force at the nodes (inertial).
+    """Data of Problem 2. t [N2] nodes; f0 [N2 x 3]: Step 1's force averaged over each interval (last row:
+    the force at t_ps), inertial; f_knots [K+1], f_values [K x 3]: Step 1's zero-order-hold force itself.
 
     Boundary values: q_init [4], theta_init [n] (at rest); q_ps [4], w_ps [3], theta_ps [n],
     a_ps [3+n] (pre-set entry, eq. 79-82). Limits: joint_min/max [n], continuous [n] mask,
@@ -71,6 +77,8 @@ class ReconfigurationProblem:
     continuous: NDArray[np.bool_]
     tau_max: Array
     n0_max: float
+    f_knots: Array | None = None
+    f_values: Array | None = None
 
 
 @dataclass
@@ -95,6 +103,7 @@ class ReconfigurationResult:
     solver_time: float = 0.0
     trajectory: Trajectory2 | None = None
     dynamics_residual: float | None = None
+    controls: tuple[Array, Array, Array] | None = None  # (t_rows, interval index, tau_rows), see exact_controls
     quaternion_norm_error: float | None = None
     message: str = ""
 
@@ -111,7 +120,7 @@ def reduced_terms(model: ChaserModel, data: object, q0: Array, theta: Array, uba
     """
     u = np.concatenate([np.zeros(3), ubar])  # convective terms do not depend on r0_dot (Galilean invariance)
     H, c, lever = model.inertia_and_bias(data, ChaserState(np.zeros(3), q0, theta, u))  # type: ignore[arg-type]
-    G = H[3:, :3] @ np.linalg.inv(H[:3, :3])
+    G = H[3:, :3] / H[0, 0]  # H_rr = m_c I3 in the paper's coordinates
     Hbar = H[3:, 3:] - G @ H[:3, 3:]
     cbar = c[3:] - G @ c[:3]
     K = G.copy()
@@ -131,19 +140,22 @@ def linearized_dynamics(model: ChaserModel, data: object, q0: Array, theta: Arra
     """tau_bar at the reference and its derivatives: (tau, H_bar, B_u, B_theta, B_q).
 
     ``tau ~ tau_ref + H_bar (a - a_ref) + B_u (u - u_ref) + B_theta (theta - theta_ref) + B_q (q - q_ref)``.
-    B_u and B_theta by forward differences; B_q from three inertial rotations of the whole chaser
-    (``dq = 1/2 [dphi; 0] (x) q``, so ``dphi = 2 vec(dq (x) q^*)``).
+
+    * B_u: analytic, from Pinocchio's RNEA derivatives (``c_bar = c_u - G c_r`` with G velocity-free).
+    * B_theta: forward differences of the exact reduced dynamics.
+    * B_q: analytic, by equivariance: rotating the whole chaser by a small inertial ``dphi`` with inertial
+      u_bar, a, f0 held gives ``tau(dphi) = P tau_0(P^T u, P^T a, dR^T f0)``, ``P = blkdiag(dR, I)``, so
+      ``d tau / d phi_j = E_j tau - B_u E_j u - H_bar E_j a - K (e_j x f0)``; and
+      ``dphi = 2 vec(dq (x) q^*)`` maps it to the quaternion components.
     """
     Hbar, cbar, K = reduced_terms(model, data, q0, theta, ubar)
     tau = Hbar @ a + cbar + K @ f0
     m = len(ubar)
     n = len(theta)
-    B_u = np.empty((m, m))
-    for j in range(m):
-        up = ubar.copy()
-        up[j] += h
-        _, c2, _ = reduced_terms(model, data, q0, theta, up)
-        B_u[:, j] = (c2 - cbar) / h
+    Cu = model.convective_jacobian(data, ChaserState(np.zeros(3), q0, theta, np.concatenate([np.zeros(3), ubar])))  # type: ignore[arg-type]
+    H, _, _ = model.inertia_and_bias(data, ChaserState(np.zeros(3), q0, theta))  # type: ignore[arg-type]
+    Gm = H[3:, :3] / H[0, 0]
+    B_u = Cu[3:, 3:] - Gm @ Cu[:3, 3:]
     B_th = np.empty((m, n))
     for j in range(n):
         tp = theta.copy()
@@ -153,10 +165,14 @@ def linearized_dynamics(model: ChaserModel, data: object, q0: Array, theta: Arra
     B_phi = np.empty((m, 3))
     for j in range(3):
         e = np.zeros(3)
-        e[j] = h
-        qp = cv.quat_mul(cv.quat_exp(0.5 * e), q0)
-        H2, c2, K2 = reduced_terms(model, data, qp, theta, ubar)
-        B_phi[:, j] = (H2 @ a + c2 + K2 @ f0 - tau) / h
+        e[j] = 1.0
+        Ej = np.zeros(m)
+        Eu = np.zeros(m)
+        Ea = np.zeros(m)
+        Ej[:3] = cv.cross(e, tau[:3])
+        Eu[:3] = cv.cross(e, ubar[:3])
+        Ea[:3] = cv.cross(e, a[:3])
+        B_phi[:, j] = Ej - B_u @ Eu - Hbar @ Ea - K @ cv.cross(e, f0)
     B_q = B_phi @ (2.0 * cv.quat_right_matrix(cv.quat_conj(q0))[:3])
     return tau, Hbar, B_u, B_th, B_q
 
@@ -257,6 +273,7 @@ class _Problem2:
         L = _Layout(N, n)
         self.L = L
         self.prob = prob
+        self.f_dyn = prob.f0
         m = L.m
         dt = np.diff(prob.t)
         self.dt = dt
@@ -306,7 +323,9 @@ class _Problem2:
             b.append(np.zeros(4))
             self.q_slices.append((s2, s3, s4))
             del s1
-        # eq. 75 (values per iteration)
+        # eq. 75 (values per iteration), at interval midpoints: tau[k] is held on [t_k, t_k+1) and
+        # produces the interval's constant acceleration a[k] at the midpoint state (second order);
+        # the last node carries the pre-set's entry torque.
         self.d_rows = []
         self.d_slices = []
         for k in range(N):
@@ -314,8 +333,12 @@ class _Problem2:
             self.d_rows.append(rows)
             B.block(rows, L.TAU[k])
             vals.append(I(m))
-            self.d_slices.append((dense(rows, L.A[k]), dense(rows, L.U[k]), dense(rows, L.TH[k]), dense(rows, L.Q[k])))
-            vals.append(np.zeros(m * m + m * m + m * n + m * 4))
+            nodes = [k, k + 1] if k < N - 1 else [k]
+            sl = [dense(rows, L.A[k])]
+            for j in nodes:
+                sl += [dense(rows, L.U[j]), dense(rows, L.TH[j]), dense(rows, L.Q[j])]
+            self.d_slices.append(sl)
+            vals.append(np.zeros(m * m + len(nodes) * (m * m + m * n + m * 4)))
             b.append(np.zeros(m))
         # eq. 79-82 and the entry acceleration
         r = B.add_rows(n)
@@ -373,9 +396,7 @@ class _Problem2:
             b.append(np.array([prob.n0_max, 0.0, 0.0, 0.0]))
         A_pat, perm = B.pattern()
         # ---------------- cost (eq. 63)
-        wts = np.full(N, 0.0)
-        wts[:-1] += 0.5 * dt
-        wts[1:] += 0.5 * dt
+        wts = np.concatenate([dt, [0.0]])  # held torque on each interval: exact integral of tau^T W2 tau
         pdiag = np.zeros(L.size)
         pdiag[L.TAU] = 2.0 * cfg.weight * wts[:, None]
         P = sp.triu(sp.diags(pdiag)).tocsc()
@@ -402,15 +423,24 @@ class _Problem2:
             self.b[self.q_rows[k]] = -G[k] @ wm[k]
         ubar = np.hstack([ref.w0, ref.u_m])
         for k in range(L.N):
-            tau, Hbar, B_u, B_th, B_q = linearized_dynamics(model, data, qn[k], ref.theta[k], ubar[k], ref.a[k],
-                                                            prob.f0[k])
-            sa, su, st, sq = self.d_slices[k]
-            self.values[sa] = -Hbar.ravel()
-            self.values[su] = -B_u.ravel()
-            self.values[st] = -B_th.ravel()
-            self.values[sq] = -B_q.ravel()
-            # tau - H a - B_u u - B_th th - B_q q = tau_ref - H a_ref - B_u u_ref - B_th th_ref - B_q q_ref
-            self.b[self.d_rows[k]] = tau - Hbar @ ref.a[k] - B_u @ ubar[k] - B_th @ ref.theta[k] - B_q @ qn[k]
+            if k < L.N - 1:
+                w = 0.5
+                u_ref = 0.5 * (ubar[k] + ubar[k + 1])
+                th_ref = 0.5 * (ref.theta[k] + ref.theta[k + 1])
+                q_ref = qn[k] + qn[k + 1]
+                q_ref /= np.linalg.norm(q_ref)
+                nodes = [k, k + 1]
+            else:
+                w, u_ref, th_ref, q_ref, nodes = 1.0, ubar[k], ref.theta[k], qn[k], [k]
+            tau, Hbar, B_u, B_th, B_q = linearized_dynamics(model, data, q_ref, th_ref, u_ref, ref.a[k], self.f_dyn[k])
+            sl = self.d_slices[k]
+            self.values[sl[0]] = -Hbar.ravel()
+            for i, _j in enumerate(nodes):
+                self.values[sl[1 + 3 * i]] = -w * B_u.ravel()
+                self.values[sl[2 + 3 * i]] = -w * B_th.ravel()
+                self.values[sl[3 + 3 * i]] = -w * B_q.ravel()
+            # tau - H a - B (x - x_ref) = tau_ref - H a_ref, with x the (midpoint) state
+            self.b[self.d_rows[k]] = tau - Hbar @ ref.a[k] - B_u @ u_ref - B_th @ th_ref - B_q @ q_ref
         for k in range(L.N):
             up, lo = self.tr_th_rows[k]
             self.b[up] = ref.theta[k]
@@ -425,14 +455,61 @@ class _Problem2:
         return Trajectory2(U[:, :3].copy(), U[:, 3:].copy(), z[L.TH].copy(), z[L.Q].copy(), z[L.A].copy(), z[L.TAU].copy())
 
 
-def dynamics_residual(model: ChaserModel, data: object, prob: ReconfigurationProblem, tr: Trajectory2) -> float:
-    """max |tau_bar - (H_bar a + b_bar)| over nodes with the exact dynamics at the trajectory itself (N m)."""
-    worst = 0.0
+def _midpoint(tr: Trajectory2, k: int) -> tuple[Array, Array, Array]:
+    """(q0, theta, u_bar) at the midpoint of interval k (the last node for k = N - 1)."""
     qn = tr.q0 / np.linalg.norm(tr.q0, axis=1, keepdims=True)
-    for k in range(len(prob.t)):
-        Hbar, bbar = reduced_dynamics(model, data, qn[k], tr.theta[k], np.concatenate([tr.w0[k], tr.u_m[k]]), prob.f0[k])
-        worst = max(worst, float(np.max(np.abs(tr.tau[k] - Hbar @ tr.a[k] - bbar))))
-    return worst
+    ubar = np.hstack([tr.w0, tr.u_m])
+    if k == len(qn) - 1:
+        return qn[k], tr.theta[k], ubar[k]
+    qm = qn[k] + qn[k + 1]
+    return qm / np.linalg.norm(qm), 0.5 * (tr.theta[k] + tr.theta[k + 1]), 0.5 * (ubar[k] + ubar[k + 1])
+
+
+def exact_controls(model: ChaserModel, data: object, prob: ReconfigurationProblem,
+                   tr: Trajectory2) -> tuple[Array, Array, Array]:
+    """Exact-dynamics torques for the planned motion, on the grid where they are held.
+
+    Interval k holds the acceleration a[k]; its torque is ``H_bar a[k] + c_bar + K f0(t)`` at the
+    midpoint state, and it changes inside the interval only where Step 1's held force changes (at
+    Step 1's knots). Returns (t_rows [R], k_rows [R] interval index, tau_rows [R x (3+n)]): rows at
+    every Step 2 node before t_ps and at every Step 1 knot inside (0, t_ps); the last row is t_ps with
+    the pre-set's entry torque. Each row's torque is held until the next row.
+    """
+    t = prob.t
+    N = len(t)
+    knots = prob.f_knots if prob.f_knots is not None else np.zeros(0)
+    extra = knots[(knots > t[0]) & (knots < t[-1])]
+    t_rows = np.unique(np.concatenate([t, extra]))
+    k_rows = np.clip(np.searchsorted(t, t_rows, side="right") - 1, 0, N - 1)
+    tau_rows = np.empty((len(t_rows), 3 + tr.u_m.shape[1]))
+    cache: dict[int, tuple[Array, Array, Array]] = {}
+    for i, (tt, k) in enumerate(zip(t_rows, k_rows, strict=True)):
+        if k not in cache:
+            cache[k] = reduced_terms(model, data, *_midpoint(tr, int(k)))
+        Hb, cb, K = cache[k]
+        if prob.f_values is not None and k < N - 1:
+            kk = int(np.clip(np.searchsorted(knots, tt, side="right") - 1, 0, len(prob.f_values) - 1))
+            f = prob.f_values[kk]
+        else:
+            f = prob.f0[k]
+        tau_rows[i] = Hb @ tr.a[k] + cb + K @ f
+    return t_rows, k_rows, tau_rows
+
+
+def exact_torques(model: ChaserModel, data: object, f_dyn: Array, tr: Trajectory2) -> Array:
+    """The torques [N x (3+n)] the exact dynamics need for the trajectory's accelerations with the
+    interval-mean force (the transcription's own convention: interval midpoints, last node at the node)."""
+    out = np.empty_like(tr.tau)
+    for k in range(len(out)):
+        Hb, bb = reduced_dynamics(model, data, *_midpoint(tr, k), f_dyn[k])
+        out[k] = Hb @ tr.a[k] + bb
+    return out
+
+
+def _within_limits(prob: ReconfigurationProblem, tau: Array, rtol: float = 1e-6) -> bool:
+    ok_joint = np.all(np.abs(tau[:, 3:]) <= prob.tau_max * (1 + rtol))
+    ok_base = np.all(np.linalg.norm(tau[:, :3], axis=1) <= prob.n0_max * (1 + rtol))
+    return bool(ok_joint and ok_base)
 
 
 def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg: Step2Config, backend: str,
@@ -457,14 +534,21 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
         res.trajectory = ref
         res.cost_history.append(out.cost)
         if prev is not None and abs(out.cost - prev) <= cfg.eps_rel * abs(prev):
-            res.status = "optimal"
-            break
+            # converged (eq. 44). The returned torques are the exact-dynamics ones for the planned
+            # motion; keep iterating while they would break a torque limit.
+            tau_exact = exact_torques(model, data, prob.f0, ref)
+            rows = exact_controls(model, data, prob, ref)
+            if _within_limits(prob, rows[2]):
+                res.dynamics_residual = float(np.abs(tau_exact - ref.tau).max())
+                ref.tau = tau_exact
+                res.controls = rows
+                res.status = "optimal"
+                break
         prev = out.cost
     else:
         res.status = "not_converged"
         res.message = f"step 2: no convergence in {cfg.max_iter} iterations"
     if res.trajectory is not None:
-        res.dynamics_residual = dynamics_residual(model, data, prob, res.trajectory)
         res.quaternion_norm_error = float(np.max(np.abs(np.linalg.norm(res.trajectory.q0, axis=1) - 1.0)))
     res.solve_time = time.perf_counter() - t0
     return res

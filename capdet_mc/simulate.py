@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 from . import conventions as cv
-from .chaser import ChaserModel, ChaserState
+from .chaser import ChaserModel, ChaserState, symmetric
 
 Array = NDArray[np.float64]
 
@@ -74,8 +74,7 @@ def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: 
     n = model.n
     q = np.concatenate([x[:3], x[3:7] / np.linalg.norm(x[3:7]), x[7 : 7 + n]])
     v = x[7 + n :]
-    M = pin.crba(model.pin_model, data, q)
-    M = np.triu(M) + np.triu(M, 1).T
+    M = symmetric(pin.crba(model.pin_model, data, q))
     nle = pin.nonLinearEffects(model.pin_model, data, q, v)
     tau_b = base_wrench_pin(model, x, f0, n0)[:6]
     a_b = np.linalg.solve(M[:6, :6], tau_b - nle[:6] - M[:6, 6:] @ a_m)

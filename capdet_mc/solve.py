@@ -82,6 +82,13 @@ def _zoh(knots: Array, values: Array, t: Array) -> Array:
     return values[k]
 
 
+def _zoh_mean(knots: Array, values: Array, a: float, b: float) -> Array:
+    """Time average over [a, b] of a zero-order-hold signal (values[k] on [knots[k], knots[k+1]))."""
+    edges = np.unique(np.concatenate([[a, b], knots[(knots > a) & (knots < b)]]))
+    mids = 0.5 * (edges[1:] + edges[:-1])
+    return (np.diff(edges)[:, None] * _zoh(knots, values, mids)).sum(axis=0) / (b - a)
+
+
 def _com_at(step1: TranslationResult, mass: float, t: Array) -> tuple[Array, Array]:
     """Exact Step-1 CoM position and velocity between nodes (zero-order-hold force), [k x 3] each."""
     knots = step1.t
@@ -263,11 +270,13 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     # ---------------- Step 2
     tic = time.perf_counter()
     t2 = np.linspace(0.0, t_ps, g.step2.nodes)
-    f2 = _zoh(t1, step1.f0, t2)
+    f2 = np.vstack([_zoh_mean(t1, step1.f0, a, b) for a, b in zip(t2[:-1], t2[1:], strict=True)]
+                   + [_zoh(t1, step1.f0, np.array([t_ps]))])
     prob2 = ReconfigurationProblem(
         t=t2, f0=f2, q_init=s_init.q0, theta_init=s_init.theta, q_ps=s_ps.q0, w_ps=s_ps.u[3:6],
         theta_ps=profile.theta(t_ps), a_ps=a_ps, joint_min=chaser.joint_min, joint_max=chaser.joint_max,
-        continuous=chaser.continuous, tau_max=chaser.joint_torque_max, n0_max=sc.limits.base_torque_max)
+        continuous=chaser.continuous, tau_max=chaser.joint_torque_max, n0_max=sc.limits.base_torque_max,
+        f_knots=t1, f_values=step1.f0)
     D_ps = chaser.dynamics(data, ChaserState(np.zeros(3), s_ps.q0, s_ps.theta))
     w_hat = s_ps.u[3:6] / max(np.linalg.norm(s_ps.u[3:6]), 1e-12)
     spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis
@@ -282,26 +291,30 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
         return None
     summary.update(status="feasible", failed_step=None, message="")
 
-    # ---------------- trajectory table
+    # ---------------- trajectory table: Step 2 rows (nodes + Step 1 knots, controls held to the next row),
+    # then the pre-set samples (continuous controls)
     tr = step2.trajectory
-    assert tr is not None
-    rows_t = np.concatenate([t2, t_ps_samples[1:]])
+    assert tr is not None and step2.controls is not None
+    t_rows2, k_rows2, tau_rows2 = step2.controls
+    rows_t = np.concatenate([t_rows2, t_ps_samples[1:]])
     rc_all, vc_all = _com_at(step1, chaser.mass, rows_t)
     states: list[ChaserState] = []
-    for k in range(len(t2)):
-        q0 = tr.q0[k] / np.linalg.norm(tr.q0[k])
-        ubar = np.concatenate([tr.w0[k], tr.u_m[k]])
-        D = chaser.dynamics(data, ChaserState(np.zeros(3), q0, tr.theta[k]))
-        R0 = cv.quat_to_matrix(q0)
-        c_rel = D.r_c  # CoM minus base origin (r0 = 0 here)
+    for i, (tt, k) in enumerate(zip(t_rows2, k_rows2, strict=True)):
+        tau = tt - t2[k]
+        a_k = tr.a[k]
+        w_k = tr.w0[k] + a_k[:3] * tau
+        um = tr.u_m[k] + a_k[3:] * tau
+        th = tr.theta[k] + tr.u_m[k] * tau + 0.5 * a_k[3:] * tau**2
+        q0 = cv.quat_mul(cv.quat_exp(0.25 * (tr.w0[k] + w_k) * tau), tr.q0[k] / np.linalg.norm(tr.q0[k]))
+        ubar = np.concatenate([w_k, um])
+        D = chaser.dynamics(data, ChaserState(np.zeros(3), q0, th))
         v_rel = -D.A[:3, 3:] @ ubar / chaser.mass  # base origin velocity relative to the CoM (p = 0 in C)
-        u = np.concatenate([vc_all[k] + v_rel, ubar])
-        states.append(ChaserState(rc_all[k] - c_rel, q0, tr.theta[k], u))
-        del R0
+        states.append(ChaserState(rc_all[i] - D.r_c, q0, th, np.concatenate([vc_all[i] + v_rel, ubar])))
+    n_rows2 = len(t_rows2)
     pre_states = [pre.state(i, chaser.n) for i in range(1, len(pre.t))]
     states.extend(pre_states)
-    n0 = np.vstack([tr.tau[:, :3], np.zeros((len(pre_states), 3))])
-    tau_m = np.vstack([tr.tau[:, 3:], pre.tau_m[1:]])
+    n0 = np.vstack([tau_rows2[:, :3], np.zeros((len(pre_states), 3))])
+    tau_m = np.vstack([tau_rows2[:, 3:], pre.tau_m[1:]])
     f_rows = _zoh(t1, step1.f0, rows_t)
     q_r_rows, w_r_rows = motion.state(t_start + rows_t)
     ko = np.where(rows_t < t_ps, r_ko, [chaser.reach(data, s.theta) for s in states])
@@ -310,7 +323,7 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     rc_pre = np.array([chaser.positions(data, s)[0] for s in pre_states]) if pre_states else np.zeros((0, 3))
     summary["steps"]["preset"] = {
         "duration": dt_ps,
-        "com_drift_from_step1": float(np.max(np.linalg.norm(rc_pre - rc_all[len(t2):], axis=1))) if len(rc_pre) else 0.0,
+        "com_drift_from_step1": float(np.max(np.linalg.norm(rc_pre - rc_all[n_rows2:], axis=1))) if len(rc_pre) else 0.0,
     }
 
     # ---------------- verification: open-loop forward simulation of eq. 1 under the planned controls
