@@ -201,3 +201,22 @@ def test_stale_temps_of_dead_writers_are_removed(tmp_path: Path) -> None:
         p.write_bytes(b"x")
     removed = store.cleanup_temps(tmp_path)
     assert removed == [dead] and live.exists() and other.exists()
+
+
+def test_writer_compacts_its_small_parts(camp, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    store.init_output(out, camp)
+    rows = _rows(camp, out)
+    assert len(rows) == 8
+    w = store.PartWriter(out, flush_seconds=60, flush_jobs=1, compact_every=3)
+    for r in rows:
+        w.add(r)
+    assert len(store.list_parts(out)) == 4  # rows 1-3 merged, 4-6 merged, 7 and 8 alone
+    w.close()  # merges the last small ones
+    parts = store.list_parts(out)
+    assert len(parts) == 3 and sorted(parts) == sorted(w.parts)
+    keys = [k for p in parts for k in pq.read_table(p).column("key").to_pylist()]
+    assert sorted(keys) == sorted(r["key"] for r in rows)
+    # a compaction interrupted between the rename and the deletes leaves identical duplicates: collapsed
+    store.write_part(out, pq.read_table(parts[0]), 99)
+    assert store.read_results(out).num_rows == 8

@@ -190,19 +190,28 @@ def read_results(
     if latest_only and want is not None:
         read_cols = list(dict.fromkeys([*want, "key", "attempt"]))
     tables: list[pa.Table] = []
-    for p in list_parts(out):
-        try:
-            t = _read_part(p, read_cols)
-        except FileNotFoundError:
-            continue  # quarantined meanwhile
-        except Exception as e:  # noqa: BLE001
-            reason = f"{type(e).__name__}: {e}"
-            if on_bad is not None:
-                on_bad(p, reason)
-            else:
-                warnings.warn(f"skipping unreadable part file {p}: {reason}", stacklevel=2)
-            continue
-        tables.append(t)
+    done: set[str] = set()
+    for _ in range(5):
+        vanished = False
+        for p in list_parts(out):
+            if p.name in done:
+                continue
+            done.add(p.name)
+            try:
+                t = _read_part(p, read_cols)
+            except FileNotFoundError:
+                vanished = True  # compacted (its rows are in a newer part) or quarantined meanwhile
+                continue
+            except Exception as e:  # noqa: BLE001
+                reason = f"{type(e).__name__}: {e}"
+                if on_bad is not None:
+                    on_bad(p, reason)
+                else:
+                    warnings.warn(f"skipping unreadable part file {p}: {reason}", stacklevel=2)
+                continue
+            tables.append(t)
+        if not vanished:
+            break
     target_schema = sch.SCHEMA if read_cols is None else pa.schema([sch.SCHEMA.field(c) for c in read_cols])
     if not tables:
         table = target_schema.empty_table()
@@ -331,8 +340,11 @@ class PartWriter:
         flush_seconds: float = 10.0,
         flush_jobs: int = 100,
         on_commit: Callable[[Path, int], None] | None = None,
+        compact_every: int = 32,
     ) -> None:
         self.out_dir = out_dir
+        self.compact_every = compact_every
+        self._small: list[Path] = []
         self.flush_seconds = flush_seconds
         self.flush_jobs = flush_jobs
         self.on_commit = on_commit
@@ -390,9 +402,34 @@ class PartWriter:
                 self._writing = 0
             self.committed_rows += len(rows)
             self.parts.append(path)
+            self._small.append(path)
+            if self.compact_every and len(self._small) >= self.compact_every:
+                self._compact()
         if self.on_commit is not None:
             self.on_commit(path, len(rows))
         return path
+
+    def _compact(self) -> None:
+        """Merge this writer's small part files into one (new file renamed in first, then the old
+        ones deleted: a reader sees every row at least once; duplicates are identical rows, which
+        :func:`read_results` collapses). Only files written by this writer are touched."""
+        small, self._small = self._small, []
+        if len(small) < 2:
+            self._small = small
+            return
+        try:
+            table = pa.concat_tables([pq.read_table(p) for p in small])
+        except Exception:  # noqa: BLE001 - compaction is an optimisation; leave the files
+            return
+        self._seq += 1
+        merged = write_part(self.out_dir, table.cast(sch.SCHEMA), self._seq)
+        for p in small:
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
+        self.parts = [p for p in self.parts if p not in set(small)] + [merged]
+        _fsync_dir(self.out_dir)
 
     @property
     def pending(self) -> int:
@@ -404,5 +441,8 @@ class PartWriter:
         self._stop.set()
         self._thread.join(timeout=30)
         self.flush()
+        with self._write_lock:
+            if self.compact_every and len(self._small) > 1:
+                self._compact()
         if self._error is not None:
             raise RuntimeError(f"writing results failed: {self._error}") from self._error
