@@ -436,7 +436,7 @@ def solve_time_boxes(df: pd.DataFrame, path: Path, *, steps: Sequence[int], grou
             1, len(steps), figsize=(max(5.0, 1.2 * len(groups) + 3.0) * len(steps) * 0.8, 3.9), squeeze=False
         )
         for ax, k in zip(axes[0], steps, strict=True):
-            data, labels = [], []
+            data, labels, used = [], [], []
             for g in groups:
                 v = pd.to_numeric(
                     df.loc[df[group] == g, f"step{k}_solve_time"] if group in df else df[f"step{k}_solve_time"],
@@ -445,6 +445,7 @@ def solve_time_boxes(df: pd.DataFrame, path: Path, *, steps: Sequence[int], grou
                 v = v[np.isfinite(v) & (v > 0)]
                 if v.size:
                     data.append(v)
+                    used.append(g)
                     labels.append(f"{g}\n(n = {v.size})")
             if data:
                 bp = ax.boxplot(
@@ -455,7 +456,7 @@ def solve_time_boxes(df: pd.DataFrame, path: Path, *, steps: Sequence[int], grou
                     patch_artist=True,
                     flierprops={"markersize": 2.5, "alpha": 0.5},
                 )
-                for patch, g in zip(bp["boxes"], groups, strict=False):
+                for patch, g in zip(bp["boxes"], used, strict=True):
                     patch.set_facecolor(color_of(g, groups))
                     patch.set_alpha(0.6)
                 ax.set_yscale("log")
