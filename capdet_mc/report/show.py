@@ -644,13 +644,21 @@ def animate(
     tg = _target(sol.summary)
     grapple = np.einsum("nij,j->ni", quat_matrix(S["qr"]), tg["grapple"]) + tg["position"]
     with style(), plt.rc_context({"savefig.bbox": "standard"}):
-        fig = plt.figure(figsize=(5.6, 4.8), dpi=80)
+        fig = plt.figure(figsize=(6.0, 5.0), dpi=80)
         ax = fig.add_subplot(111, projection="3d")
         ax.computed_zorder = False
         fig.subplots_adjust(left=0.0, right=0.95, bottom=0.02, top=0.93)
-        pts = np.vstack([H.rc, H.grapple, tg["position"][None] + 3.0, tg["position"][None] - 3.0])
-        _equal_3d(ax, pts, pad=0.3)
         ax.view_init(elev=22, azim=-60)
+        # a camera that follows the approach: the box holds the target and the chaser at every frame
+        p_t = tg["position"]
+        centres = (S["rc"] + p_t) / 2
+        radii = np.maximum(4.2, np.linalg.norm(S["rc"] - p_t, axis=1) / 2 + 2.6)
+
+        def frame_box(i: int) -> None:
+            _equal_3d(ax, np.vstack([centres[i] + radii[i], centres[i] - radii[i]]), pad=0.0)
+            ax.grid(False)  # keeps the GIF small: fewer pixels change from frame to frame
+
+        frame_box(0)
         target_pc = Poly3DCollection(
             target_faces(tg, S["qr"][0]), facecolor="0.65", edgecolor="0.2", linewidths=0.3, alpha=0.6
         )
@@ -666,7 +674,6 @@ def animate(
             seg_lines = [ax.plot(*s.T, color="#1f3b73", lw=2.4, zorder=5)[0] for s in kin.skeleton()]
         (trail,) = ax.plot([], [], [], color="#1f77b4", lw=1.4, label="chaser CoM")
         (gtrail,) = ax.plot([], [], [], color="#d62728", lw=1.0, label="grapple fixture")
-        ax.plot(*H.rc.T, color="#1f77b4", lw=0.5, alpha=0.25)
         ax.legend(loc="upper left", fontsize=7)
         title = ax.set_title("")
         t_ps = sol.summary.get("t_ps")
@@ -678,8 +685,11 @@ def animate(
                 chaser_pc.set_verts(kin.box_faces())
                 for line, s in zip(seg_lines, kin.skeleton(), strict=True):
                     line.set_data_3d(s[:, 0], s[:, 1], s[:, 2])
-            trail.set_data_3d(S["rc"][: i + 1, 0], S["rc"][: i + 1, 1], S["rc"][: i + 1, 2])
-            gtrail.set_data_3d(grapple[: i + 1, 0], grapple[: i + 1, 1], grapple[: i + 1, 2])
+            frame_box(i)
+            tr = _clip(S["rc"][: i + 1], centres[i], radii[i])
+            gt = _clip(grapple[: i + 1], centres[i], radii[i])
+            trail.set_data_3d(tr[:, 0], tr[:, 1], tr[:, 2])
+            gtrail.set_data_3d(gt[:, 0], gt[:, 1], gt[:, 2])
             phase = "pre-set period" if t_ps is not None and times[i] >= float(t_ps) else "approach"
             title.set_text(f"t = {times[i]:5.1f} s of {times[-1]:.0f} s ({phase})")
             return [target_pc, trail, gtrail, title]
@@ -751,6 +761,9 @@ def show(sol: Solve, out: Path, *, animation: bool = True, seconds: float = 10.0
         rows.append(("max |CoM(Pinocchio) - rc| [m]", H.rc_pin_error))
     for k in ("contact_linear_mismatch", "contact_angular_mismatch", "u_m_f_norm"):
         rows.append((f"{k} (summary)", cap.get(k)))
+    for k, v in (s.get("verification") or {}).items():
+        if isinstance(v, int | float):
+            rows.append((f"forward simulation: {k}", float(v)))
     for step in ("step1", "step2"):
         st = (s.get("steps") or {}).get(step) or {}
         rows.append(
