@@ -185,8 +185,11 @@ class GuidanceConfig(_Strict):
 
 
 class VerifyConfig(_Strict):
-    forward_simulation: bool = True
-    rtol: float = Field(1e-9, gt=0)
+    forward_simulation: bool = Field(True, description="open-loop simulation of eq. 1 under the planned controls")
+    closed_loop: bool = Field(True, description="also track the plan with a computed-torque law (saturated)")
+    tracking_bandwidth: float = Field(1.0, gt=0, description="closed loop: natural frequency of the tracking law, rad/s")
+    control_rate_hz: float = Field(10.0, gt=0, description="closed loop: sample rate of the tracking law, Hz")
+    rtol: float = Field(1e-8, gt=0)
 
 
 class Scenario(_Strict):

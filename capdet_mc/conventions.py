@@ -37,7 +37,14 @@ Array = NDArray[np.float64]
 # --------------------------------------------------------------------------- quaternions
 def quat_mul(p: Array, q: Array) -> Array:
     """Hamilton product ``p (x) q`` of scalar-last quaternions, [..., 4] x [..., 4] -> [..., 4]."""
-    px, py, pz, pw = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if p.ndim == 1 and q.ndim == 1:  # fast path (hot in the integrators)
+        px, py, pz, pw = p.tolist()
+        qx, qy, qz, qw = q.tolist()
+        return np.array([pw * qx + px * qw + py * qz - pz * qy, pw * qy - px * qz + py * qw + pz * qx,
+                         pw * qz + px * qy - py * qx + pz * qw, pw * qw - px * qx - py * qy - pz * qz])
+    px, py, pz, pw = np.moveaxis(p, -1, 0)
     qx, qy, qz, qw = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
     return np.stack(
         [
@@ -86,6 +93,10 @@ def quat_exp(half_rotvec: Array) -> Array:
     With ``a = omega dt / 2`` this is the increment of eq. 70-73.
     """
     a = np.asarray(half_rotvec, dtype=float)
+    if a.ndim == 1:
+        ang1 = float(np.sqrt(a @ a))
+        s1 = np.sin(ang1) / ang1 if ang1 > 1e-12 else 1.0 - ang1**2 / 6.0
+        return np.array([a[0] * s1, a[1] * s1, a[2] * s1, np.cos(ang1)])
     ang = np.linalg.norm(a, axis=-1, keepdims=True)
     sinc = np.where(ang > 1e-12, np.sin(ang) / np.where(ang > 1e-12, ang, 1.0), 1.0 - ang**2 / 6.0)
     return np.concatenate([a * sinc, np.cos(ang)], axis=-1)
@@ -111,7 +122,7 @@ def quat_to_matrix(q: Array) -> Array:
     """Rotation matrix (body to inertial) of a scalar-last quaternion, [..., 4] -> [..., 3, 3]."""
     q = np.asarray(q, dtype=float)
     if q.ndim == 1:  # fast path for one quaternion (hot in the SCP loops)
-        x, y, z, w = (float(c) for c in q)
+        x, y, z, w = q.tolist()
         k = 1.0 / (x * x + y * y + z * z + w * w)
         return np.array([
             [1 - 2 * k * (y * y + z * z), 2 * k * (x * y - z * w), 2 * k * (x * z + y * w)],

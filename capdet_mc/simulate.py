@@ -38,48 +38,58 @@ def chaser_state(x: Array, n: int) -> ChaserState:
     return ChaserState(x[:3].copy(), q0, x[7 : 7 + n].copy(), cv.paper_velocity(R0, x[7 + n :]))
 
 
-def _qdot(x: Array, n: int) -> Array:
-    q0 = x[3:7] / np.linalg.norm(x[3:7])
+def _unpack(x: Array, n: int) -> tuple[Array, Array, Array]:
+    """(unit q0, R0, Pinocchio configuration) of an integration state."""
+    q0 = x[3:7] / np.sqrt(x[3:7] @ x[3:7])
+    q = x[: 7 + n].copy()
+    q[3:7] = q0
+    return q0, cv.quat_to_matrix(q0), q
+
+
+def _qdot(x: Array, n: int, q0: Array, R0: Array) -> Array:
     v = x[7 + n :]
-    R0 = cv.quat_to_matrix(q0)
-    dq = 0.5 * cv.quat_mul(q0, np.concatenate([v[3:6], [0.0]]))  # body rates: q_dot = 1/2 q (x) w_b
-    return np.concatenate([R0 @ v[:3], dq, v[6:]])
+    wx, wy, wz = v[3:6].tolist()
+    dq = 0.5 * cv.quat_mul(q0, np.array([wx, wy, wz, 0.0]))  # body rates: q_dot = 1/2 q (x) w_b
+    out = np.empty(7 + n)
+    out[:3] = R0 @ v[:3]
+    out[3:7] = dq
+    out[7:] = v[6:]
+    return out
 
 
-def base_wrench_pin(model: ChaserModel, x: Array, f0: Array, n0: Array) -> Array:
+def base_wrench_pin(model: ChaserModel, R0: Array, f0: Array, n0: Array) -> Array:
     """Pinocchio generalised force of f0 at the base CoM and torque n0 (inertial), [6+n]."""
-    q0 = x[3:7] / np.linalg.norm(x[3:7])
-    R0 = cv.quat_to_matrix(q0)
     lever = R0 @ model.pin_model.inertias[1].lever
     F0, N0 = cv.base_generalized_force(f0, n0, lever)
     tau = np.zeros(6 + model.n)
-    tau[:3], tau[3:6] = F0, N0
-    return cv.pin_generalized_force(R0, tau)
+    tau[:3] = R0.T @ F0
+    tau[3:6] = R0.T @ N0
+    return tau
 
 
 def forward_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array, tau_m: Array) -> Array:
     """dx/dt under all controls (Pinocchio ABA), [len(x)]."""
     n = model.n
-    q = np.concatenate([x[:3], x[3:7] / np.linalg.norm(x[3:7]), x[7 : 7 + n]])
+    q0, R0, q = _unpack(x, n)
     v = x[7 + n :]
-    tau = base_wrench_pin(model, x, f0, n0)
+    tau = base_wrench_pin(model, R0, f0, n0)
     tau[6:] += tau_m
     a = pin.aba(model.pin_model, data, q, v, tau)
-    return np.concatenate([_qdot(x, n), a])
+    return np.concatenate([_qdot(x, n, q0, R0), a])
 
 
 def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array,
                    a_m: Array) -> tuple[Array, Array]:
     """(dx/dt, tau_m) with joint accelerations a_m prescribed and the base wrench given."""
     n = model.n
-    q = np.concatenate([x[:3], x[3:7] / np.linalg.norm(x[3:7]), x[7 : 7 + n]])
+    q0, R0, q = _unpack(x, n)
     v = x[7 + n :]
     M = symmetric(pin.crba(model.pin_model, data, q))
     nle = pin.nonLinearEffects(model.pin_model, data, q, v)
-    tau_b = base_wrench_pin(model, x, f0, n0)[:6]
+    tau_b = base_wrench_pin(model, R0, f0, n0)[:6]
     a_b = np.linalg.solve(M[:6, :6], tau_b - nle[:6] - M[:6, 6:] @ a_m)
     tau_m = M[6:, :6] @ a_b + M[6:, 6:] @ a_m + nle[6:]
-    return np.concatenate([_qdot(x, n), a_b, a_m]), tau_m
+    return np.concatenate([_qdot(x, n, q0, R0), a_b, a_m]), tau_m
 
 
 @dataclass(frozen=True)
@@ -183,3 +193,90 @@ def integrate_prescribed(model: ChaserModel, x_start: Array, t_start: float, t_s
     tau = np.array([prescribed_rhs(model, data, xx, force(tt), zero, accel(tt))[1]
                     for tt, xx in zip(t_arr, x_arr, strict=True)])
     return t_arr, x_arr, tau
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A planned trajectory to track: rows t [k], q0 [k x 4], w0 [k x 3], theta [k x n], u_m [k x n].
+
+    Between rows the rates vary linearly (constant acceleration, as the transcription assumes), the
+    joint angles follow the matching quadratic, and the attitude the rate's midpoint rotation.
+    """
+
+    t: Array
+    q0: Array
+    w0: Array
+    theta: Array
+    u_m: Array
+
+    def at(self, t: float) -> tuple[Array, Array, Array, Array, Array]:
+        """(q0, w0, theta, u_m, a = [dw0; du_m]) at time t."""
+        k = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2))
+        h = self.t[k + 1] - self.t[k]
+        tau = float(np.clip(t - self.t[k], 0.0, h))
+        a = np.concatenate([(self.w0[k + 1] - self.w0[k]) / h, (self.u_m[k + 1] - self.u_m[k]) / h])
+        w = self.w0[k] + a[:3] * tau
+        um = self.u_m[k] + a[3:] * tau
+        th = self.theta[k] + self.u_m[k] * tau + 0.5 * a[3:] * tau**2
+        q = cv.quat_mul(cv.quat_exp(0.25 * (self.w0[k] + w) * tau), self.q0[k])
+        return q, w, th, um, a
+
+
+def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, ref: Reference, t_end: float,
+                      n0_max: float, tau_max: Array, natural_frequency: float = 1.0, rate_hz: float = 10.0,
+                      rtol: float = 1e-8) -> tuple[Array, Array, float]:
+    """Forward simulation of eq. 1 with the planned force and a sampled computed-torque tracking law.
+
+    Every ``1 / rate_hz`` seconds (a digital controller, zero-order hold in between):
+    ``a_cmd = a_ref + 2 zeta wn (u_ref - u) + wn^2 e`` (zeta = 1; e = [attitude error rotation vector;
+    theta_ref - theta]) mapped through the exact CoM-frame dynamics to ``[n0; tau_m]`` and saturated at
+    the limits; the force is Step 1's, open loop. It shows whether the plan can be *followed* on the real
+    dynamics within the actuator limits. Returns (t [k], x [k x dim], largest commanded control as a
+    fraction of its limit, before saturation).
+    """
+    from .reconfiguration import reduced_terms
+
+    data = model.new_data()
+    n = model.n
+    kp, kd = natural_frequency**2, 2.0 * natural_frequency
+    peak = 0.0
+    samples = np.arange(0.0, t_end, 1.0 / rate_hz)
+    knots = np.unique(np.concatenate([samples, controls.f_knots[(controls.f_knots > 0) & (controls.f_knots < t_end)],
+                                      [t_end]]))
+    x = state_vector(s0)
+    ts, xs = [0.0], [x.copy()]
+    n0 = np.zeros(3)
+    tm = np.zeros(n)
+    next_sample = 0
+    for a, b in zip(knots[:-1], knots[1:], strict=True):
+        if next_sample < len(samples) and a >= samples[next_sample] - 1e-12:
+            next_sample += 1
+            s = chaser_state(x, n)
+            assert s.u is not None
+            q_r, w_r, th_r, um_r, a_r = ref.at(a)
+            dq = cv.quat_mul(q_r, cv.quat_conj(s.q0))
+            if dq[3] < 0:
+                dq = -dq
+            e = np.concatenate([2.0 * dq[:3], th_r - s.theta])
+            de = np.concatenate([w_r, um_r]) - s.u[3:]
+            Hb, cb, K = reduced_terms(model, data, s.q0, s.theta, s.u[3:])
+            tau = Hb @ (a_r + kd * de + kp * e) + cb + K @ controls.force(a)
+            n0, tm = tau[:3], tau[3:]
+            nn = float(np.linalg.norm(n0))
+            peak = max(peak, nn / n0_max, float(np.max(np.abs(tm) / tau_max)))
+            if nn > n0_max:
+                n0 = n0 * (n0_max / nn)
+            tm = np.clip(tm, -tau_max, tau_max)
+        f0 = controls.force(0.5 * (a + b))
+
+        def rhs(_t: float, y: Array, f0: Array = f0, n0: Array = n0, tm: Array = tm) -> Array:
+            return forward_rhs(model, data, y, f0, n0, tm)
+
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, t_eval=[b])
+        if not sol.success:
+            raise RuntimeError(f"tracking simulation failed at t={a:.3f}: {sol.message}")
+        x = sol.y[:, -1].copy()
+        x[3:7] /= np.linalg.norm(x[3:7])
+        ts.append(b)
+        xs.append(x.copy())
+    return np.asarray(ts), np.asarray(xs), peak

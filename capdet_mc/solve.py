@@ -33,7 +33,7 @@ from .chaser import ChaserModel, ChaserState, wrap_to_range
 from .config import Scenario
 from .preset import PresetProfile, integrate_preset, preset_duration
 from .reconfiguration import ReconfigurationProblem, solve_reconfiguration
-from .simulate import Controls, chaser_state, prescribed_rhs, simulate, state_vector
+from .simulate import Controls, Reference, chaser_state, prescribed_rhs, simulate, simulate_tracking, state_vector
 from .target import TargetModel, TargetMotion, initial_state
 from .terminal import TerminalGeometry, TerminalState, combined_angular_momentum, select_terminal
 from .translation import TranslationProblem, TranslationResult, solve_translation
@@ -330,7 +330,7 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     if sc.verify.forward_simulation:
         tic = time.perf_counter()
         summary["verification"] = _verify(sc, chaser, data, target, term, s_init, step1, rows_t, n0, tau_m,
-                                          motion, t_start, t_ps)
+                                          motion, t_start, t_ps, states)
         timing["verify"] = time.perf_counter() - tic
     return traj
 
@@ -376,21 +376,36 @@ def _table(chaser: ChaserModel, data: object, t: Array, states: list[ChaserState
 
 def _verify(sc: Scenario, chaser: ChaserModel, data: object, target: TargetModel, term: TerminalState,
             s_init: ChaserState, step1: TranslationResult, t_rows: Array, n0: Array, tau_m: Array,
-            motion: TargetMotion, t_start: float, summary_t_ps: float) -> dict[str, Any]:
+            motion: TargetMotion, t_start: float, summary_t_ps: float, states: list[ChaserState]) -> dict[str, Any]:
     ctrl = Controls(step1.t, step1.f0, t_rows, n0, tau_m, t_hold_end=float(summary_t_ps))
-    ts, xs = simulate(chaser, s_init, ctrl, sc.maneuver.t_f, rtol=sc.verify.rtol)
-    s_f = chaser_state(xs[-1], chaser.n)
+    _, xs = simulate(chaser, s_init, ctrl, sc.maneuver.t_f, rtol=sc.verify.rtol)
+    out = _terminal_errors(chaser, data, target, term, chaser_state(xs[-1], chaser.n), motion, t_start + sc.maneuver.t_f)
+    if sc.verify.closed_loop:
+        ref = Reference(t_rows, np.array([s.q0 for s in states]), np.array([s.u[3:6] for s in states]),  # type: ignore[index]
+                        np.array([s.theta for s in states]), np.array([s.u[6:] for s in states]))  # type: ignore[index]
+        _, xs_cl, peak = simulate_tracking(chaser, s_init, ctrl, ref, sc.maneuver.t_f, sc.limits.base_torque_max,
+                                           chaser.joint_torque_max, sc.verify.tracking_bandwidth, sc.verify.control_rate_hz,
+                                           rtol=sc.verify.rtol)
+        cl = _terminal_errors(chaser, data, target, term, chaser_state(xs_cl[-1], chaser.n), motion,
+                              t_start + sc.maneuver.t_f)
+        cl["peak_control_fraction"] = peak
+        out["closed_loop"] = cl
+    return out
+
+
+def _terminal_errors(chaser: ChaserModel, data: object, target: TargetModel, term: TerminalState, s_f: ChaserState,
+                     motion: TargetMotion, t_capture: float) -> dict[str, Any]:
+    """Errors of a simulated state at capture against the grapple fixture and the planned capture."""
     D = chaser.dynamics(data, s_f)
     assert s_f.u is not None
     twist = D.J_e @ s_f.u
     mom = D.A @ s_f.u
-    q_r, w_r = motion.state(t_start + sc.maneuver.t_f)
+    q_r, w_r = motion.state(t_capture)
     R_r = cv.quat_to_matrix(q_r)
     r_g = R_r @ target.grapple_point_body
     v_g = np.cross(w_r, r_g)
     h_r = target.angular_momentum(q_r, w_r)
     h_comb = combined_angular_momentum(mom[3:], h_r, chaser.mass, target.mass, D.r_c, mom[:3] / chaser.mass)
-    del ts
     return {
         "ee_position_error": float(np.linalg.norm(D.r_e - r_g)),
         "ee_velocity_error": float(np.linalg.norm(twist[:3] - v_g)),
