@@ -45,12 +45,12 @@ def run_cli(
     )
 
 
-def _campaign(tmp: Path, name: str, body: str, faults: str = "") -> Path:
+def _campaign(tmp: Path, name: str, body: str, faults: str = "", extra: tuple[str, ...] = ()) -> Path:
     out = tmp / name
     yaml = tmp / f"{name}.yaml"
     yaml.write_text(f"name: {name}\noutput: {out}\n" + textwrap.dedent(body))
     env = {"CAPDET_MC_FAULT_INJECT": faults} if faults else None
-    r = run_cli("run", yaml, "--workers", "2", "--progress", "none", timeout=600, env=env)
+    r = run_cli("run", yaml, "--workers", "2", "--progress", "none", *extra, timeout=600, env=env)
     assert r.returncode == 0, f"capdet-mc run failed:\n{r.stdout}\n{r.stderr}"
     return out
 
@@ -68,6 +68,18 @@ flush: {seconds: 2, jobs: 4}
 """
 
 
+TINY = (
+    COMMON
+    + """\
+sweep:
+  maneuver.t_f: [80, 100]
+  target.rate_deg_s: [1, 6]
+  maneuver.strategy: [nowait, wait]
+samples: 2
+"""
+)
+
+
 @pytest.fixture(scope="session")
 def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """2 t_f x 2 rates x 2 strategies x 2 samples = 16 real maneuvers."""
@@ -75,18 +87,17 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if why:
         pytest.skip(why)
     tmp = tmp_path_factory.mktemp("campaign")
-    return _campaign(
-        tmp,
-        "tiny",
-        COMMON
-        + """\
-sweep:
-  maneuver.t_f: [80, 100]
-  target.rate_deg_s: [1, 6]
-  maneuver.strategy: [nowait, wait]
-samples: 2
-""",
-    )
+    return _campaign(tmp, "tiny", TINY)
+
+
+@pytest.fixture(scope="session")
+def partial(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same 16-job campaign, of which only shard 0/3 has run (a campaign still in progress)."""
+    why = _engine_missing()
+    if why:
+        pytest.skip(why)
+    tmp = tmp_path_factory.mktemp("partial")
+    return _campaign(tmp, "tiny", TINY, extra=("--shard", "0/3"))
 
 
 # Runner failures injected through the engine's own fault hook (a real error / crash / timeout row)
@@ -318,29 +329,33 @@ def test_timing_and_mismatch_quantiles(report: Path, rows: pd.DataFrame) -> None
 
 
 # --------------------------------------------------------------------------- partial and degenerate campaigns
-def test_partial_campaign_counts_missing_per_cell(campaign: Path, tmp_path: Path) -> None:
-    part = tmp_path / "partial"
-    shutil.copytree(campaign, part)
-    parts = sorted(part.glob("part-*.parquet"))
-    assert len(parts) >= 2
-    dropped = pd.read_parquet(parts[0])
-    parts[0].unlink()
+def test_partial_campaign_counts_missing_per_cell(partial: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "partial"
+    shutil.copytree(partial, folder)
+    done = pd.read_parquet(folder)
+    assert 0 < len(done) < 16
+    # a truncated part file left behind (a crash mid-copy, a bad disk) must not break reading
+    good = sorted(folder.glob("part-*.parquet"))[0].read_bytes()
+    (folder / "part-99999999T999999-broken-1-000001.parquet").write_bytes(good[: len(good) // 2])
     out = tmp_path / "rep"
-    r = run_cli("report", part, "--out", out)
+    r = run_cli("report", folder, "--out", out)
     assert r.returncode == 0, r.stderr
     md = (out / "report.md").read_text()
-    left = pd.read_parquet(part)
-    assert f"**Partial campaign**: {len(left)} of 16 expected jobs have a result, **{len(dropped)} missing**" in md
+    assert "1 unreadable part file(s) skipped" in md
+    n_missing = 16 - len(done)
+    assert f"**Partial campaign**: {len(done)} of 16 expected jobs have a result, **{n_missing} missing**" in md
     cells = table(out, "status_by_cell")
-    miss = dropped.groupby(["strategy", "t_f", "rate_deg_s"]).size()
-    assert cells["missing"].sum() == len(dropped)
+    assert len(cells) == 8  # every cell listed, even one with no result yet
+    have = done.groupby(["strategy", "t_f", "rate_deg_s"]).size()
+    assert cells["missing"].sum() == n_missing
     for _, c in cells.iterrows():
-        assert c["missing"] == int(miss.get((c["strategy"], c["t_f"], c["rate_deg_s"]), 0))
-        assert c["expected"] == 2 and c["done"] + c["missing"] == 2
+        n = int(have.get((c["strategy"], c["t_f"], c["rate_deg_s"]), 0))
+        assert (c["expected"], c["done"], c["missing"]) == (2, n, 2 - n)
     f7 = table(out, "fig7a_feasibility_vs_rate")
-    miss7 = dropped.groupby(["strategy", "rate_deg_s"]).size()
+    have7 = done.groupby(["strategy", "rate_deg_s"]).size()
+    assert len(f7) == 4
     for _, c in f7.iterrows():
-        assert c["missing"] == int(miss7.get((c["strategy"], c["rate_deg_s"]), 0))
+        assert c["missing"] == 4 - int(have7.get((c["strategy"], c["rate_deg_s"]), 0))
 
 
 def test_single_strategy_single_tf_campaign_reports(single: Path, tmp_path: Path) -> None:
