@@ -5,6 +5,7 @@ No solver needed: rows are built with the real schema helpers from real campaign
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from pathlib import Path
@@ -60,6 +61,8 @@ SUMMARY = {
         "ee_angular_velocity_error": 3e-4,
         "h_comb_norm_sim": 1.01,
         "com_position_error": 4e-4,
+        "joint_error": 5e-4,
+        "closed_loop": {"ee_position_error": 1e-3, "h_comb_norm_sim": 1.1, "peak_control_fraction": 0.7},
     },
     "timing": {"terminal": 0.01, "step1": 0.2, "step2": 0.3, "verify": 0.1, "total": 0.61},
 }
@@ -99,7 +102,9 @@ def test_rows_have_the_schema_and_the_issue_columns(camp, tmp_path: Path) -> Non
         assert col in sch.COLUMNS, col
     r = t.slice(0, 1).to_pylist()[0]
     assert r["step1_cost_history"] == [3.0, 2.0, 1.5] and r["step2_iterations"] == 3
-    assert r["sim_h_comb_norm"] == 1.01 and r["h_r_normalized"] == 0.1
+    assert r["sim_h_comb_norm"] == 1.01 and r["h_r_normalized"] == 0.1 and r["sim_joint_error"] == 5e-4
+    assert r["cl_ee_position_error"] == 1e-3 and r["cl_h_comb_norm"] == 1.1 and r["cl_peak_control_fraction"] == 0.7
+    assert json.loads(r["verification_json"])["closed_loop"]["peak_control_fraction"] == 0.7
     assert r["schema_version"] == sch.SCHEMA_VERSION and r["seed"] == 0 and r["t_f"] == 80.0
     assert r["axes_json"] == '{"maneuver.strategy":"nowait","maneuver.t_f":80}'
     with pytest.raises(ValueError):

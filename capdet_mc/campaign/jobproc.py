@@ -31,6 +31,7 @@ import sys
 import time
 import traceback
 from fnmatch import fnmatchcase
+from pathlib import Path
 from typing import Any
 
 FAULT_ENV = "CAPDET_MC_FAULT_INJECT"
@@ -64,6 +65,46 @@ def fault_for(key: str, faults: list[tuple[str, str]]) -> str | None:
         if fnmatchcase(key, pattern):
             return kind
     return None
+
+
+_CODE_VERSION: str | None = None
+
+
+def _source_hash() -> str:
+    """sha256 (12 hex) of the package's Python sources: tells uncommitted code states apart."""
+    import hashlib
+
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        try:
+            h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
+        except OSError:
+            continue
+    return h.hexdigest()[:12]
+
+
+def code_version() -> str:
+    """``<version>+<git describe --always --dirty>.src<hash of the package sources>``."""
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        from .. import __version__
+
+        v = __version__
+        try:
+            out = subprocess.run(
+                ["git", "describe", "--always", "--dirty", "--abbrev=12"],
+                cwd=Path(__file__).resolve().parent,
+                capture_output=True,
+                text=True,
+                timeout=10,
+            )
+            if out.returncode == 0 and out.stdout.strip():
+                v = f"{v}+{out.stdout.strip()}"
+        except (OSError, subprocess.SubprocessError):
+            pass
+        _CODE_VERSION = f"{v}.src{_source_hash()}"
+    return _CODE_VERSION
 
 
 # --------------------------------------------------------------------------- framing
@@ -149,9 +190,13 @@ def _run_request(req: dict[str, Any]) -> dict[str, Any]:
         if fault == "segv":
             os.kill(os.getpid(), signal.SIGSEGV)
             time.sleep(60)
+        from capdet_mc.config import Scenario
         from capdet_mc.solve import solve_maneuver
 
-        result = solve_maneuver(req["scenario"])
+        sc = req["scenario"]
+        if isinstance(sc, dict):
+            sc = Scenario.model_validate(sc)
+        result = solve_maneuver(sc)
         summary = result.summary
         del result
         reply: dict[str, Any] = {"ok": True, "summary": summary}
@@ -172,7 +217,7 @@ def child_main() -> None:
     proto_in = sys.stdin.buffer
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt means
-    info: dict[str, Any] = {"pid": os.getpid()}
+    info: dict[str, Any] = {"pid": os.getpid(), "code_version": code_version()}
     try:
         import capdet_mc.solve  # noqa: F401 - warm the imports once per process
     except Exception as e:  # noqa: BLE001 - reported per job instead

@@ -25,7 +25,6 @@ from __future__ import annotations
 import os
 import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -40,7 +39,7 @@ from typing import Any, TextIO
 from ..config import ConfigError
 from . import schema as sch
 from . import store
-from .jobproc import FAULT_ENV, JobProcess, fault_for, parse_faults
+from .jobproc import FAULT_ENV, JobProcess, code_version, fault_for, parse_faults
 from .spec import Campaign, Job
 
 # --------------------------------------------------------------------------- worker side
@@ -80,6 +79,7 @@ def run_job(payload: dict[str, Any]) -> dict[str, Any]:
         row["solver_peak_rss_mb"] = data.get("peak_rss_mb")
         row["solver_process_jobs"] = jp.jobs
         row["solver_pid"] = jp.info.get("pid")
+        row["code_version"] = jp.info.get("code_version") or row["code_version"]  # the code that solved
         if data.get("ok"):
             sch.summary_to_row(row, data["summary"])
         else:
@@ -102,46 +102,6 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
-
-
-_CODE_VERSION: str | None = None
-
-
-def _source_hash() -> str:
-    """sha256 (12 hex) of the package's Python sources: tells uncommitted code states apart."""
-    import hashlib
-
-    root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
-        try:
-            h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
-        except OSError:
-            continue
-    return h.hexdigest()[:12]
-
-
-def code_version() -> str:
-    """``<version>+<git describe --always --dirty>.src<hash of the package sources>``."""
-    global _CODE_VERSION
-    if _CODE_VERSION is None:
-        from .. import __version__
-
-        v = __version__
-        try:
-            out = subprocess.run(
-                ["git", "describe", "--always", "--dirty", "--abbrev=12"],
-                cwd=Path(__file__).resolve().parent,
-                capture_output=True,
-                text=True,
-                timeout=10,
-            )
-            if out.returncode == 0 and out.stdout.strip():
-                v = f"{v}+{out.stdout.strip()}"
-        except (OSError, subprocess.SubprocessError):
-            pass
-        _CODE_VERSION = f"{v}.src{_source_hash()}"
-    return _CODE_VERSION
 
 
 def _pool_errors() -> tuple[type[BaseException], ...]:
@@ -373,7 +333,7 @@ class CampaignRunner:
         return {
             "key": job.key,
             "row": row,
-            "scenario": sc,
+            "scenario": sc.model_dump(mode="python"),  # re-validated by the solver process's own code
             "fault": fault_for(job.key, self.faults),
             "time_limit": self.time_limit,
             "max_jobs": self.max_jobs_per_process,

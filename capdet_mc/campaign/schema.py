@@ -19,8 +19,12 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
 * capture quantities: ``u_m_f_norm``, ``contact_linear_mismatch``, ``contact_angular_mismatch``,
   ``h_r_norm``, ``h_r_normalized`` (|h_r| / chaser's largest principal moment, rad/s, Fig. 7B),
   ``h_comb_norm``;
-* forward-simulation check: ``sim_ee_position_error``, ``sim_ee_velocity_error``,
-  ``sim_ee_angular_velocity_error``, ``sim_h_comb_norm``, ``sim_com_position_error``;
+* forward-simulation check (open loop, planned controls): ``sim_ee_position_error`` (m),
+  ``sim_ee_velocity_error`` (m/s), ``sim_ee_angular_velocity_error`` (rad/s), ``sim_h_comb_norm``,
+  ``sim_com_position_error``, ``sim_com_velocity_error``, ``sim_base_attitude_error`` (rad),
+  ``sim_joint_error`` (rad); the same ``cl_*`` for the closed-loop tracking simulation plus
+  ``cl_peak_control_fraction``; ``capture_json`` / ``verification_json`` hold the solver's
+  capture and verification blocks verbatim;
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
   solver), ``terminal_time``, ``verify_time``, ``total_time`` (the solver's own total) and
   ``wall_time`` (the job as measured by the campaign runner, including process overhead);
@@ -108,6 +112,19 @@ SCHEMA = pa.schema(
         pa.field("sim_ee_angular_velocity_error", _F),
         pa.field("sim_h_comb_norm", _F),
         pa.field("sim_com_position_error", _F),
+        pa.field("sim_com_velocity_error", _F),
+        pa.field("sim_base_attitude_error", _F),
+        pa.field("sim_joint_error", _F),
+        # closed-loop (computed-torque tracking) verification, when the solver ran it
+        pa.field("cl_ee_position_error", _F),
+        pa.field("cl_ee_velocity_error", _F),
+        pa.field("cl_ee_angular_velocity_error", _F),
+        pa.field("cl_h_comb_norm", _F),
+        pa.field("cl_com_position_error", _F),
+        pa.field("cl_peak_control_fraction", _F),
+        # the solver's capture and verification blocks verbatim (JSON), for anything not a column
+        pa.field("capture_json", _S),
+        pa.field("verification_json", _S),
         # timings, s
         pa.field("step1_solve_time", _F),
         pa.field("step2_solve_time", _F),
@@ -135,6 +152,7 @@ SCHEMA = pa.schema(
 )
 
 COLUMNS: tuple[str, ...] = tuple(SCHEMA.names)
+_COLUMN_SET = frozenset(COLUMNS)
 
 #: Columns that vary between two runs of the same job (time, place, code, attempt number).
 NONDETERMINISTIC_COLUMNS = frozenset(
@@ -200,6 +218,22 @@ def _history(x: Any) -> list[float] | None:
         return [float(v) for v in x]
     except (TypeError, ValueError):
         return None
+
+
+def _json(x: Any) -> str | None:
+    if x is None:
+        return None
+    try:
+        return json.dumps(x, sort_keys=True, separators=(",", ":"), default=_json_default)
+    except (TypeError, ValueError):
+        return None
+
+
+def _json_default(o: Any) -> Any:
+    tolist = getattr(o, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    raise TypeError(type(o).__name__)
 
 
 def empty_row() -> dict[str, Any]:
@@ -279,14 +313,15 @@ def summary_to_row(row: dict[str, Any], summary: dict[str, Any]) -> dict[str, An
     ):
         row[col] = _num(_get(cap, col))
     ver = summary.get("verification")
-    for col in (
-        "ee_position_error",
-        "ee_velocity_error",
-        "ee_angular_velocity_error",
-        "com_position_error",
-    ):
-        row[f"sim_{col}"] = _num(_get(ver, col))
-    row["sim_h_comb_norm"] = _num(_get(ver, "h_comb_norm_sim"))
+    for prefix, block in (("sim", ver), ("cl", _get(ver, "closed_loop"))):
+        if not isinstance(block, dict):
+            continue
+        for k, v in block.items():
+            col = f"{prefix}_h_comb_norm" if k == "h_comb_norm_sim" else f"{prefix}_{k}"
+            if col in _COLUMN_SET and isinstance(v, int | float) and not isinstance(v, bool):
+                row[col] = float(v)
+    row["capture_json"] = _json(cap)
+    row["verification_json"] = _json(ver)
     for col in ("terminal", "verify", "total"):
         row[f"{col}_time"] = _num(_get(summary, "timing", col))
     return row
