@@ -181,7 +181,7 @@ class GuidanceConfig(_Strict):
     step2: Step2Config = Step2Config()
     phi_samples: int = Field(72, ge=4, description="grid of the capture angle phi about the approach axis")
     wait_samples: int = Field(61, ge=2, description="start times tried over the capture window")
-    polyhedron_facets: int = Field(64, ge=8, description="osqp: facets of the inscribed norm polyhedra")
+    polyhedron_facets: int = Field(32, ge=8, description="osqp: facets of the inscribed norm polyhedra")
 
 
 class VerifyConfig(_Strict):

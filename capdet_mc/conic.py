@@ -13,8 +13,10 @@ Backends:
 * ``osqp``: a QP; each second-order cone ``|y| <= t`` is replaced by an *inscribed* polyhedron
   ``d_i . y <= t cos(gamma)`` over directions ``d_i`` whose covering radius is ``gamma`` (computed
   exactly from the spherical Voronoi diagram). This is conservative: every OSQP solution is
-  feasible for the true cone, but up to ``1 - cos(gamma)`` of the bound (about 2 % with 64 facets)
-  is given away. Warm-started across SCP iterations; matrices updated in place.
+  feasible for the true cone, but up to ``1 - cos(gamma)`` of the bound is given away: 11.4 % with
+  the default 32 facets (``guidance.polyhedron_facets``), 5.8 % with 64, 22 % with 16. Tolerances
+  1e-4 with solution polishing (exact on the identified active set). Warm-started across SCP
+  iterations; matrices updated in place.
 * ``ipopt`` through CasADi (the solver the paper used; reference): cones as smooth quadratic
   constraints ``|y|^2 <= t^2, t >= 0``; the NLP is built once per structure with the matrix
   values, ``b`` and ``q`` as parameters.
@@ -125,7 +127,7 @@ def inscribed_directions(count: int) -> tuple[Array, float]:
 class Subproblem:
     """A convex subproblem on one backend; build once, then solve with new numbers."""
 
-    def __init__(self, st: Structure, backend: str, facets: int = 64) -> None:
+    def __init__(self, st: Structure, backend: str, facets: int = 32) -> None:
         self.st = st
         self.backend = backend
         self.facets = facets
@@ -258,7 +260,7 @@ class Subproblem:
         t0 = time.perf_counter()
         if self._solver is None:
             solver = osqp.OSQP()
-            solver.setup(P=st.P, q=q, A=SA, l=l_, u=u_, verbose=False, eps_abs=1e-7, eps_rel=1e-7,
+            solver.setup(P=st.P, q=q, A=SA, l=l_, u=u_, verbose=False, eps_abs=1e-4, eps_rel=1e-4,
                          max_iter=50000, polish=True, warm_starting=True, adaptive_rho=True)
             self._solver = solver
         else:

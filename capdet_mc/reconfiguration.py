@@ -513,7 +513,7 @@ def _within_limits(prob: ReconfigurationProblem, tau: Array, rtol: float = 1e-6)
 
 
 def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg: Step2Config, backend: str,
-                          facets: int = 64, spin_inertia: float | None = None) -> ReconfigurationResult:
+                          facets: int = 32, spin_inertia: float | None = None) -> ReconfigurationResult:
     """Solve Problem 2 by SCP; stop when |J_k - J_k-1| <= eps |J_k-1| (eq. 44)."""
     t0 = time.perf_counter()
     data = model.new_data()

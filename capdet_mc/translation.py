@@ -161,7 +161,7 @@ class _Stage:
         return X[:, :3].copy(), X[:, 3:].copy(), F.copy()
 
 
-def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, facets: int = 64) -> TranslationResult:
+def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, facets: int = 32) -> TranslationResult:
     """Solve Problem 1 by SCP. Never raises for an ordinary outcome (see TranslationResult.status)."""
     t_start = time.perf_counter()
     res = TranslationResult(status="error", iterations=0, t=prob.t)
