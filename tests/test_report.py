@@ -121,7 +121,7 @@ def single(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return _campaign(
         tmp,
         "single",
-        COMMON.replace("time_limit: 120", "time_limit: 15")
+        COMMON.replace("time_limit: 120", "time_limit: 10")
         + """\
 sweep:
   target.rate_deg_s: [1, 6]
