@@ -546,31 +546,48 @@ def _timing(c: Campaign, w: _Writer) -> None:
     w.add_table("solve_time", pd.concat(parts, ignore_index=True), "Time per job [s] per backend")
 
 
+_VERIFY_UNITS = {
+    "position": "m",
+    "velocity": "m/s",
+    "angular_velocity": "rad/s",
+    "h_comb": "N m s",
+    "attitude": "rad",
+    "joint": "rad",
+    "fraction": "-",
+}
+
+
+def _unit(col: str) -> str:
+    for key in ("angular_velocity", "velocity", "position", "h_comb", "attitude", "joint", "fraction"):
+        if key in col:
+            return _VERIFY_UNITS[key]
+    return ""
+
+
 def _verification(c: Campaign, w: _Writer) -> None:
+    """Terminal errors of the solver's forward simulations (open loop ``sim_*``, closed loop ``cl_*``)."""
     cols = [
         col
-        for col in (
-            "sim_ee_position_error",
-            "sim_ee_velocity_error",
-            "sim_ee_angular_velocity_error",
-            "sim_h_comb_norm",
-            "sim_com_position_error",
-        )
-        if _present(c.df, col)
+        for col in c.df.columns
+        if isinstance(col, str)
+        and col.startswith(("sim_", "cl_"))
+        and pd.api.types.is_numeric_dtype(c.df[col])
+        and _present(c.df, col)
     ]
     if not cols:
         return
-    w.doc.h(2, "Forward-simulation check (nonlinear dynamics, open loop)")
+    w.doc.h(2, "Verification on the nonlinear dynamics (forward simulations)")
+    w.doc.p(
+        "Terminal errors of the solver's own checks over the feasible cases: `sim_*` open loop under the planned "
+        "controls, `cl_*` closed-loop tracking (where the campaign ran them)."
+    )
     parts = []
     for col in cols:
         q = S.quantiles(c.df, col, [], rows="feasible")
         q.insert(0, "quantity", col)
+        q.insert(1, "unit", _unit(col))
         parts.append(q)
-    w.add_table(
-        "verification",
-        pd.concat(parts, ignore_index=True),
-        "Terminal errors of the forward simulation over the feasible cases (m, m/s, rad/s, N m s)",
-    )
+    w.add_table("verification", pd.concat(parts, ignore_index=True), "Verification errors over the feasible cases")
 
 
 # --------------------------------------------------------------------------- entry point
