@@ -14,9 +14,13 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-## The default job (see README): one paper-scenario maneuver, written to results/default-solve.
+## The default job (see README): the quick campaign (36 maneuvers, resumable) and its report,
+## plus one paper-scenario maneuver written to results/default-solve with its pictures.
 run: $(STAMP)
-	$(BIN)/capdet-mc solve --out results/default-solve
+	$(BIN)/capdet-mc run campaigns/quick.yaml
+	$(BIN)/capdet-mc report results/quick
+	$(BIN)/capdet-mc solve --out results/default-solve --rate-deg-s 3
+	$(BIN)/capdet-mc show results/default-solve
 
 test: $(STAMP)
 	$(BIN)/ruff check capdet_mc tests
@@ -27,6 +31,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_solve.py
+	$(BIN)/python bench/bench_campaign.py
 
 clean:
 	rm -rf $(VENV) results
