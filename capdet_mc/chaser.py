@@ -12,7 +12,7 @@ SPART's convention: the URDF root link is the base; fixed joints are merged into
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from importlib import resources
 from pathlib import Path
 
@@ -264,10 +264,15 @@ class ChaserModel:
 
 
 
+@lru_cache(maxsize=16)
+def _lower(n: int) -> tuple[Array, Array]:
+    return np.tril_indices(n, -1)
+
+
 def symmetric(M_upper: Array) -> Array:
     """Full symmetric matrix from Pinocchio's upper-triangular CRBA output (a copy)."""
     M = np.array(M_upper, dtype=float, copy=True)
-    il = np.tril_indices(M.shape[0], -1)
+    il = _lower(M.shape[0])
     M[il] = M.T[il]
     return M
 

@@ -164,9 +164,9 @@ class Subproblem:
             settings.verbose = False
             settings.presolve_enable = False
             settings.input_sparse_dropzeros = False
-            settings.tol_gap_abs = 1e-9
-            settings.tol_gap_rel = 1e-9
-            settings.tol_feas = 1e-9
+            settings.tol_gap_abs = 1e-8
+            settings.tol_gap_rel = 1e-8
+            settings.tol_feas = 1e-8
             cones = []
             if st.n_zero:
                 cones.append(clarabel.ZeroConeT(st.n_zero))
