@@ -29,11 +29,14 @@ def solve_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if not (ROOT / "capdet_mc" / "solve.py").is_file():
         pytest.skip("guidance not available yet (capdet_mc/solve.py missing): cannot write a real solve folder")
     tmp = tmp_path_factory.mktemp("solve")
+    scenario = tmp / "scenario.yaml"  # the paper scenario on a coarser capture-angle grid (faster)
+    scenario.write_text("guidance:\n  phi_samples: 12\n  wait_samples: 7\n")
     tried = []
     for rate, tf, strategy in CANDIDATES:
         out = tmp / f"r{rate}_t{tf}_{strategy}"
         r = run_cli(
             "solve",
+            scenario,
             "--out",
             out,
             "--seed",
