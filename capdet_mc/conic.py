@@ -261,11 +261,11 @@ class Subproblem:
         if self._solver is None:
             solver = osqp.OSQP()
             solver.setup(P=st.P, q=q, A=SA, l=l_, u=u_, verbose=False, eps_abs=1e-4, eps_rel=1e-4,
-                         max_iter=50000, polish=True, warm_starting=True, adaptive_rho=True)
+                         max_iter=50000, polishing=True, warm_starting=True, adaptive_rho=True)
             self._solver = solver
         else:
             self._solver.update(q=q, l=l_, u=u_, Ax=SA.data)  # type: ignore[attr-defined]
-        res = self._solver.solve()  # type: ignore[attr-defined]
+        res = self._solver.solve(raise_error=False)  # type: ignore[attr-defined]
         dt = time.perf_counter() - t0
         status = str(res.info.status)
         if status in ("solved", "solved inaccurate"):
