@@ -209,8 +209,18 @@ def test_dask_run_gives_the_same_rows(camp_file: Path, reference: dict[str, dict
     assert_same_results(_table(out, latest_only=False), reference)
 
 
+def _slurm_up() -> bool:
+    if shutil.which("sbatch") is None or shutil.which("sinfo") is None:
+        return False
+    try:
+        p = subprocess.run(["sinfo", "-h", "-o", "%t"], capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return p.returncode == 0 and any(s.strip() in ("idle", "mix", "alloc") for s in p.stdout.split())
+
+
 @pytest.mark.slurm
-@pytest.mark.skipif(shutil.which("sbatch") is None, reason="SLURM (sbatch) not available")
+@pytest.mark.skipif(not _slurm_up(), reason="no running SLURM (sbatch/sinfo); see ../shared/slurm/start-local-slurm.sh")
 def test_slurm_array_run_gives_the_same_rows(camp_file: Path, reference: dict[str, dict]) -> None:
     out = camp_file.parent / "slurm"
     cli = Path(sys.executable).with_name("capdet-mc")

@@ -193,3 +193,37 @@ def test_helpers() -> None:
     )
     assert [a.values for a in camp.axes][0][3] == 0.3  # no 0.30000000000000004
     assert len(camp.axes[0].values) == 11
+
+
+def test_submit_dry_run_writes_the_array_and_report_scripts(tmp_path: Path) -> None:
+    out = tmp_path / "res"
+    r = CliRunner().invoke(
+        make_app(),
+        [
+            "submit",
+            str(PAPER),
+            "--shards",
+            "8",
+            "--parallelism",
+            "3",
+            "--partition",
+            "debug",
+            "--time",
+            "01:00:00",
+            "--cpus-per-task",
+            "2",
+            "--out",
+            str(out),
+            "--dry-run",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    array = (out / "_slurm" / "paper-fig7-array.sbatch").read_text()
+    report = (out / "_slurm" / "paper-fig7-report.sbatch").read_text()
+    assert "#SBATCH --array=0-7%3" in array and "#SBATCH --partition=debug" in array
+    assert "#SBATCH --time=01:00:00" in array and "#SBATCH --cpus-per-task=2" in array
+    assert f"run {PAPER.resolve()} --out {out.resolve()}" in array
+    assert '--shard "${SLURM_ARRAY_TASK_ID}/8"' in array
+    assert f"report {out.resolve()}" in report
+    assert "--dependency=afterok:<array job id>" in r.stdout
+    assert not (out / "_campaign.json").exists()  # a dry run claims nothing
