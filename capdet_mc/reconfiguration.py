@@ -112,6 +112,72 @@ class ReconfigurationResult:
         return self.cost_history[-1] if self.cost_history and self.status == "optimal" else None
 
 
+def _transforms(R: Array, n: int) -> Array:
+    """Batched velocity transforms T = blkdiag(R^T, R^T, I) [N x (6+n) x (6+n)] (see conventions)."""
+    N = R.shape[0]
+    T = np.zeros((N, 6 + n, 6 + n))
+    Rt = np.swapaxes(R, 1, 2)
+    T[:, :3, :3] = Rt
+    T[:, 3:6, 3:6] = Rt
+    T[:, 6:, 6:] = np.eye(n)
+    return T
+
+
+def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array,
+                        with_velocity_jacobian: bool = False) -> tuple[Array, Array, Array, Array | None]:
+    """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3], B_u).
+
+    Pinocchio (CRBA, nonLinearEffects, RNEA derivatives) per state; every conversion to the paper's
+    coordinates (:mod:`capdet_mc.conventions`: ``H = T^T M T``, ``C u = T^T nle`` at r0_dot = 0,
+    ``d(C u)/du = T^T dnle/dv T``) and the CoM-frame reduction are vectorised. B_u [N x m x m] =
+    d c_bar / d u_bar when asked for.
+    """
+    import pinocchio as pin
+
+    pm = model.pin_model
+    n = model.n
+    N = len(q0)
+    qn = q0 / np.linalg.norm(q0, axis=1, keepdims=True)
+    R = cv.quat_to_matrix(qn)
+    T = _transforms(R, n)
+    u = np.concatenate([np.zeros((N, 3)), ubar], axis=1)
+    v = np.einsum("nij,nj->ni", T, u)
+    cfg = np.concatenate([np.zeros((N, 3)), qn, theta], axis=1)
+    M = np.empty((N, 6 + n, 6 + n))
+    nle = np.empty((N, 6 + n))
+    dv = np.empty((N, 6 + n, 6 + n)) if with_velocity_jacobian else None
+    zero = np.zeros(pm.nv)
+    for k in range(N):
+        M[k] = pin.crba(pm, data, cfg[k])
+        nle[k] = pin.nonLinearEffects(pm, data, cfg[k], v[k])
+        if dv is not None:
+            dv[k] = pin.computeRNEADerivatives(pm, data, cfg[k], v[k], zero)[1]
+    il = np.tril_indices(6 + n, -1)
+    M[:, il[0], il[1]] = M[:, il[1], il[0]]
+    Tt = np.swapaxes(T, 1, 2)
+    H = Tt @ M @ T
+    c = np.einsum("nij,nj->ni", Tt, nle)
+    G = H[:, 3:, :3] / H[:, :1, :1]  # H_rr = m_c I3 in the paper's coordinates
+    Hbar = H[:, 3:, 3:] - G @ H[:, :3, 3:]
+    cbar = c[:, 3:] - np.einsum("nij,nj->ni", G, c[:, :3])
+    lever = np.einsum("nij,j->ni", R, pm.inertias[1].lever)
+    K = G.copy()
+    K[:, :3, :] -= _skew_batch(lever)
+    B_u = None
+    if dv is not None:
+        Cu = Tt @ dv @ T
+        B_u = Cu[:, 3:, 3:] - G @ Cu[:, :3, 3:]
+    return Hbar, cbar, K, B_u
+
+
+def _skew_batch(a: Array) -> Array:
+    S = np.zeros(a.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -a[..., 2], a[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = a[..., 2], -a[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -a[..., 1], a[..., 0]
+    return S
+
+
 def reduced_terms(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> tuple[Array, Array, Array]:
     """(H_bar, c_bar, K) with ``tau_bar = H_bar a + c_bar + K f0``: the CoM-frame dynamics of eq. 59.
 
@@ -135,6 +201,37 @@ def reduced_dynamics(model: ChaserModel, data: object, q0: Array, theta: Array, 
     return Hbar, cbar + K @ f0
 
 
+def linearize_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, a: Array,
+                    f0: Array, h: float = 1e-6) -> tuple[Array, Array, Array, Array, Array]:
+    """Batched :func:`linearized_dynamics` over N reference states ([N x ...] arrays)."""
+    N, m = ubar.shape
+    n = theta.shape[1]
+    Hbar, cbar, K, B_u = reduced_terms_batch(model, data, q0, theta, ubar, with_velocity_jacobian=True)
+    assert B_u is not None
+    tau = np.einsum("nij,nj->ni", Hbar, a) + cbar + np.einsum("nij,nj->ni", K, f0)
+    B_th = np.empty((N, m, n))
+    for j in range(n):
+        tp = theta.copy()
+        tp[:, j] += h
+        H2, c2, K2, _ = reduced_terms_batch(model, data, q0, tp, ubar)
+        B_th[:, :, j] = (np.einsum("nij,nj->ni", H2, a) + c2 + np.einsum("nij,nj->ni", K2, f0) - tau) / h
+    B_phi = np.empty((N, m, 3))
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = 1.0
+        Ej = np.zeros((N, m))
+        Eu = np.zeros((N, m))
+        Ea = np.zeros((N, m))
+        Ej[:, :3] = np.cross(e, tau[:, :3])
+        Eu[:, :3] = np.cross(e, ubar[:, :3])
+        Ea[:, :3] = np.cross(e, a[:, :3])
+        B_phi[:, :, j] = (Ej - np.einsum("nij,nj->ni", B_u, Eu) - np.einsum("nij,nj->ni", Hbar, Ea)
+                          - np.einsum("nij,nj->ni", K, np.cross(e, f0)))
+    qn = q0 / np.linalg.norm(q0, axis=1, keepdims=True)
+    B_q = B_phi @ (2.0 * cv.quat_right_matrix(cv.quat_conj(qn))[:, :3, :])
+    return tau, Hbar, B_u, B_th, B_q
+
+
 def linearized_dynamics(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, a: Array,
                         f0: Array, h: float = 1e-6) -> tuple[Array, Array, Array, Array, Array]:
     """tau_bar at the reference and its derivatives: (tau, H_bar, B_u, B_theta, B_q).
@@ -148,33 +245,9 @@ def linearized_dynamics(model: ChaserModel, data: object, q0: Array, theta: Arra
       ``d tau / d phi_j = E_j tau - B_u E_j u - H_bar E_j a - K (e_j x f0)``; and
       ``dphi = 2 vec(dq (x) q^*)`` maps it to the quaternion components.
     """
-    Hbar, cbar, K = reduced_terms(model, data, q0, theta, ubar)
-    tau = Hbar @ a + cbar + K @ f0
-    m = len(ubar)
-    n = len(theta)
-    Cu = model.convective_jacobian(data, ChaserState(np.zeros(3), q0, theta, np.concatenate([np.zeros(3), ubar])))  # type: ignore[arg-type]
-    H, _, _ = model.inertia_and_bias(data, ChaserState(np.zeros(3), q0, theta))  # type: ignore[arg-type]
-    Gm = H[3:, :3] / H[0, 0]
-    B_u = Cu[3:, 3:] - Gm @ Cu[:3, 3:]
-    B_th = np.empty((m, n))
-    for j in range(n):
-        tp = theta.copy()
-        tp[j] += h
-        H2, c2, K2 = reduced_terms(model, data, q0, tp, ubar)
-        B_th[:, j] = (H2 @ a + c2 + K2 @ f0 - tau) / h
-    B_phi = np.empty((m, 3))
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = 1.0
-        Ej = np.zeros(m)
-        Eu = np.zeros(m)
-        Ea = np.zeros(m)
-        Ej[:3] = cv.cross(e, tau[:3])
-        Eu[:3] = cv.cross(e, ubar[:3])
-        Ea[:3] = cv.cross(e, a[:3])
-        B_phi[:, j] = Ej - B_u @ Eu - Hbar @ Ea - K @ cv.cross(e, f0)
-    B_q = B_phi @ (2.0 * cv.quat_right_matrix(cv.quat_conj(q0))[:3])
-    return tau, Hbar, B_u, B_th, B_q
+    out = linearize_batch(model, data, np.asarray(q0, float)[None], np.asarray(theta, float)[None],
+                          np.asarray(ubar, float)[None], np.asarray(a, float)[None], np.asarray(f0, float)[None], h)
+    return tuple(x[0] for x in out)  # type: ignore[return-value]
 
 
 def _smoothstep(tau: Array) -> tuple[Array, Array]:
@@ -422,25 +495,24 @@ class _Problem2:
             # q[k+1] - Lm q[k] - G w_mid = E (x) q_ref - Lm q_ref - G w_mid_ref = -G w_mid_ref
             self.b[self.q_rows[k]] = -G[k] @ wm[k]
         ubar = np.hstack([ref.w0, ref.u_m])
+        # midpoints of the intervals, then the last node itself
+        u_ref = np.vstack([0.5 * (ubar[:-1] + ubar[1:]), ubar[-1:]])
+        th_ref = np.vstack([0.5 * (ref.theta[:-1] + ref.theta[1:]), ref.theta[-1:]])
+        q_ref = np.vstack([qn[:-1] + qn[1:], qn[-1:]])
+        q_ref /= np.linalg.norm(q_ref, axis=1, keepdims=True)
+        tau, Hbar, B_u, B_th, B_q = linearize_batch(model, data, q_ref, th_ref, u_ref, ref.a, self.f_dyn)
+        rhs = (tau - np.einsum("nij,nj->ni", Hbar, ref.a) - np.einsum("nij,nj->ni", B_u, u_ref)
+               - np.einsum("nij,nj->ni", B_th, th_ref) - np.einsum("nij,nj->ni", B_q, q_ref))
         for k in range(L.N):
-            if k < L.N - 1:
-                w = 0.5
-                u_ref = 0.5 * (ubar[k] + ubar[k + 1])
-                th_ref = 0.5 * (ref.theta[k] + ref.theta[k + 1])
-                q_ref = qn[k] + qn[k + 1]
-                q_ref /= np.linalg.norm(q_ref)
-                nodes = [k, k + 1]
-            else:
-                w, u_ref, th_ref, q_ref, nodes = 1.0, ubar[k], ref.theta[k], qn[k], [k]
-            tau, Hbar, B_u, B_th, B_q = linearized_dynamics(model, data, q_ref, th_ref, u_ref, ref.a[k], self.f_dyn[k])
+            w = 0.5 if k < L.N - 1 else 1.0
             sl = self.d_slices[k]
-            self.values[sl[0]] = -Hbar.ravel()
-            for i, _j in enumerate(nodes):
-                self.values[sl[1 + 3 * i]] = -w * B_u.ravel()
-                self.values[sl[2 + 3 * i]] = -w * B_th.ravel()
-                self.values[sl[3 + 3 * i]] = -w * B_q.ravel()
+            self.values[sl[0]] = -Hbar[k].ravel()
+            for i in range(2 if k < L.N - 1 else 1):
+                self.values[sl[1 + 3 * i]] = -w * B_u[k].ravel()
+                self.values[sl[2 + 3 * i]] = -w * B_th[k].ravel()
+                self.values[sl[3 + 3 * i]] = -w * B_q[k].ravel()
             # tau - H a - B (x - x_ref) = tau_ref - H a_ref, with x the (midpoint) state
-            self.b[self.d_rows[k]] = tau - Hbar @ ref.a[k] - B_u @ u_ref - B_th @ th_ref - B_q @ q_ref
+            self.b[self.d_rows[k]] = rhs[k]
         for k in range(L.N):
             up, lo = self.tr_th_rows[k]
             self.b[up] = ref.theta[k]
