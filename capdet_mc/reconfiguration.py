@@ -269,7 +269,6 @@ def initial_guess(prob: ReconfigurationProblem, spin_inertia: float | None = Non
     so every boundary condition (eq. 79-82) holds at the guess.
     """
     t = prob.t
-    N = len(t)
     dt = np.diff(t)
     T = t[-1] - t[0]
     tau = (t - t[0]) / T
@@ -480,7 +479,7 @@ class _Problem2:
 
     def update(self, model: ChaserModel, data: object, ref: Trajectory2) -> None:
         """Re-linearise about the reference trajectory (eq. 74, 75) and move the trust regions."""
-        prob, L, dt = self.prob, self.L, self.dt
+        L, dt = self.L, self.dt
         qn = ref.q0 / np.linalg.norm(ref.q0, axis=1, keepdims=True)
         wm = 0.5 * (ref.w0[1:] + ref.w0[:-1])
         half = wm * dt[:, None] / 2
