@@ -108,16 +108,21 @@ def _choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Targe
         window = min(2 * np.pi / rate, m.capture_window_max)
     motion = TargetMotion.propagate(target, q_init, w_init, window + m.t_f)
     starts = np.linspace(0.0, window, sc.guidance.wait_samples) if window > 0 else np.array([0.0])
-    best: tuple[float, float, TerminalState] | None = None
-    for ts in starts:
+    best: tuple[float, float] | None = None
+    for ts in starts:  # rank start times on the phi grid, then refine phi at the best one
         q_r, w_r = motion.state(ts + m.t_f)
         term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
-                               sc.guidance.phi_samples, q0_chaser)
+                               sc.guidance.phi_samples, q0_chaser, refine=len(starts) == 1)
         score = float(np.linalg.norm(term.u_m))
         if best is None or score < best[0] - 1e-12:
-            best = (score, float(ts), term)
+            best = (score, float(ts))
     assert best is not None
-    return best[1], motion, best[2]
+    if len(starts) == 1:
+        return best[1], motion, term
+    q_r, w_r = motion.state(best[1] + m.t_f)
+    term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
+                           sc.guidance.phi_samples, q0_chaser)
+    return best[1], motion, term
 
 
 def _step_summary(status: str | None, iterations: int = 0, costs: list[float] | None = None, solve_time: float = 0.0,

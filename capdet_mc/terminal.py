@@ -79,11 +79,19 @@ def combined_angular_momentum(h_c: Array, h_r: Array, m_c: float, m_r: float, r_
 
 @dataclass(frozen=True)
 class TerminalGeometry:
-    """Per-maneuver constants: grasp joints, EE-from-CoM and CoM-from-base in the base frame."""
+    """Per-maneuver constants of the grasp configuration, in the base frame (identity attitude).
+
+    theta_f [n]; d_b = r_e - r_c [3]; c_b = r_c - r0 [3]; A_b [6 x (6+n)] momentum map and J_b [6 x (6+n)]
+    end-effector twist Jacobian. Both are translation invariant and rotate with the chaser: for a base
+    attitude R, ``A = blkdiag(R, R) A_b blkdiag(R^T, R^T, I)`` (likewise J), so every attitude and start time
+    tried reuses one Pinocchio evaluation.
+    """
 
     theta_f: Array
-    d_b: Array  # r_e - r_c, base frame [3]
-    c_b: Array  # r_c - r0, base frame [3]
+    d_b: Array
+    c_b: Array
+    A_b: Array
+    J_b: Array
 
     @property
     def reach(self) -> float:
@@ -91,7 +99,24 @@ class TerminalGeometry:
 
     @classmethod
     def build(cls, chaser: ChaserModel, data: object, theta_f: Array) -> TerminalGeometry:
-        return cls(np.asarray(theta_f, float), chaser.ee_from_com_body(data, theta_f), chaser.com_from_base_body(data, theta_f))
+        th = np.asarray(theta_f, float)
+        D = chaser.dynamics(data, ChaserState(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), th))  # type: ignore[arg-type]
+        return cls(th, D.r_e - D.r_c, D.r_c.copy(), D.A.copy(), D.J_e.copy())
+
+    def rotated(self, R: Array) -> tuple[Array, Array]:
+        """(A, J_e) at base attitude R (inertial), [6 x (6+n)] each."""
+        n = self.A_b.shape[1] - 6
+
+        def rot(M: Array) -> Array:
+            out = np.empty_like(M)
+            out[:3] = R @ M[:3]
+            out[3:] = R @ M[3:]
+            out[:, :3] = out[:, :3] @ R.T
+            out[:, 3:6] = out[:, 3:6] @ R.T
+            return out
+
+        del n
+        return rot(self.A_b), rot(self.J_b)
 
 
 def _attitude(geom: TerminalGeometry, axis: Array, phi: float) -> Array:
@@ -100,10 +125,9 @@ def _attitude(geom: TerminalGeometry, axis: Array, phi: float) -> Array:
     return (Rotation.from_rotvec(phi * axis) * align).as_quat()
 
 
-def _velocities(kind: str, formulation: str, Dm: object, m_c: float, m_r: float, r_c: Array, r_g: Array,
+def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r: float, r_c: Array, r_g: Array,
                 v_g: Array, w_r: Array, h_r: Array, r0: Array) -> tuple[Array, Array]:
-    """(u [6+n], v_c [3]) at capture for one attitude; Dm is the chaser Dynamics at rest there."""
-    A, J = Dm.A, Dm.J_e  # type: ignore[attr-defined]
+    """(u [6+n], v_c [3]) at capture for one attitude; A, J: momentum map and EE Jacobian there."""
     n = A.shape[1] - 6
     if kind == "capture_only":
         u = np.zeros(6 + n)
@@ -150,10 +174,10 @@ def terminal_state(chaser: ChaserModel, data: object, target: TargetModel, geom:
     q0 = _attitude(geom, axis, phi)  # eq. 22
     R0 = cv.quat_to_matrix(q0)
     r0 = r_c - R0 @ geom.c_b  # eq. 37-38
-    Dm = chaser.dynamics(data, ChaserState(r0, q0, geom.theta_f))
-    u, v_c = _velocities(kind, formulation, Dm, chaser.mass, target.mass, r_c, r_g, v_g, w_r, h_r, r0)
-    twist = Dm.J_e @ u
-    mom = Dm.A @ u
+    A, J = geom.rotated(R0)
+    u, v_c = _velocities(kind, formulation, A, J, chaser.mass, target.mass, r_c, r_g, v_g, w_r, h_r, r0)
+    twist = J @ u
+    mom = A @ u
     h_c = mom[3:]
     v_c_actual = mom[:3] / chaser.mass
     return TerminalState(
@@ -172,8 +196,11 @@ def _rotation_angle(qa: Array, qb: Array) -> float:
 
 def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
                     q_r: Array, w_r: Array, kind: str, formulation: str, samples: int,
-                    q0_initial: Array) -> TerminalState:
-    """Terminal state with phi chosen on a grid of `samples` angles, then refined (Sec. 4.3)."""
+                    q0_initial: Array, refine: bool = True) -> TerminalState:
+    """Terminal state with phi chosen on a grid of `samples` angles, then refined (Sec. 4.3).
+
+    ``refine=False`` stops at the best grid angle (used to rank start times quickly, Sec. 4.4).
+    """
     if kind == "capture_only":
         def score(phi: float) -> float:
             R_r = cv.quat_to_matrix(q_r)
@@ -185,6 +212,8 @@ def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom
     grid = np.linspace(-np.pi, np.pi, samples, endpoint=False)
     vals = np.array([score(p) for p in grid])
     i = int(np.argmin(vals))
+    if not refine:
+        return terminal_state(chaser, data, target, geom, q_r, w_r, kind, formulation, float(grid[i]))
     step = 2 * np.pi / samples
     res = minimize_scalar(score, bounds=(grid[i] - step, grid[i] + step), method="bounded",
                           options={"xatol": 1e-4})
