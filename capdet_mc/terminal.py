@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
-from scipy.spatial.transform import Rotation
 
 from . import conventions as cv
 from .chaser import ChaserModel, ChaserState
@@ -119,10 +118,21 @@ class TerminalGeometry:
         return rot(self.A_b), rot(self.J_b)
 
 
+def _align(a: Array, b: Array) -> Array:
+    """Unit quaternion (xyzw) of the shortest rotation taking unit vector a onto unit vector b."""
+    c = float(a @ b)
+    if c < -1.0 + 1e-12:  # opposite: any perpendicular axis
+        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        perp /= np.linalg.norm(perp)
+        return np.array([perp[0], perp[1], perp[2], 0.0])
+    q = np.concatenate([cv.cross(a, b), [1.0 + c]])
+    return q / np.linalg.norm(q)
+
+
 def _attitude(geom: TerminalGeometry, axis: Array, phi: float) -> Array:
     """Base attitude (xyzw) with R0 d_b parallel to -axis, rotated by phi about axis."""
-    align, _ = Rotation.align_vectors(-axis[None, :], (geom.d_b / geom.reach)[None, :])
-    return (Rotation.from_rotvec(phi * axis) * align).as_quat()
+    align = _align(geom.d_b / geom.reach, -axis)
+    return cv.quat_mul(cv.quat_exp(0.5 * phi * axis), align)
 
 
 def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r: float, r_c: Array, r_g: Array,
@@ -131,12 +141,13 @@ def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r
     n = A.shape[1] - 6
     if kind == "capture_only":
         u = np.zeros(6 + n)
-        u[:3] = np.cross(w_r, r0)
+        u[:3] = cv.cross(w_r, r0)
         u[3:6] = w_r
-        return u, np.cross(w_r, r_c)
+        return u, cv.cross(w_r, r_c)
     mu = m_c * m_r / (m_c + m_r)
-    v_c = np.linalg.pinv(cv.skew(-r_c)) @ h_r / mu  # eq. 23 (r_r = 0)
-    h_c = -h_r - mu * np.cross(r_c, v_c)  # eq. 24
+    # eq. 23 with r_r = 0: pinv([v]x) = -[v]x / |v|^2 for v = r_r - r_c = -r_c
+    v_c = cv.cross(-r_c, h_r) * (-1.0 / float(r_c @ r_c)) / mu
+    h_c = -h_r - mu * cv.cross(r_c, v_c)  # eq. 24
     t_ec = np.concatenate([v_g - v_c, w_r])  # eq. 30
     mom = np.concatenate([np.zeros(3), h_c])  # eq. 33-34
     if formulation == "paper":
@@ -168,7 +179,7 @@ def terminal_state(chaser: ChaserModel, data: object, target: TargetModel, geom:
     R_r = cv.quat_to_matrix(q_r)
     r_g = R_r @ target.grapple_point_body
     axis = R_r @ target.grapple_axis_body
-    v_g = np.cross(w_r, r_g)  # eq. 28
+    v_g = cv.cross(w_r, r_g)  # eq. 28
     h_r = R_r @ target.inertia_body @ R_r.T @ w_r  # eq. 9
     r_c = r_g + geom.reach * axis  # eq. 21, chaser CoM on the approach axis
     q0 = _attitude(geom, axis, phi)  # eq. 22
