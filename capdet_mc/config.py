@@ -189,7 +189,7 @@ class VerifyConfig(_Strict):
     closed_loop: bool = Field(True, description="also track the plan with a computed-torque law (saturated)")
     tracking_bandwidth: float = Field(1.0, gt=0, description="closed loop: natural frequency of the tracking law, rad/s")
     control_rate_hz: float = Field(10.0, gt=0, description="closed loop: sample rate of the tracking law, Hz")
-    rtol: float = Field(1e-8, gt=0)
+    rtol: float = Field(1e-7, gt=0, description="relative tolerance of the verification integrators")
 
 
 class Scenario(_Strict):

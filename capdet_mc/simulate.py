@@ -141,7 +141,7 @@ def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: flo
     ts, xs = [0.0], [x.copy()]
     for a, b in zip(knots[:-1], knots[1:], strict=True):
         ev = None if t_eval is None else t_eval[(t_eval > a) & (t_eval <= b)]
-        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3,
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, first_step=b - a,
                         t_eval=ev if ev is not None and len(ev) else [b])
         if not sol.success:
             raise RuntimeError(f"forward simulation failed at t={a:.3f}: {sol.message}")
@@ -272,7 +272,7 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
         def rhs(_t: float, y: Array, f0: Array = f0, n0: Array = n0, tm: Array = tm) -> Array:
             return forward_rhs(model, data, y, f0, n0, tm)
 
-        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, t_eval=[b])
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, t_eval=[b], first_step=b - a)
         if not sol.success:
             raise RuntimeError(f"tracking simulation failed at t={a:.3f}: {sol.message}")
         x = sol.y[:, -1].copy()
