@@ -11,6 +11,8 @@ SPART's convention: the URDF root link is the base; fixed joints are merged into
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 from importlib import resources
@@ -24,6 +26,28 @@ from . import conventions as cv
 from .config import ChaserConfig, ConfigError, LimitsConfig
 
 Array = NDArray[np.float64]
+
+
+@contextmanager
+def _quiet_stderr() -> Iterator[None]:
+    """Silence file descriptor 2 (C libraries) for the duration; our own message follows."""
+    import os
+    import sys
+
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # stderr replaced (e.g. pytest capture)
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
 
 
 def default_urdf_path() -> Path:
@@ -104,7 +128,8 @@ class ChaserModel:
         if not path.is_file():
             raise ConfigError(f"{path}: no such URDF file")
         try:
-            model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+            with _quiet_stderr():  # urdfdom prints its parse errors on the C-level stderr
+                model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
         except (RuntimeError, ValueError) as e:
             msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
             raise ConfigError(f"{path}: not a valid URDF ({msg})") from None

@@ -57,9 +57,23 @@ def _register_subcommands() -> None:
 
 
 def main() -> None:
+    """Entry point. Usage errors (unknown option, a value of the wrong type) are one line, exit 2."""
+    try:  # typer >= 0.25 vendors click
+        from typer._click import exceptions as click_exc  # type: ignore[import-not-found]
+    except ImportError:  # pragma: no cover
+        from click import exceptions as click_exc
+
     _register_subcommands()
     try:
-        app()
-    except ConfigError as e:  # pragma: no cover - commands are wrapped with guarded()
+        rc = app(standalone_mode=False)
+    except ConfigError as e:  # commands are wrapped with guarded(); this catches anything else
         typer.echo(f"capdet-mc: error: {e}", err=True)
         sys.exit(2)
+    except click_exc.UsageError as e:
+        where = f"{e.ctx.command_path}: " if e.ctx is not None else ""
+        typer.echo(f"capdet-mc: error: {where}{' '.join(e.format_message().split())}", err=True)
+        sys.exit(2)
+    except click_exc.Abort:
+        typer.echo("capdet-mc: aborted", err=True)
+        sys.exit(130)
+    sys.exit(rc if isinstance(rc, int) else 0)
