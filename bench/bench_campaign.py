@@ -118,10 +118,12 @@ def throughput(jobs: int, tmp: Path) -> dict:
     out: dict = {"campaign": str(PAPER.relative_to(ROOT)), "shard": f"{shard[0]}/{shard[1]}"}
     for w in (1, 2):
         d = tmp / f"tp-w{w}"
+        load_before = os.getloadavg()[0]
         t0 = time.perf_counter()
         res = run_campaign(camp, workers=w, shard=shard, out_dir=d, progress="plain", log_every=60)
         wall = time.perf_counter() - t0
-        t = store.read_results(d, ["status", "wall_time", "total_time", "verify_time"]).to_pandas()
+        load0 = os.getloadavg()[0]
+        t = store.read_results(d, ["status", "wall_time", "total_time", "verify_time", "solver_cpu_time"]).to_pandas()
         out[f"workers_{w}"] = {
             "jobs": res.finished,
             "seconds": wall,
@@ -129,11 +131,28 @@ def throughput(jobs: int, tmp: Path) -> dict:
             "mean_job_wall_s": float(t.wall_time.mean()),
             "mean_solver_total_s": float(t.total_time.mean()),
             "mean_verify_s": float(t.verify_time.mean()),
+            "mean_solver_cpu_s": float(t.solver_cpu_time.mean()),
+            # CPU share each job got: well below 1 means other processes competed for the cores
+            "cpu_share_per_job": float(t.solver_cpu_time.sum() / t.wall_time.sum()),
+            "loadavg_1min_before_after": [load_before, load0],
             "statuses": t.status.value_counts().to_dict(),
         }
-        print(f"  {w} worker(s): {res.finished} jobs in {wall:.1f} s = {res.finished / wall:.3f} jobs/s", flush=True)
+        share = out[f"workers_{w}"]["cpu_share_per_job"]
+        print(
+            f"  {w} worker(s): {res.finished} jobs in {wall:.1f} s = {res.finished / wall:.3f} jobs/s "
+            f"(CPU share per job {share:.2f}; load {load_before:.1f} -> {load0:.1f})",
+            flush=True,
+        )
+        if share < 0.85:
+            print("  WARNING: jobs got < 85% of a core: the machine is busy, throughput numbers are low", flush=True)
     r1, r2 = out["workers_1"]["jobs_per_s"], out["workers_2"]["jobs_per_s"]
     out["speedup_2_vs_1"] = r2 / r1
+    # the same from CPU time, immune to other load: what idle cores would give (no process overhead)
+    out["idle_machine_estimate"] = {
+        "jobs_per_s_1": 1.0 / out["workers_1"]["mean_solver_cpu_s"],
+        "jobs_per_s_2": 2.0 / out["workers_2"]["mean_solver_cpu_s"],
+        "paper_fig7_hours_2_workers": camp.n_jobs * out["workers_2"]["mean_solver_cpu_s"] / 2 / 3600,
+    }
     out["paper_fig7_jobs"] = camp.n_jobs
     out["paper_fig7_extrapolated_hours"] = camp.n_jobs / r2 / 3600
     return out
@@ -150,9 +169,7 @@ def memory(jobs: int, nodes: int, tmp: Path) -> dict:
     d = tmp / "mem"
     with ProcSampler() as ps:
         t0 = time.perf_counter()
-        res = run_campaign(
-            camp, workers=2, shard=shard, out_dir=d, progress="plain", log_every=60, max_jobs_per_process=10**9
-        )
+        res = run_campaign(camp, workers=2, shard=shard, out_dir=d, progress="plain", log_every=60, max_jobs_per_process=10**9)
         wall = time.perf_counter() - t0
     t = store.read_results(d, ["solver_rss_mb", "solver_peak_rss_mb", "solver_process_jobs", "solver_pid", "host"])
     t = t.to_pandas().dropna(subset=["solver_rss_mb"])
@@ -213,6 +230,12 @@ def main() -> None:
                 f"  speed-up 2 vs 1 workers: {tp['speedup_2_vs_1']:.2f}x; "
                 f"paper-fig7 ({tp['paper_fig7_jobs']} jobs) extrapolated: {tp['paper_fig7_extrapolated_hours']:.1f} h "
                 f"at {tp['workers_2']['jobs_per_s']:.3f} maneuvers/s",
+                flush=True,
+            )
+            ie = tp["idle_machine_estimate"]
+            print(
+                f"  from CPU time per job (what idle cores give): {ie['jobs_per_s_2']:.3f} maneuvers/s with 2 "
+                f"workers -> paper-fig7 in {ie['paper_fig7_hours_2_workers']:.1f} h",
                 flush=True,
             )
         if args.memory_jobs > 0:

@@ -21,9 +21,7 @@ from . import store
 from .spec import Campaign, load_campaign, parse_shard
 
 CampaignArg = Annotated[Path, typer.Argument(help="campaign YAML file", show_default=False)]
-OutOpt = Annotated[
-    Path | None, typer.Option("--out", help="output folder (default: the campaign's output, else results/<name>)")
-]
+OutOpt = Annotated[Path | None, typer.Option("--out", help="output folder (default: the campaign's output, else results/<name>)")]
 
 
 def _load(path: Path) -> Campaign:
@@ -92,9 +90,7 @@ def _hms(s: float) -> str:
 def cmd_plan(
     campaign: CampaignArg,
     workers: Annotated[int | None, typer.Option("--workers", "-j", help="local pool size for the estimate")] = None,
-    shards: Annotated[
-        int | None, typer.Option("--shards", help="SLURM array size (default: campaign slurm.shards)")
-    ] = None,
+    shards: Annotated[int | None, typer.Option("--shards", help="SLURM array size (default: campaign slurm.shards)")] = None,
     out: OutOpt = None,
 ) -> None:
     """Dry run: job, cell and shard counts and a time estimate. Writes nothing."""
@@ -201,9 +197,7 @@ def cmd_status(
 # --------------------------------------------------------------------------- submit
 def cmd_submit(
     campaign: CampaignArg,
-    shards: Annotated[
-        int | None, typer.Option("--shards", help="array tasks K (default: campaign slurm.shards)")
-    ] = None,
+    shards: Annotated[int | None, typer.Option("--shards", help="array tasks K (default: campaign slurm.shards)")] = None,
     partition: Annotated[str | None, typer.Option("--partition", help="sbatch --partition")] = None,
     time_: Annotated[str | None, typer.Option("--time", help="sbatch --time per array task")] = None,
     parallelism: Annotated[int | None, typer.Option("--parallelism", help="array tasks at once (%N)")] = None,

@@ -181,6 +181,7 @@ def _rss_mb() -> tuple[float, float]:
 def _run_request(req: dict[str, Any]) -> dict[str, Any]:
     fault = req.get("fault")
     t0 = time.perf_counter()
+    c0 = time.process_time()
     try:
         if fault == "hang":
             while True:
@@ -206,6 +207,7 @@ def _run_request(req: dict[str, Any]) -> dict[str, Any]:
         reply = {"ok": False, "error": text, "traceback": tb}
     gc.collect()
     reply["seconds"] = time.perf_counter() - t0
+    reply["cpu_seconds"] = time.process_time() - c0
     reply["rss_mb"], reply["peak_rss_mb"] = _rss_mb()
     return reply
 

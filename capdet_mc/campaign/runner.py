@@ -75,6 +75,7 @@ def run_job(payload: dict[str, Any]) -> dict[str, Any]:
     except Exception as e:  # noqa: BLE001 - e.g. the solver process could not start
         kind, data = "error", f"{type(e).__name__}: {e}"
     if kind == "result":
+        row["solver_cpu_time"] = data.get("cpu_seconds")
         row["solver_rss_mb"] = data.get("rss_mb")
         row["solver_peak_rss_mb"] = data.get("peak_rss_mb")
         row["solver_process_jobs"] = jp.jobs
@@ -128,9 +129,7 @@ def _fmt_duration(s: float) -> str:
 class ProgressReporter:
     """A rich progress bar (rate, ETA, status counts) on a terminal, plain log lines otherwise."""
 
-    def __init__(
-        self, total: int, title: str, mode: str = "auto", log_every: float = 30.0, stream: TextIO | None = None
-    ):
+    def __init__(self, total: int, title: str, mode: str = "auto", log_every: float = 30.0, stream: TextIO | None = None):
         self.total = total
         self.title = title
         self.stream = stream or sys.stderr
@@ -354,9 +353,7 @@ class CampaignRunner:
                 batch_size=1,
             )
         n = self.workers if n_tasks_hint is None else max(2, self.workers)
-        return Parallel(
-            n_jobs=n, backend="loky", return_as="generator_unordered", pre_dispatch="2*n_jobs", batch_size=1
-        )
+        return Parallel(n_jobs=n, backend="loky", return_as="generator_unordered", pre_dispatch="2*n_jobs", batch_size=1)
 
     def _isolated(self, p: dict[str, Any], log: Callable[[str], None]) -> dict[str, Any]:
         from joblib import delayed
@@ -367,9 +364,7 @@ class CampaignRunner:
         except _pool_errors() as e:
             self.pool_restarts += 1
             log(f"job {p['key']} killed its pool worker again: recorded as crashed")
-            row = sch.failure_row(
-                dict(p["row"]), "crashed", f"the pool worker died while running this job ({type(e).__name__})"
-            )
+            row = sch.failure_row(dict(p["row"]), "crashed", f"the pool worker died while running this job ({type(e).__name__})")
             return sch.finish_row(row, host=socket.gethostname(), wall_time=float("nan"))
 
     def execute(self, todo: list[tuple[Job, int]], log: Callable[[str], None]) -> Iterator[dict[str, Any]]:
@@ -435,9 +430,7 @@ class CampaignRunner:
         for q in res.quarantined:
             prog.log(f"moved an unreadable part file to {store.QUARANTINE_DIR}/: {q}")
         where = f"{self.backend}" + (f" at {self.scheduler}" if self.scheduler else f", {self.workers} workers")
-        prog.log(
-            f"{title}: {n_shard} jobs, {skipped} already committed, {len(todo)} to run ({where}) -> {self.out_dir}"
-        )
+        prog.log(f"{title}: {n_shard} jobs, {skipped} already committed, {len(todo)} to run ({where}) -> {self.out_dir}")
         writer = store.PartWriter(self.out_dir, self.flush_seconds, self.flush_jobs)
         t0 = time.monotonic()
         prog.start()

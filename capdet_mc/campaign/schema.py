@@ -27,7 +27,9 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   capture and verification blocks verbatim;
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
   solver), ``terminal_time``, ``verify_time``, ``total_time`` (the solver's own total) and
-  ``wall_time`` (the job as measured by the campaign runner, including process overhead);
+  ``wall_time`` (the job as measured by the campaign runner, including process overhead),
+  ``solver_cpu_time`` (CPU seconds the solver process used for the job: ``wall_time`` much larger
+  means the machine was oversubscribed);
 * resources: ``solver_rss_mb`` / ``solver_peak_rss_mb`` (resident / peak resident memory of the
   solver process after the job, MB) and ``solver_process_jobs`` (jobs that process has run,
   this one included; processes are recycled after ``max_jobs_per_process``), ``solver_pid``;
@@ -134,6 +136,7 @@ SCHEMA = pa.schema(
         pa.field("verify_time", _F),
         pa.field("total_time", _F),
         pa.field("wall_time", _F),
+        pa.field("solver_cpu_time", _F),
         # resources of the solver process that ran the job (benchmarks: memory must stay flat)
         pa.field("solver_rss_mb", _F),
         pa.field("solver_peak_rss_mb", _F),
@@ -165,6 +168,7 @@ NONDETERMINISTIC_COLUMNS = frozenset(
         "verify_time",
         "total_time",
         "wall_time",
+        "solver_cpu_time",
         "solver_rss_mb",
         "solver_peak_rss_mb",
         "solver_process_jobs",

@@ -288,9 +288,7 @@ class Campaign:
     def cell_scenario(self, cell_index: int) -> Scenario:
         sc = self._cell_scenarios.get(cell_index)
         if sc is None:
-            sc = with_overrides(
-                self.base, self.cells[cell_index], f"{self.source}: cell {self.cell_labels[cell_index]}"
-            )
+            sc = with_overrides(self.base, self.cells[cell_index], f"{self.source}: cell {self.cell_labels[cell_index]}")
             self._cell_scenarios[cell_index] = sc
         return sc
 

@@ -260,9 +260,7 @@ def committed(out_dir: str | Path, on_bad: Callable[[Path, str], None] | None = 
     t = read_results(out_dir, ["key", "status", "attempt"], on_bad=on_bad)
     return {
         k: Committed(s, a if a is not None else 1)
-        for k, s, a in zip(
-            t.column("key").to_pylist(), t.column("status").to_pylist(), t.column("attempt").to_pylist(), strict=True
-        )
+        for k, s, a in zip(t.column("key").to_pylist(), t.column("status").to_pylist(), t.column("attempt").to_pylist(), strict=True)
     }
 
 
@@ -299,10 +297,7 @@ def check_owner(out_dir: Path, campaign: Any) -> dict[str, Any] | None:
     meta = read_meta(out_dir)
     if meta is None:
         if list_parts(out_dir):
-            raise ConfigError(
-                f"{out_dir}: holds result files but no {META_FILE}; refusing to mix campaigns "
-                "(choose another output folder)"
-            )
+            raise ConfigError(f"{out_dir}: holds result files but no {META_FILE}; refusing to mix campaigns (choose another output folder)")
         return None
     if meta.get("fingerprint") != campaign.fingerprint:
         raise ConfigError(
