@@ -178,6 +178,10 @@ def _rss_mb() -> tuple[float, float]:
     return cur, peak
 
 
+GC_EVERY = 25
+_JOBS_DONE = 0
+
+
 def _run_request(req: dict[str, Any]) -> dict[str, Any]:
     fault = req.get("fault")
     t0 = time.perf_counter()
@@ -205,7 +209,10 @@ def _run_request(req: dict[str, Any]) -> dict[str, Any]:
         tb = traceback.format_exc(limit=8)
         text = f"{type(e).__name__}: {e}".strip().replace("\n", " ")
         reply = {"ok": False, "error": text, "traceback": tb}
-    gc.collect()
+    global _JOBS_DONE
+    _JOBS_DONE += 1
+    if _JOBS_DONE % GC_EVERY == 0:
+        gc.collect()  # a full collection costs ~50 ms: now and then, not after every job
     reply["seconds"] = time.perf_counter() - t0
     reply["cpu_seconds"] = time.process_time() - c0
     reply["rss_mb"], reply["peak_rss_mb"] = _rss_mb()
