@@ -181,6 +181,17 @@ def test_fingerprint_ignores_formatting_but_not_content(tmp_path: Path) -> None:
     f3 = load_campaign(_write(tmp_path, base + "overrides: {limits.force_max: 5}\n", "d.yaml")).fingerprint
     assert f0 == f1  # comments and the execution-only time limit do not change what a job computes
     assert len({f0, f2, f3}) == 3
+    f4 = load_campaign(_write(tmp_path, base + "overrides: {limits: {force_max: 5.0}}\n", "e.yaml")).fingerprint
+    assert f4 == f3  # nested or dotted, 5 or 5.0: the same campaign
+    # the base scenario file's content is part of the campaign, wherever the file lives
+    (tmp_path / "b1.yaml").write_text("maneuver: {t_f: 70}\n")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "b2.yaml").write_text("# moved\nmaneuver:\n  t_f: 70.0\n")
+    g1 = load_campaign(_write(tmp_path, "name: g\nbase_scenario: b1.yaml\n", "g1.yaml")).fingerprint
+    g2 = load_campaign(_write(tmp_path, "name: g\nbase_scenario: sub/b2.yaml\n", "g2.yaml")).fingerprint
+    (tmp_path / "b1.yaml").write_text("maneuver: {t_f: 71}\n")
+    g3 = load_campaign(tmp_path / "g1.yaml").fingerprint
+    assert g1 == g2 != g3
 
 
 def test_helpers() -> None:

@@ -47,6 +47,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from ..config import (
     ConfigError,
     Scenario,
+    default_scenario_path,
     format_validation_error,
     load_scenario,
     read_yaml,
@@ -54,6 +55,10 @@ from ..config import (
 )
 
 RESERVED_AXES = {"maneuver.seed", "maneuver.sample"}
+#: Campaign keys that change how jobs run, not what they compute: not part of the fingerprint.
+EXECUTION_KEYS = frozenset(
+    {"output", "time_limit", "estimate_job_seconds", "max_jobs_per_process", "flush", "slurm", "description"}
+)
 MAX_VALIDATED_CELLS = 20_000
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 _BAD_KEY_CHARS = set("|=,\n")
@@ -214,11 +219,21 @@ class Axis:
 class Campaign:
     """A validated campaign: base scenario, axes, samples; expands to jobs (lazily)."""
 
-    def __init__(self, cfg: CampaignFile, source: str, base: Scenario, axes: list[Axis]) -> None:
+    def __init__(
+        self,
+        cfg: CampaignFile,
+        source: str,
+        base: Scenario,
+        axes: list[Axis],
+        raw: dict[str, Any] | None = None,
+        base_raw: Any = None,
+    ) -> None:
         self.cfg = cfg
         self.source = source
         self.base = base
         self.axes = axes
+        self.raw = raw if raw is not None else cfg.model_dump(mode="json", exclude_defaults=True)
+        self.base_raw = base_raw
         self._cell_scenarios: dict[int, Scenario] = {}
 
     # ---- sizes
@@ -301,13 +316,22 @@ class Campaign:
     # ---- identity
     @cached_property
     def fingerprint_payload(self) -> dict[str, Any]:
-        """Everything a job's result depends on (not: output folder, time limit, flush, slurm)."""
+        """The campaign's inputs: its file's content and its base scenario file's content, parsed.
+
+        Comments and formatting do not count, nor the execution-only keys (:data:`EXECUTION_KEYS`:
+        output folder, time limit, flush, slurm, estimates). The code version does not count
+        either (every row records its own ``code_version``), so a campaign can be resumed after
+        an upgrade that adds configuration fields with defaults.
+        """
+        overrides = self.raw.get("overrides")
         return {
             "name": self.cfg.name,
             "samples": self.cfg.samples,
             "root_seed": self.cfg.root_seed,
+            # equivalent spellings (ranges vs lists, nested vs dotted, 80 vs 80.0) count as equal
             "axes": [[a.path, _canonical(list(a.values))] for a in self.axes],
-            "base_scenario": _canonical(self.base.model_dump(mode="json")),
+            "overrides": _canonical(_flatten(overrides) if isinstance(overrides, dict) else {}),
+            "base_scenario": _canonical(self.base_raw),
             "urdf_sha256": _sha256_file(self.base.chaser.urdf),
         }
 
@@ -363,8 +387,10 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
         if not p.is_file():
             raise ConfigError(f"{source}: field 'base_scenario': no such file {p}")
         base = load_scenario(p)
+        base_raw = read_yaml(p)
     else:
         base = load_scenario(None)
+        base_raw = read_yaml(default_scenario_path())
     if cfg.overrides:
         flat = _flatten(cfg.overrides)
         for k in flat:
@@ -396,7 +422,7 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
                 raise ConfigError(str(e)) from None
         axes.append(Axis(path, short, vals))
 
-    camp = Campaign(cfg, source, base, axes)
+    camp = Campaign(cfg, source, base, axes, raw=data, base_raw=base_raw)
     if camp.n_cells <= MAX_VALIDATED_CELLS:
         for c in range(camp.n_cells):
             camp.cell_scenario(c)  # every combination must be a valid scenario

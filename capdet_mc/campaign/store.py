@@ -289,6 +289,7 @@ def campaign_meta(campaign: Any) -> dict[str, Any]:
         "axes": [{"path": a.path, "column": a.short, "values": list(a.values)} for a in campaign.axes],
         "cells": campaign.cell_labels,
         "definition": campaign.fingerprint_payload,
+        "base_scenario_resolved": campaign.base.model_dump(mode="json"),
     }
 
 
