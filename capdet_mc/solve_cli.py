@@ -84,7 +84,12 @@ def _print_summary(s: dict[str, Any], out: Path) -> None:
             tab.add_row(k, f"{st['status']}, {st['iterations']} it, J = {cost}, {st['solve_time']:.2f} s")
     v = s.get("verification")
     if v:
-        tab.add_row("forward sim", f"EE {v['ee_position_error'] * 1e3:.1f} mm, {v['ee_velocity_error'] * 1e3:.1f} mm/s; "
-                    f"|h_comb| {v['h_comb_norm_sim']:.3f} N m s")
+        tab.add_row("sim, open loop", f"EE {v['ee_position_error'] * 1e3:.1f} mm, {v['ee_velocity_error'] * 1e3:.1f} mm/s "
+                    f"off the fixture; |h_comb| {v['h_comb_norm_sim']:.3f} N m s")
+        cl = v.get("closed_loop")
+        if cl:
+            tab.add_row("sim, tracking", f"EE {cl['ee_position_error'] * 1e3:.1f} mm, {cl['ee_velocity_error'] * 1e3:.1f} mm/s "
+                        f"off the fixture; |h_comb| {cl['h_comb_norm_sim']:.3f} N m s; "
+                        f"peak control {cl['peak_control_fraction'] * 100:.0f} % of limits")
     con.print(tab)
     con.print(f"written to {out}/")
