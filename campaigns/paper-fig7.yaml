@@ -19,7 +19,7 @@ sweep:
 samples: 100            # random initial attitude + spin direction per (t_f, rate, strategy) cell
 root_seed: 2019         # sample i: SeedSequence(2019, spawn_key=(i,)), the same in every cell
 time_limit: 600         # s per maneuver, then 'timeout'
-estimate_job_seconds: 1.0
+estimate_job_seconds: 3.4   # s per maneuver, 1 core (bench/bench_campaign.py); `plan` uses measured times once results exist
 flush: {seconds: 30, jobs: 200}
 slurm:
   shards: 50
