@@ -35,6 +35,7 @@ from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+import yaml
 
 from ..config import ConfigError
 from . import schema as sch
@@ -317,7 +318,12 @@ def init_output(out_dir: Path, campaign: Any) -> None:
     atomic_write_bytes(out_dir / META_FILE, json.dumps(campaign_meta(campaign), indent=1).encode())
     src = Path(campaign.source)
     if src.is_file() and not (out_dir / CAMPAIGN_COPY).exists():
-        atomic_write_bytes(out_dir / CAMPAIGN_COPY, src.read_bytes())
+        try:
+            same = yaml.safe_load(src.read_text()) == campaign.raw  # not a campaign built in code
+        except (OSError, yaml.YAMLError):
+            same = False
+        if same:
+            atomic_write_bytes(out_dir / CAMPAIGN_COPY, src.read_bytes())
     # Two processes may race to claim a fresh folder: both write, the check settles it.
     check_owner(out_dir, campaign)
 
