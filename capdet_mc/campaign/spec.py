@@ -56,9 +56,7 @@ from ..config import (
 
 RESERVED_AXES = {"maneuver.seed", "maneuver.sample"}
 #: Campaign keys that change how jobs run, not what they compute: not part of the fingerprint.
-EXECUTION_KEYS = frozenset(
-    {"output", "time_limit", "estimate_job_seconds", "max_jobs_per_process", "flush", "slurm", "description"}
-)
+EXECUTION_KEYS = frozenset({"output", "time_limit", "estimate_job_seconds", "max_jobs_per_process", "flush", "slurm", "description"})
 MAX_VALIDATED_CELLS = 20_000
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 _BAD_KEY_CHARS = set("|=,\n")
