@@ -133,9 +133,16 @@ class Subproblem:
         self.facets = facets
         self._solver: object | None = None
         self._last_z: Array | None = None
+        self._P = st.P
+        self._P_new = False
 
     # ------------------------------------------------------------------ public
-    def solve(self, A_values: Array, b: Array, q: Array) -> SolveOutcome:
+    def solve(self, A_values: Array, b: Array, q: Array, P_data: Array | None = None) -> SolveOutcome:
+        """Solve with new numbers: A's values (entry order), b, q and optionally P's CSC data (same pattern)."""
+        if P_data is not None:
+            self._P = self.st.P.copy()
+            self._P.data = np.asarray(P_data, float)
+            self._P_new = True
         if self.backend == "clarabel":
             return self._clarabel(A_values, b, q)
         if self.backend == "osqp":
@@ -149,7 +156,7 @@ class Subproblem:
         return float(0.5 * z @ (self._Pfull() @ z) + q @ z)
 
     def _Pfull(self) -> sp.csc_matrix:
-        P = self.st.P
+        P = self._P
         return (P + P.T - sp.diags(P.diagonal())).tocsc()
 
     # ------------------------------------------------------------------ clarabel
@@ -173,9 +180,12 @@ class Subproblem:
             if st.n_nonneg:
                 cones.append(clarabel.NonnegativeConeT(st.n_nonneg))
             cones.extend(clarabel.SecondOrderConeT(k) for k in st.soc)
-            self._solver = clarabel.DefaultSolver(st.P, q, A, b, cones, settings)
+            self._solver = clarabel.DefaultSolver(self._P, q, A, b, cones, settings)
+        elif self._P_new:
+            self._solver.update(P=self._P.data, q=q, A=A.data, b=b)  # type: ignore[attr-defined]
         else:
             self._solver.update(q=q, A=A.data, b=b)  # type: ignore[attr-defined]
+        self._P_new = False
         sol = self._solver.solve()  # type: ignore[attr-defined]
         dt = time.perf_counter() - t0
         status = str(sol.status)
@@ -260,11 +270,14 @@ class Subproblem:
         t0 = time.perf_counter()
         if self._solver is None:
             solver = osqp.OSQP()
-            solver.setup(P=st.P, q=q, A=SA, l=l_, u=u_, verbose=False, eps_abs=1e-4, eps_rel=1e-4,
+            solver.setup(P=self._P, q=q, A=SA, l=l_, u=u_, verbose=False, eps_abs=1e-4, eps_rel=1e-4,
                          max_iter=50000, polishing=True, warm_starting=True, adaptive_rho=True)
             self._solver = solver
+        elif self._P_new:
+            self._solver.update(Px=self._P.data, q=q, l=l_, u=u_, Ax=SA.data)  # type: ignore[attr-defined]
         else:
             self._solver.update(q=q, l=l_, u=u_, Ax=SA.data)  # type: ignore[attr-defined]
+        self._P_new = False
         res = self._solver.solve(raise_error=False)  # type: ignore[attr-defined]
         dt = time.perf_counter() - t0
         status = str(res.info.status)
@@ -289,9 +302,10 @@ class Subproblem:
             Acsc = st.A_pattern
             sps = ca.Sparsity(st.m, st.n, Acsc.indptr.tolist(), Acsc.indices.tolist())
             A_sx = ca.SX(sps, pa)
-            Pf = self._Pfull().tocoo()
-            P_dm = ca.DM(ca.Sparsity.triplet(st.n, st.n, Pf.row.tolist(), Pf.col.tolist()), Pf.data)
-            f = 0.5 * ca.dot(z, ca.mtimes(P_dm, z)) + ca.dot(pq, z)
+            Pu = st.P
+            pP = ca.SX.sym("P", Pu.nnz)
+            P_sx = ca.triu2symm(ca.SX(ca.Sparsity(st.n, st.n, Pu.indptr.tolist(), Pu.indices.tolist()), pP))
+            f = 0.5 * ca.dot(z, ca.mtimes(P_sx, z)) + ca.dot(pq, z)
             s = pb - ca.mtimes(A_sx, z)
             g = [s[: st.n_zero + st.n_nonneg]]
             lbg = [0.0] * (st.n_zero + st.n_nonneg)
@@ -304,12 +318,12 @@ class Subproblem:
                 lbg += [0.0, 0.0]
                 ubg += [np.inf, np.inf]
                 off += k
-            nlp = {"x": z, "p": ca.vertcat(pa, pb, pq), "f": f, "g": ca.vertcat(*g)}
+            nlp = {"x": z, "p": ca.vertcat(pa, pb, pq, pP), "f": f, "g": ca.vertcat(*g)}
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-9,
                     "ipopt.max_iter": 3000, "ipopt.sb": "yes"}
             self._solver = ca.nlpsol("subproblem", "ipopt", nlp, opts)
             self._lbg, self._ubg = np.asarray(lbg), np.asarray(ubg)
-        p = np.concatenate([np.asarray(A_values, float)[st.A_perm], b, q])
+        p = np.concatenate([np.asarray(A_values, float)[st.A_perm], b, q, self._P.data])
         x0 = self._last_z if self._last_z is not None else np.zeros(st.n)
         t0 = time.perf_counter()
         res = self._solver(x0=x0, p=p, lbg=self._lbg, ubg=self._ubg)  # type: ignore[operator]
