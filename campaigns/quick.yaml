@@ -14,6 +14,6 @@ sweep:
 samples: 3
 root_seed: 2019
 time_limit: 120
-estimate_job_seconds: 1.0
+estimate_job_seconds: 1.5
 flush: {seconds: 5, jobs: 20}
 slurm: {shards: 2, parallelism: 2, cpus_per_task: 1, time: "00:20:00"}

@@ -66,7 +66,8 @@ def assert_same_results(got: dict[str, dict], ref: dict[str, dict], keys: list[s
     assert sorted(got) == sorted(ref)
     for k in keys or list(ref):
         for c in sch.DETERMINISTIC_COLUMNS:
-            assert _same(got[k][c], ref[k][c]), (k, c, got[k][c], ref[k][c])
+            # (a code_version mismatch in the message means the sources changed during the test)
+            assert _same(got[k][c], ref[k][c]), (k, c, got[k][c], ref[k][c], got[k]["code_version"], ref[k]["code_version"])
 
 
 @pytest.fixture(scope="module")

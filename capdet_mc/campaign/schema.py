@@ -26,7 +26,7 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   ``cl_peak_control_fraction``; ``capture_json`` / ``verification_json`` hold the solver's
   capture and verification blocks verbatim;
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
-  solver), ``terminal_time``, ``verify_time``, ``total_time`` (the solver's own total) and
+  solver), ``terminal_time``, ``preset_time``, ``verify_time``, ``total_time`` (the solver's own total) and
   ``wall_time`` (the job as measured by the campaign runner, including process overhead),
   ``solver_cpu_time`` (CPU seconds the solver process used for the job: ``wall_time`` much larger
   means the machine was oversubscribed);
@@ -133,6 +133,7 @@ SCHEMA = pa.schema(
         pa.field("step1_solver_time", _F),
         pa.field("step2_solver_time", _F),
         pa.field("terminal_time", _F),
+        pa.field("preset_time", _F),
         pa.field("verify_time", _F),
         pa.field("total_time", _F),
         pa.field("wall_time", _F),
@@ -165,6 +166,7 @@ NONDETERMINISTIC_COLUMNS = frozenset(
         "step1_solver_time",
         "step2_solver_time",
         "terminal_time",
+        "preset_time",
         "verify_time",
         "total_time",
         "wall_time",
@@ -326,7 +328,7 @@ def summary_to_row(row: dict[str, Any], summary: dict[str, Any]) -> dict[str, An
                 row[col] = float(v)
     row["capture_json"] = _json(cap)
     row["verification_json"] = _json(ver)
-    for col in ("terminal", "verify", "total"):
+    for col in ("terminal", "preset", "verify", "total"):
         row[f"{col}_time"] = _num(_get(summary, "timing", col))
     return row
 
