@@ -108,9 +108,7 @@ def test_one_terminal_row_per_job_with_the_job_identity(camp_file: Path, referen
         assert len(qs) == 1
 
 
-def test_same_rows_with_one_worker_any_order_and_fresh_solver_processes(
-    camp_file: Path, reference: dict[str, dict]
-) -> None:
+def test_same_rows_with_one_worker_any_order_and_fresh_solver_processes(camp_file: Path, reference: dict[str, dict]) -> None:
     out = camp_file.parent / "det"
     camp = load_campaign(camp_file)
     # one worker, the shards in reverse order, a new solver process every 3 jobs
@@ -203,9 +201,7 @@ def test_dask_run_gives_the_same_rows(camp_file: Path, reference: dict[str, dict
     distributed = pytest.importorskip("distributed")
     out = camp_file.parent / "dask"
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        res = run_campaign(
-            load_campaign(camp_file), backend="dask", scheduler=cluster.scheduler_address, out_dir=out, progress="none"
-        )
+        res = run_campaign(load_campaign(camp_file), backend="dask", scheduler=cluster.scheduler_address, out_dir=out, progress="none")
     assert res.finished == 8
     assert_same_results(_table(out, latest_only=False), reference)
 

@@ -51,13 +51,10 @@ def test_quick_is_small() -> None:
 
 
 def test_keys_are_a_pure_function_of_axis_values_and_sample(tmp_path: Path) -> None:
-    a = _write(
-        tmp_path, "name: k\nsweep:\n  maneuver.t_f: [80, 90.0]\n  target.rate_deg_s: [2.5]\nsamples: 2\n", "a.yaml"
-    )
+    a = _write(tmp_path, "name: k\nsweep:\n  maneuver.t_f: [80, 90.0]\n  target.rate_deg_s: [2.5]\nsamples: 2\n", "a.yaml")
     b = _write(
         tmp_path,
-        "name: k\nsweep:\n  maneuver.t_f: [80.0, 90]\n"
-        "  target.rate_deg_s: {start: 2.5, stop: 2.5, num: 1}\nsamples: 2\n",
+        "name: k\nsweep:\n  maneuver.t_f: [80.0, 90]\n  target.rate_deg_s: {start: 2.5, stop: 2.5, num: 1}\nsamples: 2\n",
         "b.yaml",
     )
     ka, kb = load_campaign(a).all_keys(), load_campaign(b).all_keys()
@@ -163,9 +160,7 @@ def test_cli_bad_campaign_exits_2_with_one_stderr_line(tmp_path: Path) -> None:
 
 
 def test_plan_prints_counts_and_writes_nothing(tmp_path: Path) -> None:
-    r = CliRunner().invoke(
-        make_app(), ["plan", str(PAPER), "--shards", "50", "--workers", "2", "--out", str(tmp_path / "o")]
-    )
+    r = CliRunner().invoke(make_app(), ["plan", str(PAPER), "--shards", "50", "--workers", "2", "--out", str(tmp_path / "o")])
     assert r.exit_code == 0, r.output
     assert "jobs: 24200  cells: 242  samples: 100" in r.stdout
     assert "shards: 50 (jobs per shard 484..484)" in r.stdout
@@ -199,9 +194,7 @@ def test_helpers() -> None:
     assert parse_shard("1/4") == (1, 4) and parse_shard(None) is None
     with pytest.raises(ConfigError):
         parse_shard("4/4")
-    camp = campaign_from_dict(
-        {"name": "d", "sweep": {"target.rate_deg_s": {"start": 0, "stop": 1, "step": 0.1}}}, "<d>"
-    )
+    camp = campaign_from_dict({"name": "d", "sweep": {"target.rate_deg_s": {"start": 0, "stop": 1, "step": 0.1}}}, "<d>")
     assert [a.values for a in camp.axes][0][3] == 0.3  # no 0.30000000000000004
     assert len(camp.axes[0].values) == 11
 
