@@ -12,10 +12,15 @@ description: Fig. 7-10 of Virgili-Llop & Romano (2019), 24,200 capture-and-detum
 overrides:
   guidance.step1.nodes: 101
   guidance.step2.nodes: 101
-  # The forward-simulation check (open loop + closed-loop tracking) fills the sim_* / cl_* columns
-  # and is ~2/3 of the time per maneuver; the paper's own campaign did not simulate. For the
-  # guidance statistics alone (Figs. 7-10) set it false: ~1.4 s instead of ~3.6 s per maneuver.
+  # Verification on the full nonlinear dynamics, per maneuver: the closed-loop tracking simulation
+  # (cl_* columns: does the plan reach the fixture with |h_comb| ~ 0 within the actuator limits?) is
+  # kept; the open-loop one (sim_* columns) is off here because it drifts metres over the final
+  # spin-up whatever the plan, and costs ~1.5 s per maneuver. `capdet-mc solve` runs both.
+  # For the guidance statistics alone (Figs. 7-10) set verify.forward_simulation: false
+  # (~1.4 s instead of ~2.5 s per maneuver); the paper's own campaign did not simulate.
   verify.forward_simulation: true
+  verify.open_loop: false
+  verify.closed_loop: true
 sweep:
   maneuver.t_f: {start: 80, stop: 100, step: 2}          # 80, 82, ..., 100 s
   target.rate_deg_s: {start: 0, stop: 10, step: 1}       # 0, 1, ..., 10 deg/s
@@ -23,7 +28,7 @@ sweep:
 samples: 100            # random initial attitude + spin direction per (t_f, rate, strategy) cell
 root_seed: 2019         # sample i: SeedSequence(2019, spawn_key=(i,)), the same in every cell
 time_limit: 600         # s per maneuver, then 'timeout'
-estimate_job_seconds: 3.6   # s per maneuver on one core (bench/bench_campaign.py); `plan` uses measured times once results exist
+estimate_job_seconds: 2.2   # s per maneuver on one core (closed-loop check only; measured on 6 paper jobs); `plan` uses measured times once results exist
 flush: {seconds: 30, jobs: 200}
 slurm:
   shards: 50

@@ -185,8 +185,9 @@ class GuidanceConfig(_Strict):
 
 
 class VerifyConfig(_Strict):
-    forward_simulation: bool = Field(True, description="open-loop simulation of eq. 1 under the planned controls")
-    closed_loop: bool = Field(True, description="also track the plan with a computed-torque law (saturated)")
+    forward_simulation: bool = Field(True, description="verify on the full nonlinear dynamics (master switch)")
+    open_loop: bool = Field(True, description="simulate eq. 1 open loop under the planned controls")
+    closed_loop: bool = Field(True, description="simulate tracking of the plan with a computed-torque law (saturated)")
     tracking_bandwidth: float = Field(1.0, gt=0, description="closed loop: natural frequency of the tracking law, rad/s")
     control_rate_hz: float = Field(10.0, gt=0, description="closed loop: sample rate of the tracking law, Hz")
     rtol: float = Field(1e-7, gt=0, description="relative tolerance of the verification integrators")

@@ -383,8 +383,10 @@ def _verify(sc: Scenario, chaser: ChaserModel, data: object, target: TargetModel
             s_init: ChaserState, step1: TranslationResult, t_rows: Array, n0: Array, tau_m: Array,
             motion: TargetMotion, t_start: float, summary_t_ps: float, states: list[ChaserState]) -> dict[str, Any]:
     ctrl = Controls(step1.t, step1.f0, t_rows, n0, tau_m, t_hold_end=float(summary_t_ps))
-    _, xs = simulate(chaser, s_init, ctrl, sc.maneuver.t_f, rtol=sc.verify.rtol)
-    out = _terminal_errors(chaser, data, target, term, chaser_state(xs[-1], chaser.n), motion, t_start + sc.maneuver.t_f)
+    out: dict[str, Any] = {}
+    if sc.verify.open_loop:
+        _, xs = simulate(chaser, s_init, ctrl, sc.maneuver.t_f, rtol=sc.verify.rtol)
+        out = _terminal_errors(chaser, data, target, term, chaser_state(xs[-1], chaser.n), motion, t_start + sc.maneuver.t_f)
     if sc.verify.closed_loop:
         ref = Reference(t_rows, np.array([s.q0 for s in states]), np.array([s.u[3:6] for s in states]),  # type: ignore[index]
                         np.array([s.theta for s in states]), np.array([s.u[6:] for s in states]))  # type: ignore[index]
