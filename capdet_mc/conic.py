@@ -36,6 +36,26 @@ Array = NDArray[np.float64]
 
 
 @dataclass
+class SCPResult:
+    """Outcome of a sequential convex programme (Step 1 or Step 2).
+
+    status: 'optimal' | 'infeasible' | 'not_converged' | 'error'; iterations; cost_history (one cost per
+    solved convex subproblem); solve_time (s, whole SCP); solver_time (s, inside the conic solver); message.
+    """
+
+    status: str
+    iterations: int
+    cost_history: list[float] = field(default_factory=list)
+    solve_time: float = 0.0
+    solver_time: float = 0.0
+    message: str = ""
+
+    @property
+    def cost(self) -> float | None:
+        return self.cost_history[-1] if self.cost_history and self.status == "optimal" else None
+
+
+@dataclass
 class SolveOutcome:
     """status: 'optimal' | 'infeasible' | 'failed'; z [n]; cost; solver_time (s); detail."""
 

@@ -39,7 +39,7 @@ condition.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -49,7 +49,7 @@ from scipy.spatial.transform import Rotation
 from . import conventions as cv
 from .chaser import ChaserModel, ChaserState
 from .config import Step2Config
-from .conic import Builder, Structure, Subproblem
+from .conic import Builder, SCPResult, Structure, Subproblem
 
 Array = NDArray[np.float64]
 
@@ -95,21 +95,14 @@ class Trajectory2:
 
 
 @dataclass
-class ReconfigurationResult:
-    status: str
-    iterations: int
-    cost_history: list[float] = field(default_factory=list)
-    solve_time: float = 0.0
-    solver_time: float = 0.0
+class ReconfigurationResult(SCPResult):
+    """Step 2's SCP outcome (see SCPResult) with the trajectory, the exact-dynamics residual (N m), the
+    held controls (t_rows, interval index, tau_rows; see exact_controls) and the quaternion norm error."""
+
     trajectory: Trajectory2 | None = None
     dynamics_residual: float | None = None
-    controls: tuple[Array, Array, Array] | None = None  # (t_rows, interval index, tau_rows), see exact_controls
+    controls: tuple[Array, Array, Array] | None = None
     quaternion_norm_error: float | None = None
-    message: str = ""
-
-    @property
-    def cost(self) -> float | None:
-        return self.cost_history[-1] if self.cost_history and self.status == "optimal" else None
 
 
 def _transforms(R: Array, n: int) -> Array:

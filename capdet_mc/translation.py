@@ -21,14 +21,14 @@ SCP stops there.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .config import Step1Config
-from .conic import Builder, Structure, Subproblem
+from .conic import Builder, SCPResult, Structure, Subproblem
 from .keepout import Hull, signed_distances, union_signed_distance
 from .target import TargetModel
 
@@ -50,25 +50,15 @@ class TranslationProblem:
 
 
 @dataclass
-class TranslationResult:
-    """status: 'optimal' | 'infeasible' | 'not_converged' | 'error'. Arrays inertial:
-    r_c, v_c [N x 3] at the nodes; f0 [N-1 x 3] constant on [t[n], t[n+1])."""
+class TranslationResult(SCPResult):
+    """Step 1's SCP outcome (see SCPResult). Arrays inertial: t [N]; r_c, v_c [N x 3] at the nodes;
+    f0 [N-1 x 3] constant on [t[n], t[n+1]); min_keepout_margin (m) of the exact keep-out at nodes 2..N-1."""
 
-    status: str
-    iterations: int
-    cost_history: list[float] = field(default_factory=list)
-    solve_time: float = 0.0
-    solver_time: float = 0.0
     t: Array | None = None
     r_c: Array | None = None
     v_c: Array | None = None
     f0: Array | None = None
     min_keepout_margin: float | None = None
-    message: str = ""
-
-    @property
-    def cost(self) -> float | None:
-        return self.cost_history[-1] if self.cost_history and self.status == "optimal" else None
 
 
 def _transition(dt: float, mass: float) -> tuple[Array, Array]:
