@@ -379,7 +379,7 @@ class _Problem2:
         for k in range(N - 1):
             rows = B.add_rows(4) + np.arange(4)
             self.q_rows.append(rows)
-            s1 = B.block(rows, L.Q[k + 1])
+            B.block(rows, L.Q[k + 1])
             vals.append(I(4))
             s2 = dense(rows, L.Q[k])
             s3 = dense(rows, L.U[k, :3])
@@ -387,7 +387,6 @@ class _Problem2:
             vals.append(np.zeros(16 + 12 + 12))
             b.append(np.zeros(4))
             self.q_slices.append((s2, s3, s4))
-            del s1
         # eq. 75 (values per iteration), at interval midpoints: tau[k] is held on [t_k, t_k+1) and
         # produces the interval's constant acceleration a[k] at the midpoint state (second order);
         # the last node carries the pre-set's entry torque.

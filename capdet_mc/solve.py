@@ -473,11 +473,4 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def state_at_capture(result: ManeuverResult) -> dict[str, Any] | None:
-    """Convenience: the last trajectory row as a dict (None without a trajectory)."""
-    if result.trajectory is None:
-        return None
-    return result.trajectory.iloc[-1].to_dict()
-
-
 __all__ = ["ManeuverResult", "solve_maneuver", "write_outputs", "build_chaser", "initial_chaser_state", "state_vector"]

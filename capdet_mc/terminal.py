@@ -104,7 +104,6 @@ class TerminalGeometry:
 
     def rotated(self, R: Array) -> tuple[Array, Array]:
         """(A, J_e) at base attitude R (inertial), [6 x (6+n)] each."""
-        n = self.A_b.shape[1] - 6
 
         def rot(M: Array) -> Array:
             out = np.empty_like(M)
@@ -114,7 +113,6 @@ class TerminalGeometry:
             out[:, 3:6] = out[:, 3:6] @ R.T
             return out
 
-        del n
         return rot(self.A_b), rot(self.J_b)
 
 
