@@ -1,11 +1,13 @@
 """Step 2: internal re-configuration (Sec. 4.2, Problem 2).
 
 N2 uniform nodes over [0, t_ps]. Per node the variables are ``u_bar = [w0; u_m]`` (eq. 60),
-``theta_m``, ``q0`` (xyzw), the generalised accelerations ``a = du_bar/dt`` (the transcription's
-decision variables) and the controls ``tau_bar = [n0; tau_m]``.
+``theta_m``, ``q0`` (xyzw) and the controls ``tau_bar = [n0; tau_m]``.
 
-* Propagation (eq. 64-69): ``u_bar[n+1] = u_bar[n] + dt a[n]``,
-  ``theta[n+1] = theta[n] + dt u_m[n] + dt^2/2 a_m[n]``.
+* Propagation (eq. 64-69): ``u_bar[n+1] = u_bar[n] + dt a[n]`` is solved for the generalised
+  accelerations, ``a[n] = (u_bar[n+1] - u_bar[n]) / dt`` (the last node's is the pre-set's), which
+  are substituted everywhere; eq. 67 then reads ``theta[n+1] = theta[n] + dt (u_m[n] + u_m[n+1]) / 2``.
+  This is the paper's transcription with the acceleration variables eliminated (same solutions,
+  a smaller convex problem: about 20 % faster here).
 * Quaternion step (eq. 70-74): ``q[n+1] = exp(w_mid dt/2) (x) q[n]`` linearised about the
   reference, ``w_mid = (w[n] + w[n+1]) / 2``.
 * Dynamics (eq. 59, 75), imposed at each interval's midpoint state (second-order accurate for the
@@ -322,7 +324,6 @@ class _Layout:
         self.U = take(m)
         self.TH = take(n)
         self.Q = take(4)
-        self.A = take(m)
         self.TAU = take(m)
         self.STH = take(n)
         self.SW = take(3)
@@ -363,15 +364,13 @@ class _Problem2:
         eye_block(r + np.arange(n), L.TH[0], 1.0, prob.theta_init)
         r = B.add_rows(4)
         eye_block(r + np.arange(4), L.Q[0], 1.0, prob.q_init)
-        for k in range(N - 1):  # eq. 64
-            rows = B.add_rows(m) + np.arange(m)
-            B.block(np.concatenate([rows, rows, rows]), np.concatenate([L.U[k + 1], L.U[k], L.A[k]]))
-            vals.append(np.concatenate([I(m), -I(m), -dt[k] * I(m)]))
-            b.append(np.zeros(m))
-        for k in range(N - 1):  # eq. 67
+        # eq. 64 is solved for the accelerations, a[k] = (u[k+1] - u[k]) / dt, which are substituted
+        # (the last node's is the pre-set's entry acceleration); eq. 67 then reads
+        # theta[k+1] = theta[k] + dt (u_m[k] + u_m[k+1]) / 2
+        for k in range(N - 1):
             rows = B.add_rows(n) + np.arange(n)
-            B.block(np.concatenate([rows] * 4), np.concatenate([L.TH[k + 1], L.TH[k], L.U[k, 3:], L.A[k, 3:]]))
-            vals.append(np.concatenate([I(n), -I(n), -dt[k] * I(n), -0.5 * dt[k] ** 2 * I(n)]))
+            B.block(np.concatenate([rows] * 4), np.concatenate([L.TH[k + 1], L.TH[k], L.U[k, 3:], L.U[k + 1, 3:]]))
+            vals.append(np.concatenate([I(n), -I(n), -0.5 * dt[k] * I(n), -0.5 * dt[k] * I(n)]))
             b.append(np.zeros(n))
         # eq. 74 (values per iteration)
         self.q_rows = []
@@ -398,11 +397,11 @@ class _Problem2:
             B.block(rows, L.TAU[k])
             vals.append(I(m))
             nodes = [k, k + 1] if k < N - 1 else [k]
-            sl = [dense(rows, L.A[k])]
+            sl = []
             for j in nodes:
                 sl += [dense(rows, L.U[j]), dense(rows, L.TH[j]), dense(rows, L.Q[j])]
             self.d_slices.append(sl)
-            vals.append(np.zeros(m * m + len(nodes) * (m * m + m * n + m * 4)))
+            vals.append(np.zeros(len(nodes) * (m * m + m * n + m * 4)))
             b.append(np.zeros(m))
         # eq. 79-82 and the entry acceleration
         r = B.add_rows(n)
@@ -415,8 +414,6 @@ class _Problem2:
         dense(rows, L.Q[N - 1])
         vals.append(cv.quat_left_matrix(cv.quat_conj(prob.q_ps))[:3].ravel())
         b.append(np.zeros(3))
-        r = B.add_rows(m)
-        eye_block(r + np.arange(m), L.A[N - 1], 1.0, prob.a_ps)
         n_zero = B.n_rows
 
         # ---------------- non-negative cone
@@ -494,14 +491,20 @@ class _Problem2:
         tau, Hbar, B_u, B_th, B_q = linearize_batch(model, data, q_ref, th_ref, u_ref, ref.a, self.f_dyn)
         rhs = (tau - np.einsum("nij,nj->ni", Hbar, ref.a) - np.einsum("nij,nj->ni", B_u, u_ref)
                - np.einsum("nij,nj->ni", B_th, th_ref) - np.einsum("nij,nj->ni", B_q, q_ref))
+        rhs[-1] += Hbar[-1] @ self.prob.a_ps  # the last node's acceleration is a constant
         for k in range(L.N):
-            w = 0.5 if k < L.N - 1 else 1.0
             sl = self.d_slices[k]
-            self.values[sl[0]] = -Hbar[k].ravel()
-            for i in range(2 if k < L.N - 1 else 1):
-                self.values[sl[1 + 3 * i]] = -w * B_u[k].ravel()
-                self.values[sl[2 + 3 * i]] = -w * B_th[k].ravel()
-                self.values[sl[3 + 3 * i]] = -w * B_q[k].ravel()
+            if k < L.N - 1:  # a = (u[k+1] - u[k]) / dt
+                Hd = Hbar[k] / dt[k]
+                u_blocks = (Hd - 0.5 * B_u[k], -Hd - 0.5 * B_u[k])
+                w = 0.5
+            else:
+                u_blocks = (-B_u[k],)
+                w = 1.0
+            for i, ub in enumerate(u_blocks):
+                self.values[sl[3 * i]] = ub.ravel()
+                self.values[sl[1 + 3 * i]] = -w * B_th[k].ravel()
+                self.values[sl[2 + 3 * i]] = -w * B_q[k].ravel()
             # tau - H a - B (x - x_ref) = tau_ref - H a_ref, with x the (midpoint) state
             self.b[self.d_rows[k]] = rhs[k]
         for k in range(L.N):
@@ -515,7 +518,10 @@ class _Problem2:
     def unpack(self, z: Array) -> Trajectory2:
         L = self.L
         U = z[L.U]
-        return Trajectory2(U[:, :3].copy(), U[:, 3:].copy(), z[L.TH].copy(), z[L.Q].copy(), z[L.A].copy(), z[L.TAU].copy())
+        a = np.empty_like(U)
+        a[:-1] = np.diff(U, axis=0) / self.dt[:, None]
+        a[-1] = self.prob.a_ps
+        return Trajectory2(U[:, :3].copy(), U[:, 3:].copy(), z[L.TH].copy(), z[L.Q].copy(), a, z[L.TAU].copy())
 
 
 def _midpoint(tr: Trajectory2, k: int) -> tuple[Array, Array, Array]:
