@@ -26,7 +26,8 @@ N2 uniform nodes over [0, t_ps]. Per node the variables are ``u_bar = [w0; u_m]`
   quaternions but well-posed for the linearised chain (four equations on a 3-D tangent space are
   inconsistent whenever the linearised quaternion leaves the unit sphere). The acceleration at the
   last node is the pre-set's initial acceleration, so the cost's last torque is the physical one.
-* Trust regions (eq. 61-62): L1 balls per node on theta_m and w0 around the reference.
+* Trust regions (eq. 61-62): L1 balls per node on theta_m and w0 around the reference, written exactly
+  as their 2^d facets (no auxiliary variables).
 * Cost (eq. 63): the integral of ``tau^T W2 tau``. The torque of node n is *held* on
   [t_n, t_n+1) (the transcription holds the acceleration constant there), so the integral is exactly
   ``sum_n tau[n]^T W2 tau[n] dt`` (eq. 63 is the trapezoidal rule of the same integral for torques
@@ -325,8 +326,6 @@ class _Layout:
         self.TH = take(n)
         self.Q = take(4)
         self.TAU = take(m)
-        self.STH = take(n)
-        self.SW = take(3)
         self.size = off
 
 
@@ -431,23 +430,20 @@ class _Problem2:
             eye_block(r + np.arange(n), L.TAU[k, 3:], -1.0, prob.tau_max)
         rho_th = np.deg2rad(cfg.rho_theta_deg)
         rho_w = np.deg2rad(cfg.rho_omega_deg_s)
+        # eq. 61-62: the L1 ball |x - x_ref|_1 <= rho as its 2^d facets sigma . (x - x_ref) <= rho,
+        # sigma in {-1, 1}^d (exact, no auxiliary variables)
         self.tr_th_rows, self.tr_w_rows = [], []
-        for k in range(N):  # eq. 61-62: |x - x_ref| <= s, sum s <= rho
-            for var, aux, width, rho, store in ((L.TH[k], L.STH[k], n, rho_th, self.tr_th_rows),
-                                                (L.U[k, :3], L.SW[k], 3, rho_w, self.tr_w_rows)):
-                up = B.add_rows(width) + np.arange(width)
-                B.block(np.concatenate([up, up]), np.concatenate([var, aux]))
-                vals.append(np.concatenate([I(width), -I(width)]))
-                b.append(np.zeros(width))
-                lo = B.add_rows(width) + np.arange(width)
-                B.block(np.concatenate([lo, lo]), np.concatenate([var, aux]))
-                vals.append(np.concatenate([-I(width), -I(width)]))
-                b.append(np.zeros(width))
-                store.append((up, lo))
-                r = B.add_rows(1)
-                B.block(np.full(width, r), aux)
-                vals.append(I(width))
-                b.append(np.array([rho]))
+        self.signs_th = np.array(np.meshgrid(*[[-1.0, 1.0]] * n)).reshape(n, -1).T
+        self.signs_w = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T
+        for k in range(N):
+            for var, signs, rho, store in ((L.TH[k], self.signs_th, rho_th, self.tr_th_rows),
+                                           (L.U[k, :3], self.signs_w, rho_w, self.tr_w_rows)):
+                rows = B.add_rows(len(signs)) + np.arange(len(signs))
+                dense(rows, var)
+                vals.append(signs.ravel())
+                b.append(np.full(len(signs), rho))
+                store.append(rows)
+        self.rho_th, self.rho_w = rho_th, rho_w
         n_nonneg = B.n_rows - n_zero
         # ---------------- second-order cones: |n0| <= n0_max (eq. 78)
         for k in range(N):
@@ -508,12 +504,8 @@ class _Problem2:
             # tau - H a - B (x - x_ref) = tau_ref - H a_ref, with x the (midpoint) state
             self.b[self.d_rows[k]] = rhs[k]
         for k in range(L.N):
-            up, lo = self.tr_th_rows[k]
-            self.b[up] = ref.theta[k]
-            self.b[lo] = -ref.theta[k]
-            up, lo = self.tr_w_rows[k]
-            self.b[up] = ref.w0[k]
-            self.b[lo] = -ref.w0[k]
+            self.b[self.tr_th_rows[k]] = self.rho_th + self.signs_th @ ref.theta[k]
+            self.b[self.tr_w_rows[k]] = self.rho_w + self.signs_w @ ref.w0[k]
 
     def unpack(self, z: Array) -> Trajectory2:
         L = self.L
