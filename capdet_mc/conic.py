@@ -91,6 +91,12 @@ class Builder:
         self.count += rows.size
         return s
 
+    def dense(self, rows: Array, cols: Array) -> slice:
+        """Register a dense block rows x cols (row-major value order); returns its value slice."""
+        rows = np.asarray(rows, dtype=np.int64)
+        cols = np.asarray(cols, dtype=np.int64)
+        return self.block(np.repeat(rows, len(cols)), np.tile(cols, len(rows)))
+
     def pattern(self) -> tuple[sp.csc_matrix, Array]:
         """(CSC matrix with 1-based entry ids as data, perm) with csc.data = values[perm]."""
         r = np.concatenate(self.rows) if self.rows else np.zeros(0, np.int64)

@@ -347,9 +347,7 @@ class _Problem2:
         b: list[Array] = []
         I = lambda k: np.ones(k)  # noqa: E731
 
-        def dense(rows: Array, cols: Array) -> slice:
-            RR, CC = np.meshgrid(rows, cols, indexing="ij")
-            return B.block(RR, CC)
+        dense = B.dense
 
         def eye_block(rows: Array, cols: Array, value: float | Array, rhs: Array) -> None:
             B.block(rows, cols)
