@@ -29,8 +29,11 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check capdet_mc tests bench
 
+## solve benchmark on one core, single-threaded (the issue's measurement conditions)
+ONE_CORE := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 RAYON_NUM_THREADS=1 $(shell command -v taskset >/dev/null && echo taskset -c 0)
+
 bench: $(STAMP)
-	$(BIN)/python bench/bench_solve.py
+	$(ONE_CORE) $(BIN)/python bench/bench_solve.py
 	$(BIN)/python bench/bench_campaign.py
 
 clean:

@@ -50,7 +50,9 @@ def main() -> None:
     ver = run("clarabel", min(2, args.samples), args.nodes, args.rate, verify=True)
     print(f"maneuvers: {args.samples} per backend, N1 = N2 = {args.nodes}, rate {args.rate} deg/s, nowait")
     print("statuses clarabel:", [r["status"] for r in cl], " ipopt:", [r["status"] for r in ip])
-    print(f"1. median solve (clarabel, guidance only): {med_cl:.3f} s per maneuver (target < 0.5 s)")
+    feas = [r["wall"] for r in cl if r["status"] == "feasible"]
+    print(f"1. median solve (clarabel, guidance only): {med_cl:.3f} s per maneuver (target < 0.5 s); "
+          f"feasible ones only: {statistics.median(feas) if feas else float('nan'):.3f} s")
     print(f"2. ipopt / clarabel: {med_ip / med_cl:.2f}x (target >= 5x)")
     print(f"3. clarabel total / inside the conic solver: {ratio_solver:.2f}x (target <= 1.5x)")
     print(f"   verification (open + closed-loop simulation): median {statistics.median(r['verify'] for r in ver):.2f} s")
