@@ -242,6 +242,12 @@ class ChaserModel:
         T = cv.velocity_transform(R0, self.n)
         return T.T @ dtau_dv @ T
 
+    def com_motion(self, data: pin.Data, s: ChaserState) -> tuple[Array, Array]:
+        """(r_c, r_c_dot): chaser CoM position and velocity, inertial [3] each (lean path)."""
+        u = s.u if s.u is not None else np.zeros(6 + self.n)
+        pin.centerOfMass(self.pin_model, data, s.q_pin(), cv.pin_velocity(s.R0, u))
+        return data.com[0].copy(), data.vcom[0].copy()
+
     def positions(self, data: pin.Data, s: ChaserState) -> tuple[Array, Array]:
         """(r_c, r_e): chaser CoM and end-effector point, inertial [3] each."""
         q = s.q_pin()

@@ -312,9 +312,9 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
         th = tr.theta[k] + tr.u_m[k] * tau + 0.5 * a_k[3:] * tau**2
         q0 = cv.quat_mul(cv.quat_exp(0.25 * (tr.w0[k] + w_k) * tau), tr.q0[k] / np.linalg.norm(tr.q0[k]))
         ubar = np.concatenate([w_k, um])
-        D = chaser.dynamics(data, ChaserState(np.zeros(3), q0, th))
-        v_rel = -D.A[:3, 3:] @ ubar / chaser.mass  # base origin velocity relative to the CoM (p = 0 in C)
-        states.append(ChaserState(rc_all[i] - D.r_c, q0, th, np.concatenate([vc_all[i] + v_rel, ubar])))
+        # base-origin velocity relative to the CoM from p = 0 in C: minus the CoM velocity of u = [0; u_bar]
+        c_rel, v_c_of_ubar = chaser.com_motion(data, ChaserState(np.zeros(3), q0, th, np.concatenate([np.zeros(3), ubar])))
+        states.append(ChaserState(rc_all[i] - c_rel, q0, th, np.concatenate([vc_all[i] - v_c_of_ubar, ubar])))
     n_rows2 = len(t_rows2)
     pre_states = [pre.state(i, chaser.n) for i in range(1, len(pre.t))]
     states.extend(pre_states)
@@ -348,12 +348,8 @@ def _table(chaser: ChaserModel, data: object, t: Array, states: list[ChaserState
     q0 = np.array([s.q0 for s in states])
     u = np.array([s.u for s in states])
     th = np.array([s.theta for s in states])
-    rc, vc = [], []
-    for s in states:
-        D = chaser.dynamics(data, s)  # type: ignore[arg-type]
-        rc.append(D.r_c)
-        vc.append(D.A[:3] @ s.u / chaser.mass)  # type: ignore[operator]
-    rc_a, vc_a = np.array(rc), np.array(vc)
+    cm = [chaser.com_motion(data, s) for s in states]  # type: ignore[arg-type]
+    rc_a, vc_a = np.array([c[0] for c in cm]), np.array([c[1] for c in cm])
     for i, ax in enumerate("xyz"):
         cols[f"r0_{ax}"] = r0[:, i]
     for i, ax in enumerate("xyzw"):
