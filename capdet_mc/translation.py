@@ -83,24 +83,30 @@ class _Stage:
         vals: list[Array] = []
         b: list[Array] = []
         xi = lambda n: 6 * n + np.arange(6)  # noqa: E731
-        fi = lambda n: nx + 3 * n + np.arange(3)  # noqa: E731
         # --- zero cone: initial state, dynamics, terminal state
         r = B.add_rows(6)
         B.block(r + np.arange(6), xi(0))
         vals.append(np.ones(6))
         b.append(prob.x_init)
-        for n in range(N - 1):
-            dt = prob.t[n + 1] - prob.t[n]
-            Phi, Psi = _transition(dt, prob.mass)
-            r = B.add_rows(6)
-            rows = r + np.arange(6)
-            B.block(rows, xi(n + 1))
-            vals.append(np.ones(6))
-            B.dense(rows, xi(n))
-            vals.append(-Phi.ravel())
-            B.dense(rows, fi(n))
-            vals.append(-Psi.ravel())
-            b.append(np.zeros(6))
+        # dynamics x[n+1] - Phi x[n] - Psi f[n] = 0 for all intervals at once (eq. 45-47)
+        K = N - 1
+        ks = np.arange(K)
+        dts = np.diff(prob.t)
+        Phi = np.zeros((K, 6, 6))
+        Psi = np.zeros((K, 6, 3))
+        for i in range(3):
+            Phi[:, i, i] = Phi[:, 3 + i, 3 + i] = 1.0
+            Phi[:, i, 3 + i] = dts
+            Psi[:, i, i] = 0.5 * dts**2 / prob.mass
+            Psi[:, 3 + i, i] = dts / prob.mass
+        rows = B.add_rows(6 * K) + 6 * ks[:, None] + np.arange(6)  # [K x 6]
+        B.block(rows, 6 * (ks[:, None] + 1) + np.arange(6))
+        vals.append(np.ones(6 * K))
+        B.block(np.repeat(rows[:, :, None], 6, axis=2), np.broadcast_to((6 * ks[:, None] + np.arange(6))[:, None, :], (K, 6, 6)))
+        vals.append(-Phi.ravel())
+        B.block(np.repeat(rows[:, :, None], 3, axis=2), np.broadcast_to((nx + 3 * ks[:, None] + np.arange(3))[:, None, :], (K, 6, 3)))
+        vals.append(-Psi.ravel())
+        b.append(np.zeros(6 * K))
         r = B.add_rows(6)
         B.block(r + np.arange(6), xi(N - 1))
         vals.append(np.ones(6))
@@ -117,15 +123,13 @@ class _Stage:
         b.append(np.zeros(len(self.ko_rows)))
         n_nonneg = B.n_rows - n_zero
         # --- second-order cones |f0[n]| <= f_max
-        for n in range(N - 1):
-            r = B.add_rows(4)
-            B.block(r + 1 + np.arange(3), fi(n))
-            vals.append(-np.ones(3))
-            b.append(np.array([prob.force_max, 0.0, 0.0, 0.0]))
+        r = B.add_rows(4 * K) + 4 * ks[:, None]
+        B.block(r + 1 + np.arange(3), nx + 3 * ks[:, None] + np.arange(3))
+        vals.append(-np.ones(3 * K))
+        b.append(np.tile([prob.force_max, 0.0, 0.0, 0.0], K))
         A_pat, perm = B.pattern()
         pdiag = np.zeros(nz)
-        for n in range(N - 1):
-            pdiag[fi(n)] = 2.0 * weight * (prob.t[n + 1] - prob.t[n])
+        pdiag[nx:] = np.repeat(2.0 * weight * dts, 3)
         P = sp.triu(sp.diags(pdiag)).tocsc()
         self.values = np.concatenate(vals)
         self.b = np.concatenate(b)
