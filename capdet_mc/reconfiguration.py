@@ -459,6 +459,15 @@ class _Problem2:
         self.b = np.concatenate(b)
         self.q = np.zeros(L.size)
         self.sub = Subproblem(Structure(L.size, P, A_pat, perm, n_zero, n_nonneg, [4] * N), backend, facets)
+        # index arrays of the per-iteration numbers, so that update() assigns them in one go
+        span = lambda sl: np.arange(sl.start, sl.stop)  # noqa: E731
+        self.iq = [np.stack([span(t[i]) for t in self.q_slices]) for i in range(3)]
+        self.q_rows_arr = np.stack(self.q_rows)
+        self.id_mid = [np.stack([span(sl[i]) for sl in self.d_slices[:-1]]) for i in range(6)]
+        self.id_last = [span(sl) for sl in self.d_slices[-1]]
+        self.d_rows_arr = np.stack(self.d_rows)
+        self.tr_th_arr = np.stack(self.tr_th_rows)
+        self.tr_w_arr = np.stack(self.tr_w_rows)
 
     def update(self, model: ChaserModel, data: object, ref: Trajectory2) -> None:
         """Re-linearise about the reference trajectory (eq. 74, 75) and move the trust regions."""
@@ -469,13 +478,12 @@ class _Problem2:
         E = cv.quat_exp(half)
         Lm = cv.quat_left_matrix(E)  # d(E (x) q)/dq
         G = np.einsum("kij,kjl->kil", cv.quat_right_matrix(qn[:-1]), cv.quat_exp_jacobian(half)) * (dt[:, None, None] / 2)
-        for k in range(L.N - 1):
-            s2, s3, s4 = self.q_slices[k]
-            self.values[s2] = -Lm[k].ravel()
-            self.values[s3] = -0.5 * G[k].ravel()
-            self.values[s4] = -0.5 * G[k].ravel()
-            # q[k+1] - Lm q[k] - G w_mid = E (x) q_ref - Lm q_ref - G w_mid_ref = -G w_mid_ref
-            self.b[self.q_rows[k]] = -G[k] @ wm[k]
+        K = L.N - 1
+        self.values[self.iq[0]] = -Lm.reshape(K, -1)
+        self.values[self.iq[1]] = -0.5 * G.reshape(K, -1)
+        self.values[self.iq[2]] = -0.5 * G.reshape(K, -1)
+        # q[k+1] - Lm q[k] - G w_mid = E (x) q_ref - Lm q_ref - G w_mid_ref = -G w_mid_ref
+        self.b[self.q_rows_arr] = -np.einsum("kij,kj->ki", G, wm)
         ubar = np.hstack([ref.w0, ref.u_m])
         # midpoints of the intervals, then the last node itself
         u_ref = np.vstack([0.5 * (ubar[:-1] + ubar[1:]), ubar[-1:]])
@@ -486,24 +494,17 @@ class _Problem2:
         rhs = (tau - np.einsum("nij,nj->ni", Hbar, ref.a) - np.einsum("nij,nj->ni", B_u, u_ref)
                - np.einsum("nij,nj->ni", B_th, th_ref) - np.einsum("nij,nj->ni", B_q, q_ref))
         rhs[-1] += Hbar[-1] @ self.prob.a_ps  # the last node's acceleration is a constant
-        for k in range(L.N):
-            sl = self.d_slices[k]
-            if k < L.N - 1:  # a = (u[k+1] - u[k]) / dt
-                Hd = Hbar[k] / dt[k]
-                u_blocks = (Hd - 0.5 * B_u[k], -Hd - 0.5 * B_u[k])
-                w = 0.5
-            else:
-                u_blocks = (-B_u[k],)
-                w = 1.0
-            for i, ub in enumerate(u_blocks):
-                self.values[sl[3 * i]] = ub.ravel()
-                self.values[sl[1 + 3 * i]] = -w * B_th[k].ravel()
-                self.values[sl[2 + 3 * i]] = -w * B_q[k].ravel()
-            # tau - H a - B (x - x_ref) = tau_ref - H a_ref, with x the (midpoint) state
-            self.b[self.d_rows[k]] = rhs[k]
-        for k in range(L.N):
-            self.b[self.tr_th_rows[k]] = self.rho_th + self.signs_th @ ref.theta[k]
-            self.b[self.tr_w_rows[k]] = self.rho_w + self.signs_w @ ref.w0[k]
+        # intervals: a = (u[k+1] - u[k]) / dt, midpoint state = mean of the two nodes
+        Hd = Hbar[:-1] / dt[:, None, None]
+        blocks = (Hd - 0.5 * B_u[:-1], -0.5 * B_th[:-1], -0.5 * B_q[:-1], -Hd - 0.5 * B_u[:-1], -0.5 * B_th[:-1], -0.5 * B_q[:-1])
+        for idx, blk in zip(self.id_mid, blocks, strict=True):
+            self.values[idx] = blk.reshape(K, -1)
+        for idx, blk in zip(self.id_last, (-B_u[-1], -B_th[-1], -B_q[-1]), strict=True):
+            self.values[idx] = blk.ravel()
+        # tau - H a - B (x - x_ref) = tau_ref - H a_ref, with x the (midpoint) state
+        self.b[self.d_rows_arr] = rhs
+        self.b[self.tr_th_arr] = self.rho_th + ref.theta @ self.signs_th.T
+        self.b[self.tr_w_arr] = self.rho_w + ref.w0 @ self.signs_w.T
 
     def unpack(self, z: Array) -> Trajectory2:
         L = self.L
