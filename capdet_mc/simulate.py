@@ -154,7 +154,7 @@ def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: flo
 
 def integrate_prescribed(model: ChaserModel, x_start: Array, t_start: float, t_stop: float,
                          force: Callable[[float], Array], knots: Array, accel: Callable[[float], Array],
-                         t_eval: Array, rtol: float = 1e-10) -> tuple[Array, Array, Array]:
+                         t_eval: Array, rtol: float = 1e-9) -> tuple[Array, Array, Array]:
     """Integrate with prescribed joint accelerations and n0 = 0 from t_start to t_stop (either direction).
 
     ``force`` is piecewise constant between ``knots``; each sub-interval uses the force at its middle,
