@@ -54,6 +54,17 @@ class SCPResult:
     def cost(self) -> float | None:
         return self.cost_history[-1] if self.cost_history and self.status == "optimal" else None
 
+    def record(self, out: SolveOutcome, k: int, where: str) -> bool:
+        """Book SCP iteration k's subproblem outcome; False (status and message set) unless optimal."""
+        self.iterations = k
+        self.solver_time += out.solver_time
+        if out.status != "optimal":
+            self.status = "infeasible" if out.status == "infeasible" else "error"
+            self.message = f"{where}: solver status {out.detail}"
+            return False
+        self.cost_history.append(out.cost)
+        return True
+
 
 @dataclass
 class SolveOutcome:

@@ -584,15 +584,10 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
     for k in range(1, cfg.max_iter + 1):
         p2.update(model, data, ref)
         out = p2.sub.solve(p2.values, p2.b, p2.q)
-        res.iterations = k
-        res.solver_time += out.solver_time
-        if out.status != "optimal":
-            res.status = "infeasible" if out.status == "infeasible" else "error"
-            res.message = f"step 2 iteration {k}: solver status {out.detail}"
+        if not res.record(out, k, f"step 2 iteration {k}"):
             break
         ref = p2.unpack(out.z)
         res.trajectory = ref
-        res.cost_history.append(out.cost)
         if prev is not None and abs(out.cost - prev) <= cfg.eps_rel * abs(prev):
             # converged (eq. 44). The returned torques are the exact-dynamics ones for the planned
             # motion; keep iterating while they would break a torque limit.

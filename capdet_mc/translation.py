@@ -176,14 +176,9 @@ def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, 
             d, g = signed_distances(prob.target, hull, name, r_ref, prob.R_r)
             stg.set_keepout(d, g, r_ref, prob.radius)
         out = stg.sub.solve(stg.values, stg.b, stg.q)
-        res.iterations = k
-        res.solver_time += out.solver_time
-        if out.status != "optimal":
-            res.status = "infeasible" if out.status == "infeasible" else "error"
-            res.message = f"step 1 iteration {k} ({name} keep-out): solver status {out.detail}"
+        if not res.record(out, k, f"step 1 iteration {k} ({name} keep-out)"):
             break
         r_c, v_c, f0 = stg.unpack(out.z)
-        res.cost_history.append(out.cost)
         res.r_c, res.v_c, res.f0 = r_c, v_c, f0
         margin = union_signed_distance(prob.target, r_c, prob.R_r)[1:-1] - prob.radius[1:-1]
         res.min_keepout_margin = float(margin.min()) if margin.size else None
