@@ -219,29 +219,6 @@ class ChaserModel:
             lever=lever,
         )
 
-    def inertia_and_bias(self, data: pin.Data, s: ChaserState) -> tuple[Array, Array, Array]:
-        """(H [(6+n) x (6+n)], C u [6+n], lever [3]) in paper coordinates: the lean path for dynamics."""
-        model = self.pin_model
-        q = s.q_pin()
-        R0 = s.R0
-        u = s.u if s.u is not None else np.zeros(6 + self.n)
-        v = cv.pin_velocity(R0, u)
-        M = symmetric(pin.crba(model, data, q))
-        nle = pin.nonLinearEffects(model, data, q, v)
-        return cv.paper_inertia(M, R0), cv.paper_convective(M, nle, R0, u), R0 @ model.inertias[1].lever
-
-    def convective_jacobian(self, data: pin.Data, s: ChaserState) -> Array:
-        """d(C u)/du [(6+n) x (6+n)] in paper coordinates at a state with r0_dot = 0 (Pinocchio's RNEA
-        derivatives; at r0_dot = 0 the dT/dt u term of the conversion has no first-order variation in w0)."""
-        model = self.pin_model
-        q = s.q_pin()
-        R0 = s.R0
-        u = s.u if s.u is not None else np.zeros(6 + self.n)
-        v = cv.pin_velocity(R0, u)
-        _, dtau_dv, _ = pin.computeRNEADerivatives(model, data, q, v, np.zeros(model.nv))
-        T = cv.velocity_transform(R0, self.n)
-        return T.T @ dtau_dv @ T
-
     def com_motion(self, data: pin.Data, s: ChaserState) -> tuple[Array, Array]:
         """(r_c, r_c_dot): chaser CoM position and velocity, inertial [3] each (lean path)."""
         u = s.u if s.u is not None else np.zeros(6 + self.n)

@@ -11,14 +11,12 @@ N2 uniform nodes over [0, t_ps]. Per node the variables are ``u_bar = [w0; u_m]`
 * Quaternion step (eq. 70-74): ``q[n+1] = exp(w_mid dt/2) (x) q[n]`` linearised about the
   reference, ``w_mid = (w[n] + w[n+1]) / 2``.
 * Dynamics (eq. 59, 75), imposed at each interval's midpoint state (second-order accurate for the
-  held torque; the last node carries the pre-set's entry torque): in the CoM frame C the chaser's linear momentum is zero, so eliminating
-  the base translation from eq. 59 gives ``tau_bar = H_bar(q) a + b_bar(q, u_bar, f0)`` with
-  ``H_bar = H_uu - H_ur H_rr^-1 H_ru`` and ``b_bar = c_u - H_ur H_rr^-1 (c_r - f0) - [l x f0; 0]``
-  (``l`` = base CoM lever; ``H_ur H_rr^-1 f0 = J_c^T f0`` is the inertial force of eq. 57-58).
-  Eq. 75 linearises about the reference (previous iterate) in accelerations and velocities; we also
-  linearise in joint angles and attitude (finite differences of the exact reduced dynamics), since
-  the attitude is free to move far between iterations and frozen inertial-frame inertias make the
-  SCP cycle. The exact-dynamics residual of the returned trajectory is reported.
+  held torque; the last node carries the pre-set's entry torque), in the exact CoM-frame form
+  ``tau_bar = H_bar a + c_bar + K f0`` of :mod:`capdet_mc.comframe`. Eq. 75 linearises about the
+  reference (previous iterate) in accelerations and velocities; we also linearise in joint angles
+  (finite differences) and attitude (analytic), since the attitude is free to move far between
+  iterations and frozen inertial-frame inertias make the SCP cycle. The exact-dynamics residual of
+  the returned trajectory is reported.
 * Limits: joint angles (eq. 76, continuous joints have none), joint torques (eq. 77),
   ``|n0| <= n0_max`` as a second-order cone (eq. 78).
 * Entry conditions of the pre-set period (eq. 79-82). Eq. 81 is imposed as
@@ -50,7 +48,8 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from . import conventions as cv
-from .chaser import ChaserModel, ChaserState
+from .chaser import ChaserModel
+from .comframe import reduced_dynamics, reduced_terms, reduced_terms_batch  # noqa: F401 (re-exported)
 from .config import Step2Config
 from .conic import Builder, SCPResult, Structure, Subproblem
 
@@ -106,95 +105,6 @@ class ReconfigurationResult(SCPResult):
     dynamics_residual: float | None = None
     controls: tuple[Array, Array, Array] | None = None
     quaternion_norm_error: float | None = None
-
-
-def _transforms(R: Array, n: int) -> Array:
-    """Batched velocity transforms T = blkdiag(R^T, R^T, I) [N x (6+n) x (6+n)] (see conventions)."""
-    N = R.shape[0]
-    T = np.zeros((N, 6 + n, 6 + n))
-    Rt = np.swapaxes(R, 1, 2)
-    T[:, :3, :3] = Rt
-    T[:, 3:6, 3:6] = Rt
-    T[:, 6:, 6:] = np.eye(n)
-    return T
-
-
-def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array,
-                        with_velocity_jacobian: bool = False) -> tuple[Array, Array, Array, Array | None]:
-    """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3], B_u).
-
-    Pinocchio (CRBA, nonLinearEffects, RNEA derivatives) per state; every conversion to the paper's
-    coordinates (:mod:`capdet_mc.conventions`: ``H = T^T M T``, ``C u = T^T nle`` at r0_dot = 0,
-    ``d(C u)/du = T^T dnle/dv T``) and the CoM-frame reduction are vectorised. B_u [N x m x m] =
-    d c_bar / d u_bar when asked for.
-    """
-    import pinocchio as pin
-
-    pm = model.pin_model
-    n = model.n
-    N = len(q0)
-    qn = q0 / np.linalg.norm(q0, axis=1, keepdims=True)
-    R = cv.quat_to_matrix(qn)
-    T = _transforms(R, n)
-    u = np.concatenate([np.zeros((N, 3)), ubar], axis=1)
-    v = np.einsum("nij,nj->ni", T, u)
-    cfg = np.concatenate([np.zeros((N, 3)), qn, theta], axis=1)
-    M = np.empty((N, 6 + n, 6 + n))
-    nle = np.empty((N, 6 + n))
-    dv = np.empty((N, 6 + n, 6 + n)) if with_velocity_jacobian else None
-    zero = np.zeros(pm.nv)
-    for k in range(N):
-        M[k] = pin.crba(pm, data, cfg[k])
-        nle[k] = pin.nonLinearEffects(pm, data, cfg[k], v[k])
-        if dv is not None:
-            dv[k] = pin.computeRNEADerivatives(pm, data, cfg[k], v[k], zero)[1]
-    il = np.tril_indices(6 + n, -1)
-    M[:, il[0], il[1]] = M[:, il[1], il[0]]
-    Tt = np.swapaxes(T, 1, 2)
-    H = Tt @ M @ T
-    c = np.einsum("nij,nj->ni", Tt, nle)
-    G = H[:, 3:, :3] / H[:, :1, :1]  # H_rr = m_c I3 in the paper's coordinates
-    Hbar = H[:, 3:, 3:] - G @ H[:, :3, 3:]
-    cbar = c[:, 3:] - np.einsum("nij,nj->ni", G, c[:, :3])
-    lever = np.einsum("nij,j->ni", R, pm.inertias[1].lever)
-    K = G.copy()
-    K[:, :3, :] -= _skew_batch(lever)
-    B_u = None
-    if dv is not None:
-        Cu = Tt @ dv @ T
-        B_u = Cu[:, 3:, 3:] - G @ Cu[:, :3, 3:]
-    return Hbar, cbar, K, B_u
-
-
-def _skew_batch(a: Array) -> Array:
-    S = np.zeros(a.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -a[..., 2], a[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = a[..., 2], -a[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -a[..., 1], a[..., 0]
-    return S
-
-
-def reduced_terms(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> tuple[Array, Array, Array]:
-    """(H_bar, c_bar, K) with ``tau_bar = H_bar a + c_bar + K f0``: the CoM-frame dynamics of eq. 59.
-
-    H_bar [(3+n) x (3+n)], c_bar [3+n], K [(3+n) x 3] (``K f0`` is the inertial force ``J_c^T f0`` of
-    eq. 57-58, plus the moment of f0 about the base CoM). Inertial, u_bar = [w0; u_m].
-    """
-    u = np.concatenate([np.zeros(3), ubar])  # convective terms do not depend on r0_dot (Galilean invariance)
-    H, c, lever = model.inertia_and_bias(data, ChaserState(np.zeros(3), q0, theta, u))  # type: ignore[arg-type]
-    G = H[3:, :3] / H[0, 0]  # H_rr = m_c I3 in the paper's coordinates
-    Hbar = H[3:, 3:] - G @ H[:3, 3:]
-    cbar = c[3:] - G @ c[:3]
-    K = G.copy()
-    K[:3] -= cv.skew(lever)
-    return Hbar, cbar, K
-
-
-def reduced_dynamics(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array,
-                     f0: Array) -> tuple[Array, Array]:
-    """(H_bar, b_bar) with tau_bar = H_bar a + b_bar for the force f0 (see :func:`reduced_terms`)."""
-    Hbar, cbar, K = reduced_terms(model, data, q0, theta, ubar)
-    return Hbar, cbar + K @ f0
 
 
 def linearize_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, a: Array,
@@ -484,12 +394,7 @@ class _Problem2:
         self.values[self.iq[2]] = -0.5 * G.reshape(K, -1)
         # q[k+1] - Lm q[k] - G w_mid = E (x) q_ref - Lm q_ref - G w_mid_ref = -G w_mid_ref
         self.b[self.q_rows_arr] = -np.einsum("kij,kj->ki", G, wm)
-        ubar = np.hstack([ref.w0, ref.u_m])
-        # midpoints of the intervals, then the last node itself
-        u_ref = np.vstack([0.5 * (ubar[:-1] + ubar[1:]), ubar[-1:]])
-        th_ref = np.vstack([0.5 * (ref.theta[:-1] + ref.theta[1:]), ref.theta[-1:]])
-        q_ref = np.vstack([qn[:-1] + qn[1:], qn[-1:]])
-        q_ref /= np.linalg.norm(q_ref, axis=1, keepdims=True)
+        q_ref, th_ref, u_ref = midpoint_states(ref)
         tau, Hbar, B_u, B_th, B_q = linearize_batch(model, data, q_ref, th_ref, u_ref, ref.a, self.f_dyn)
         rhs = (tau - np.einsum("nij,nj->ni", Hbar, ref.a) - np.einsum("nij,nj->ni", B_u, u_ref)
                - np.einsum("nij,nj->ni", B_th, th_ref) - np.einsum("nij,nj->ni", B_q, q_ref))
@@ -515,55 +420,44 @@ class _Problem2:
         return Trajectory2(U[:, :3].copy(), U[:, 3:].copy(), z[L.TH].copy(), z[L.Q].copy(), a, z[L.TAU].copy())
 
 
-def _midpoint(tr: Trajectory2, k: int) -> tuple[Array, Array, Array]:
-    """(q0, theta, u_bar) at the midpoint of interval k (the last node for k = N - 1)."""
+def midpoint_states(tr: Trajectory2) -> tuple[Array, Array, Array]:
+    """(q0 [N x 4], theta [N x n], u_bar [N x (3+n)]) where the transcription imposes the dynamics: the
+    midpoint of each interval (unit quaternion of the mean), then the last node itself."""
     qn = tr.q0 / np.linalg.norm(tr.q0, axis=1, keepdims=True)
     ubar = np.hstack([tr.w0, tr.u_m])
-    if k == len(qn) - 1:
-        return qn[k], tr.theta[k], ubar[k]
-    qm = qn[k] + qn[k + 1]
-    return qm / np.linalg.norm(qm), 0.5 * (tr.theta[k] + tr.theta[k + 1]), 0.5 * (ubar[k] + ubar[k + 1])
+    q = np.vstack([qn[:-1] + qn[1:], qn[-1:]])
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    th = np.vstack([0.5 * (tr.theta[:-1] + tr.theta[1:]), tr.theta[-1:]])
+    u = np.vstack([0.5 * (ubar[:-1] + ubar[1:]), ubar[-1:]])
+    return q, th, u
 
 
 def exact_controls(model: ChaserModel, data: object, prob: ReconfigurationProblem,
-                   tr: Trajectory2) -> tuple[Array, Array, Array]:
-    """Exact-dynamics torques for the planned motion, on the grid where they are held.
+                   tr: Trajectory2) -> tuple[Array, tuple[Array, Array, Array]]:
+    """Exact-dynamics torques for the planned motion.
 
-    Interval k holds the acceleration a[k]; its torque is ``H_bar a[k] + c_bar + K f0(t)`` at the
-    midpoint state, and it changes inside the interval only where Step 1's held force changes (at
-    Step 1's knots). Returns (t_rows [R], k_rows [R] interval index, tau_rows [R x (3+n)]): rows at
-    every Step 2 node before t_ps and at every Step 1 knot inside (0, t_ps); the last row is t_ps with
-    the pre-set's entry torque. Each row's torque is held until the next row.
+    Returns (tau [N x (3+n)], (t_rows [R], k_rows [R], tau_rows [R x (3+n)])). ``tau[k]`` is what the
+    exact dynamics need for a[k] at interval k's midpoint state with the interval-mean force (the
+    transcription's own convention; last node at the node). The rows are the torques as *held*: the
+    interval's torque changes only where Step 1's held force changes (at Step 1's knots), so there is a
+    row at every Step 2 node before t_ps and at every Step 1 knot inside (0, t_ps); the last row is t_ps
+    with the pre-set's entry torque. Each row's torque is held until the next row.
     """
+    Hb, cb, K, _ = reduced_terms_batch(model, data, *midpoint_states(tr))
+    base = np.einsum("nij,nj->ni", Hb, tr.a) + cb
+    tau = base + np.einsum("nij,nj->ni", K, prob.f0)
     t = prob.t
     N = len(t)
     knots = prob.f_knots if prob.f_knots is not None else np.zeros(0)
-    extra = knots[(knots > t[0]) & (knots < t[-1])]
-    t_rows = np.unique(np.concatenate([t, extra]))
+    t_rows = np.unique(np.concatenate([t, knots[(knots > t[0]) & (knots < t[-1])]]))
     k_rows = np.clip(np.searchsorted(t, t_rows, side="right") - 1, 0, N - 1)
-    tau_rows = np.empty((len(t_rows), 3 + tr.u_m.shape[1]))
-    cache: dict[int, tuple[Array, Array, Array]] = {}
-    for i, (tt, k) in enumerate(zip(t_rows, k_rows, strict=True)):
-        if k not in cache:
-            cache[k] = reduced_terms(model, data, *_midpoint(tr, int(k)))
-        Hb, cb, K = cache[k]
-        if prob.f_values is not None and k < N - 1:
-            kk = int(np.clip(np.searchsorted(knots, tt, side="right") - 1, 0, len(prob.f_values) - 1))
-            f = prob.f_values[kk]
-        else:
-            f = prob.f0[k]
-        tau_rows[i] = Hb @ tr.a[k] + cb + K @ f
-    return t_rows, k_rows, tau_rows
-
-
-def exact_torques(model: ChaserModel, data: object, f_dyn: Array, tr: Trajectory2) -> Array:
-    """The torques [N x (3+n)] the exact dynamics need for the trajectory's accelerations with the
-    interval-mean force (the transcription's own convention: interval midpoints, last node at the node)."""
-    out = np.empty_like(tr.tau)
-    for k in range(len(out)):
-        Hb, bb = reduced_dynamics(model, data, *_midpoint(tr, k), f_dyn[k])
-        out[k] = Hb @ tr.a[k] + bb
-    return out
+    f_rows = prob.f0[k_rows].copy()
+    if prob.f_values is not None:
+        held = k_rows < N - 1
+        kk = np.clip(np.searchsorted(knots, t_rows, side="right") - 1, 0, len(prob.f_values) - 1)
+        f_rows[held] = prob.f_values[kk[held]]
+    tau_rows = base[k_rows] + np.einsum("rij,rj->ri", K[k_rows], f_rows)
+    return tau, (t_rows, k_rows, tau_rows)
 
 
 def _within_limits(prob: ReconfigurationProblem, tau: Array, rtol: float = 1e-6) -> bool:
@@ -591,8 +485,7 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
         if prev is not None and abs(out.cost - prev) <= cfg.eps_rel * abs(prev):
             # converged (eq. 44). The returned torques are the exact-dynamics ones for the planned
             # motion; keep iterating while they would break a torque limit.
-            tau_exact = exact_torques(model, data, prob.f0, ref)
-            rows = exact_controls(model, data, prob, ref)
+            tau_exact, rows = exact_controls(model, data, prob, ref)
             if _within_limits(prob, rows[2]):
                 res.dynamics_residual = float(np.abs(tau_exact - ref.tau).max())
                 ref.tau = tau_exact

@@ -21,6 +21,7 @@ from scipy.integrate import solve_ivp
 
 from . import conventions as cv
 from .chaser import ChaserModel, ChaserState, symmetric
+from .comframe import reduced_terms
 
 Array = NDArray[np.float64]
 
@@ -234,8 +235,6 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     dynamics within the actuator limits. Returns (t [k], x [k x dim], largest commanded control as a
     fraction of its limit, before saturation).
     """
-    from .reconfiguration import reduced_terms
-
     data = model.new_data()
     n = model.n
     kp, kd = natural_frequency**2, 2.0 * natural_frequency
