@@ -31,9 +31,10 @@ from . import __version__
 from . import conventions as cv
 from .chaser import ChaserModel, ChaserState, wrap_to_range
 from .config import Scenario
+from .conic import SCPResult
 from .preset import PresetProfile, integrate_preset, preset_duration
 from .reconfiguration import ReconfigurationProblem, solve_reconfiguration
-from .simulate import Controls, Reference, chaser_state, prescribed_rhs, simulate, simulate_tracking, state_vector
+from .simulate import Controls, Reference, chaser_state, prescribed_rhs, simulate, simulate_tracking
 from .target import TargetModel, TargetMotion, initial_state
 from .terminal import TerminalGeometry, TerminalState, combined_angular_momentum, select_terminal
 from .translation import TranslationProblem, TranslationResult, solve_translation
@@ -125,13 +126,13 @@ def _choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Targe
     return best[1], motion, term
 
 
-def _step_summary(status: str | None, iterations: int = 0, costs: list[float] | None = None, solve_time: float = 0.0,
-                  solver_time: float = 0.0, **extra: Any) -> dict[str, Any]:
-    costs = costs or []
-    d = {"status": status, "iterations": iterations, "cost": costs[-1] if costs and status == "optimal" else None,
-         "cost_history": [float(c) for c in costs], "solve_time": solve_time, "solver_time": solver_time}
-    d.update(extra)
-    return d
+def _step_summary(res: SCPResult | None, **extra: Any) -> dict[str, Any]:
+    """summary.json entry of one SCP step (all keys present, None when the step was not reached)."""
+    if res is None:
+        return {"status": None, "iterations": 0, "cost": None, "cost_history": [], "solve_time": 0.0, "solver_time": 0.0}
+    return {"status": res.status, "iterations": res.iterations, "cost": res.cost,
+            "cost_history": [float(c) for c in res.cost_history], "solve_time": res.solve_time,
+            "solver_time": res.solver_time, "message": res.message, **extra}
 
 
 def _base_summary(sc: Scenario, chaser: ChaserModel, target: TargetModel, q_init: Array, w_init: Array) -> dict[str, Any]:
@@ -213,7 +214,7 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     geom = TerminalGeometry.build(chaser, data, theta_f)
     t_start, motion, term = _choose_start(sc, chaser, data, target, geom, q_init, w_init, s_init.q0)
     summary["t_start"] = t_start
-    mu_axis = np.linalg.eigvalsh(chaser.dynamics(data, ChaserState(term.r0, term.q0, term.theta)).A[3:, 3:6]).max()
+    mu_axis = np.linalg.eigvalsh(geom.A_b[3:, 3:6]).max()  # largest locked moment of inertia at capture
     summary["capture"] = {
         "h_comb": term.h_comb.tolist(), "h_comb_norm": float(np.linalg.norm(term.h_comb)),
         "h_r": term.h_r.tolist(), "h_r_norm": float(np.linalg.norm(term.h_r)),
@@ -246,9 +247,7 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     prob1 = TranslationProblem(chaser.mass, t1, np.concatenate([r_c0, np.zeros(3)]), np.concatenate([term.r_c, term.v_c]),
                                sc.limits.force_max, radius, cv.quat_to_matrix(q_r1), target)
     step1 = solve_translation(prob1, g.step1, g.backend, g.polyhedron_facets)
-    summary["steps"]["step1"] = _step_summary(step1.status, step1.iterations, step1.cost_history, step1.solve_time,
-                                              step1.solver_time, min_keepout_margin=step1.min_keepout_margin,
-                                              message=step1.message)
+    summary["steps"]["step1"] = _step_summary(step1, min_keepout_margin=step1.min_keepout_margin)
     timing["step1"] = time.perf_counter() - tic
     if step1.status != "optimal":
         summary.update(status="infeasible" if step1.status == "infeasible" else step1.status, failed_step="step1",
@@ -286,9 +285,8 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     w_hat = s_ps.u[3:6] / max(np.linalg.norm(s_ps.u[3:6]), 1e-12)
     spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis
     step2 = solve_reconfiguration(chaser, prob2, g.step2, g.backend, g.polyhedron_facets, spin_inertia)
-    summary["steps"]["step2"] = _step_summary(step2.status, step2.iterations, step2.cost_history, step2.solve_time,
-                                              step2.solver_time, dynamics_residual=step2.dynamics_residual,
-                                              quaternion_norm_error=step2.quaternion_norm_error, message=step2.message)
+    summary["steps"]["step2"] = _step_summary(step2, dynamics_residual=step2.dynamics_residual,
+                                              quaternion_norm_error=step2.quaternion_norm_error)
     timing["step2"] = time.perf_counter() - tic
     if step2.status != "optimal":
         summary.update(status="infeasible" if step2.status == "infeasible" else step2.status, failed_step="step2",
@@ -322,10 +320,11 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     tau_m = np.vstack([tau_rows2[:, 3:], pre.tau_m[1:]])
     f_rows = _zoh(t1, step1.f0, rows_t)
     q_r_rows, w_r_rows = motion.state(t_start + rows_t)
-    ko = np.where(rows_t < t_ps, r_ko, [chaser.reach(data, s.theta) for s in states])
+    ko = np.full(len(rows_t), r_ko)
+    ko[n_rows2:] = [chaser.reach(data, s.theta) for s in pre_states]
     traj = _table(chaser, data, rows_t, states, f_rows, n0, tau_m, q_r_rows, w_r_rows, ko)
-    # consistency of the pre-set integration with Step 1's CoM path
-    rc_pre = np.array([chaser.positions(data, s)[0] for s in pre_states]) if pre_states else np.zeros((0, 3))
+    # consistency of the pre-set integration (its states' CoM, as tabulated) with Step 1's CoM path
+    rc_pre = traj[["rc_x", "rc_y", "rc_z"]].to_numpy()[n_rows2:]
     summary["steps"]["preset"] = {
         "duration": dt_ps,
         "com_drift_from_step1": float(np.max(np.linalg.norm(rc_pre - rc_all[n_rows2:], axis=1))) if len(rc_pre) else 0.0,
@@ -469,4 +468,4 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-__all__ = ["ManeuverResult", "solve_maneuver", "write_outputs", "build_chaser", "initial_chaser_state", "state_vector"]
+__all__ = ["ManeuverResult", "solve_maneuver", "write_outputs", "build_chaser", "initial_chaser_state"]
