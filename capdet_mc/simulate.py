@@ -93,6 +93,16 @@ def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: 
     return np.concatenate([_qdot(x, n, q0, R0), a_b, a_m]), tau_m
 
 
+def zoh_index(knots: Array, t: float | Array, count: int) -> Array:
+    """Index k of the zero-order-hold interval [knots[k], knots[k+1]) holding time(s) t, clipped to [0, count)."""
+    return np.clip(np.searchsorted(knots, t, side="right") - 1, 0, count - 1)
+
+
+def zoh(knots: Array, values: Array, t: float | Array) -> Array:
+    """Value(s) at time(s) t of a signal holding values[k] on [knots[k], knots[k+1])."""
+    return values[zoh_index(knots, t, len(values))]
+
+
 @dataclass(frozen=True)
 class Controls:
     """Open-loop controls as the guidance defines them.
@@ -111,8 +121,7 @@ class Controls:
     t_hold_end: float = -np.inf
 
     def force(self, t: float) -> Array:
-        k = int(np.clip(np.searchsorted(self.f_knots, t, side="right") - 1, 0, len(self.f0) - 1))
-        return self.f0[k]
+        return zoh(self.f_knots, self.f0, t)
 
     def torques(self, t: float) -> tuple[Array, Array]:
         tt = self.t_tau

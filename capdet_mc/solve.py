@@ -34,7 +34,7 @@ from .config import Scenario
 from .conic import SCPResult
 from .preset import PresetProfile, integrate_preset, preset_duration
 from .reconfiguration import ReconfigurationProblem, solve_reconfiguration
-from .simulate import Controls, Reference, chaser_state, prescribed_rhs, simulate, simulate_tracking
+from .simulate import Controls, Reference, chaser_state, prescribed_rhs, simulate, simulate_tracking, zoh, zoh_index
 from .target import TargetModel, TargetMotion, initial_state
 from .terminal import TerminalGeometry, TerminalState, combined_angular_momentum, select_terminal
 from .translation import TranslationProblem, TranslationResult, solve_translation
@@ -78,23 +78,17 @@ def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: object) -> Cha
     return ChaserState(r_c - align.as_matrix() @ c_b, q0, theta, np.zeros(6 + chaser.n))
 
 
-def _zoh(knots: Array, values: Array, t: Array) -> Array:
-    k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(values) - 1)
-    return values[k]
-
-
 def _zoh_mean(knots: Array, values: Array, a: float, b: float) -> Array:
     """Time average over [a, b] of a zero-order-hold signal (values[k] on [knots[k], knots[k+1]))."""
     edges = np.unique(np.concatenate([[a, b], knots[(knots > a) & (knots < b)]]))
     mids = 0.5 * (edges[1:] + edges[:-1])
-    return (np.diff(edges)[:, None] * _zoh(knots, values, mids)).sum(axis=0) / (b - a)
+    return (np.diff(edges)[:, None] * zoh(knots, values, mids)).sum(axis=0) / (b - a)
 
 
 def _com_at(step1: TranslationResult, mass: float, t: Array) -> tuple[Array, Array]:
     """Exact Step-1 CoM position and velocity between nodes (zero-order-hold force), [k x 3] each."""
-    knots = step1.t
-    k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(step1.f0) - 1)
-    tau = (t - knots[k])[:, None]
+    k = zoh_index(step1.t, t, len(step1.f0))
+    tau = (t - step1.t[k])[:, None]
     acc = step1.f0[k] / mass
     return step1.r_c[k] + step1.v_c[k] * tau + 0.5 * acc * tau**2, step1.v_c[k] + acc * tau
 
@@ -261,7 +255,7 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     t_ps_samples = np.linspace(t_ps, m.t_f, n_ps)
 
     def force(t: float) -> Array:
-        return _zoh(t1, step1.f0, np.array([t]))[0]
+        return zoh(t1, step1.f0, t)
 
     pre = integrate_preset(chaser, term, profile, force, t1, t_ps_samples)
     x_ps = pre.x[0]
@@ -275,7 +269,7 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     tic = time.perf_counter()
     t2 = np.linspace(0.0, t_ps, g.step2.nodes)
     f2 = np.vstack([_zoh_mean(t1, step1.f0, a, b) for a, b in zip(t2[:-1], t2[1:], strict=True)]
-                   + [_zoh(t1, step1.f0, np.array([t_ps]))])
+                   + [zoh(t1, step1.f0, np.array([t_ps]))])
     prob2 = ReconfigurationProblem(
         t=t2, f0=f2, q_init=s_init.q0, theta_init=s_init.theta, q_ps=s_ps.q0, w_ps=s_ps.u[3:6],
         theta_ps=profile.theta(t_ps), a_ps=a_ps, joint_min=chaser.joint_min, joint_max=chaser.joint_max,
@@ -318,7 +312,7 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     states.extend(pre_states)
     n0 = np.vstack([tau_rows2[:, :3], np.zeros((len(pre_states), 3))])
     tau_m = np.vstack([tau_rows2[:, 3:], pre.tau_m[1:]])
-    f_rows = _zoh(t1, step1.f0, rows_t)
+    f_rows = zoh(t1, step1.f0, rows_t)
     q_r_rows, w_r_rows = motion.state(t_start + rows_t)
     ko = np.full(len(rows_t), r_ko)
     ko[n_rows2:] = [chaser.reach(data, s.theta) for s in pre_states]
