@@ -120,6 +120,20 @@ def _choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Targe
     return best[1], motion, term
 
 
+def step1_problem(sc: Scenario, chaser: ChaserModel, data: object, r_ko: float, target: TargetModel, motion: TargetMotion,
+                  t_start: float, s_init: ChaserState, term: TerminalState, profile: PresetProfile) -> TranslationProblem:
+    """Problem 1's data: N1 uniform nodes over [0, t_f], keep-out radius R_KO before t_ps and the reach of the
+    pre-set configuration after (eq. 51), the target's attitude at each node, rest start and eq. 21/23 end."""
+    t1 = np.linspace(0.0, sc.maneuver.t_f, sc.guidance.step1.nodes)
+    radius = np.full(len(t1), r_ko)
+    after = t1 >= profile.t_ps
+    radius[after] = [chaser.reach(data, th) for th in profile.theta(t1[after])]
+    q_r1, _ = motion.state(t_start + t1)
+    r_c0 = chaser.positions(data, s_init)[0]
+    return TranslationProblem(chaser.mass, t1, np.concatenate([r_c0, np.zeros(3)]), np.concatenate([term.r_c, term.v_c]),
+                              sc.limits.force_max, radius, cv.quat_to_matrix(q_r1), target)
+
+
 def _step_summary(res: SCPResult | None, **extra: Any) -> dict[str, Any]:
     """summary.json entry of one SCP step (all keys present, None when the step was not reached)."""
     if res is None:
@@ -232,14 +246,8 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
 
     # ---------------- Step 1
     tic = time.perf_counter()
-    t1 = np.linspace(0.0, m.t_f, g.step1.nodes)
-    radius = np.full(len(t1), r_ko)
-    after = t1 >= t_ps
-    radius[after] = [chaser.reach(data, th) for th in profile.theta(t1[after])]
-    q_r1, _ = motion.state(t_start + t1)
-    r_c0 = chaser.positions(data, s_init)[0]
-    prob1 = TranslationProblem(chaser.mass, t1, np.concatenate([r_c0, np.zeros(3)]), np.concatenate([term.r_c, term.v_c]),
-                               sc.limits.force_max, radius, cv.quat_to_matrix(q_r1), target)
+    prob1 = step1_problem(sc, chaser, data, r_ko, target, motion, t_start, s_init, term, profile)
+    t1 = prob1.t
     step1 = solve_translation(prob1, g.step1, g.backend, g.polyhedron_facets)
     summary["steps"]["step1"] = _step_summary(step1, min_keepout_margin=step1.min_keepout_margin)
     timing["step1"] = time.perf_counter() - tic

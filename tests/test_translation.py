@@ -16,19 +16,18 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from capdet_mc import conventions as cv
 from capdet_mc.chaser import wrap_to_range
 from capdet_mc.config import load_scenario, with_overrides
 from capdet_mc.keepout import union_signed_distance
 from capdet_mc.preset import PresetProfile, preset_duration
-from capdet_mc.solve import _choose_start, build_chaser, initial_chaser_state
+from capdet_mc.solve import _choose_start, build_chaser, initial_chaser_state, step1_problem
 from capdet_mc.target import Box, TargetModel, initial_state
 from capdet_mc.terminal import TerminalGeometry
-from capdet_mc.translation import TranslationProblem, solve_translation
+from capdet_mc.translation import solve_translation
 
 
 def build_problem(rate_deg: float, nodes: int, seed: int = 0, sample: int = 0):
-    """Problem 1 exactly as capdet_mc.solve._solve builds it. Returns (scenario, problem, chaser, terminal)."""
+    """Problem 1 as capdet_mc.solve builds it (solve.step1_problem). Returns (scenario, problem, chaser, terminal)."""
     sc = with_overrides(load_scenario(), {"target.rate_deg_s": rate_deg, "guidance.step1.nodes": nodes,
                                           "maneuver.seed": seed, "maneuver.sample": sample})
     chaser, r_ko = build_chaser(sc)
@@ -41,16 +40,8 @@ def build_problem(rate_deg: float, nodes: int, seed: int = 0, sample: int = 0):
     t_start, motion, term = _choose_start(sc, chaser, data, target, geom, q_init, w_init, s_init.q0)
     m = sc.maneuver
     dt_ps = preset_duration(chaser, theta_f, term.u_m, m.max_preset)
-    t_ps = m.t_f - dt_ps
-    profile = PresetProfile(t_ps, m.t_f, theta_f, term.u_m)
-    t1 = np.linspace(0.0, m.t_f, nodes)
-    radius = np.full(nodes, r_ko)
-    after = t1 >= t_ps
-    radius[after] = [chaser.reach(data, th) for th in profile.theta(t1[after])]
-    q_r1, _ = motion.state(t_start + t1)
-    r_c0 = chaser.positions(data, s_init)[0]
-    prob = TranslationProblem(chaser.mass, t1, np.concatenate([r_c0, np.zeros(3)]), np.concatenate([term.r_c, term.v_c]),
-                              sc.limits.force_max, radius, cv.quat_to_matrix(q_r1), target)
+    profile = PresetProfile(m.t_f - dt_ps, m.t_f, theta_f, term.u_m)
+    prob = step1_problem(sc, chaser, data, r_ko, target, motion, t_start, s_init, term, profile)
     return sc, prob, chaser, term
 
 
