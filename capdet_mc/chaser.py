@@ -108,6 +108,7 @@ class ChaserModel:
     continuous: NDArray[np.bool_]
     joint_torque_max: Array
     link_masses: Array = field(repr=False)
+    base_lever_body: Array = field(repr=False)  # base CoM minus base-link frame origin, base frame [3]
 
     @property
     def n(self) -> int:
@@ -181,6 +182,7 @@ class ChaserModel:
             continuous=continuous,
             joint_torque_max=tau,
             link_masses=masses,
+            base_lever_body=np.array(model.inertias[1].lever, dtype=float),
         )
 
     @classmethod
@@ -207,7 +209,7 @@ class ChaserModel:
         J_ee = pin.getFrameJacobian(model, data, self.ee_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         Ag = data.Ag.copy()
         J_c = data.Jcom.copy()
-        lever = R0 @ model.inertias[1].lever
+        lever = R0 @ self.base_lever_body
         return Dynamics(
             H=cv.paper_inertia(M, R0),
             c=c,

@@ -35,13 +35,21 @@ def _transforms(R: Array, n: int) -> Array:
 
 
 def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array,
-                        with_velocity_jacobian: bool = False) -> tuple[Array, Array, Array, Array | None]:
-    """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3], B_u).
+                        accel_force: tuple[Array, Array] | None = None
+                        ) -> tuple[Array, Array, Array, tuple[Array, Array] | None]:
+    """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3], derivs).
 
     Pinocchio (CRBA, nonLinearEffects, RNEA derivatives) per state; every conversion to the paper's
     coordinates (:mod:`capdet_mc.conventions`: ``H = T^T M T``, ``C u = T^T nle`` at r0_dot = 0,
-    ``d(C u)/du = T^T dnle/dv T``) and the CoM-frame reduction are vectorised. B_u [N x m x m] =
-    d c_bar / d u_bar when asked for.
+    ``d(C u)/du = T^T dnle/dv T``) and the CoM-frame reduction are vectorised.
+
+    With ``accel_force = (a [N x m], f0 [N x 3])`` (inertial), derivs = (B_u, B_theta): the analytic
+    derivatives of ``tau_bar = H_bar a + c_bar + K f0`` in u_bar [N x m x m] and theta [N x m x n] at fixed
+    attitude, a and f0. The reduction is the full inverse dynamics ``tau = RNEA(q, u, [a_r; a])`` with the
+    CoM acceleration ``a_r`` that the linear rows fix (``H_rr a_r + H_ru a + c_r = f0``), so
+    ``d tau_bar / dx = D_u - H_ur H_rr^-1 D_r`` with ``D = d RNEA / dx`` at that ``a_r`` (the lever of f0
+    about the base origin is attitude-only). At r0_dot = 0 the paper's accelerations map to Pinocchio's
+    by the same T as the velocities (the frame-rate terms vanish).
     """
     pm = model.pin_model
     n = model.n
@@ -54,13 +62,9 @@ def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Arra
     cfg = np.concatenate([np.zeros((N, 3)), qn, theta], axis=1)
     M = np.empty((N, 6 + n, 6 + n))
     nle = np.empty((N, 6 + n))
-    dv = np.empty((N, 6 + n, 6 + n)) if with_velocity_jacobian else None
-    zero = np.zeros(pm.nv)
     for k in range(N):
         M[k] = pin.crba(pm, data, cfg[k])
         nle[k] = pin.nonLinearEffects(pm, data, cfg[k], v[k])
-        if dv is not None:
-            dv[k] = pin.computeRNEADerivatives(pm, data, cfg[k], v[k], zero)[1]
     il = np.tril_indices(6 + n, -1)
     M[:, il[0], il[1]] = M[:, il[1], il[0]]
     Tt = np.swapaxes(T, 1, 2)
@@ -69,14 +73,25 @@ def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Arra
     G = H[:, 3:, :3] / H[:, :1, :1]  # H_rr = m_c I3 in the paper's coordinates
     Hbar = H[:, 3:, 3:] - G @ H[:, :3, 3:]
     cbar = c[:, 3:] - np.einsum("nij,nj->ni", G, c[:, :3])
-    lever = np.einsum("nij,j->ni", R, pm.inertias[1].lever)
+    lever = np.einsum("nij,j->ni", R, model.base_lever_body)
     K = G.copy()
     K[:, :3, :] -= _skew_batch(lever)
-    B_u = None
-    if dv is not None:
-        Cu = Tt @ dv @ T
-        B_u = Cu[:, 3:, 3:] - G @ Cu[:, :3, 3:]
-    return Hbar, cbar, K, B_u
+    if accel_force is None:
+        return Hbar, cbar, K, None
+    a, f0 = accel_force
+    a_r = (f0 - np.einsum("nij,nj->ni", H[:, :3, 3:], a) - c[:, :3]) / H[:, :1, 0]
+    acc = np.einsum("nij,nj->ni", T, np.concatenate([a_r, a], axis=1))
+    dq = np.empty((N, 6 + n, n))
+    dv = np.empty((N, 6 + n, 6 + n))
+    for k in range(N):
+        d_q, d_v, _ = pin.computeRNEADerivatives(pm, data, cfg[k], v[k], acc[k])
+        dq[k] = d_q[:, 6:]
+        dv[k] = d_v
+    Cu = Tt @ dv @ T
+    Dq = Tt @ dq
+    B_u = Cu[:, 3:, 3:] - G @ Cu[:, :3, 3:]
+    B_th = Dq[:, 3:, :] - G @ Dq[:, :3, :]
+    return Hbar, cbar, K, (B_u, B_th)
 
 
 def _skew_batch(a: Array) -> Array:

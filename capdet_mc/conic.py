@@ -102,11 +102,17 @@ class Builder:
         self.count += rows.size
         return s
 
-    def dense(self, rows: Array, cols: Array) -> slice:
-        """Register a dense block rows x cols (row-major value order); returns its value slice."""
+    def dense(self, rows: Array, cols: Array) -> Array:
+        """Register dense blocks rows[k] x cols[k] for each k (rows [K x r], cols [K x c], or one block as
+        1-D arrays); returns the value positions [K x r*c] (row-major within each block; 1-D for one block)."""
         rows = np.asarray(rows, dtype=np.int64)
         cols = np.asarray(cols, dtype=np.int64)
-        return self.block(np.repeat(rows, len(cols)), np.tile(cols, len(rows)))
+        one = rows.ndim == 1
+        rows, cols = np.atleast_2d(rows), np.atleast_2d(cols)
+        r, c = rows.shape[1], cols.shape[1]
+        s = self.block(np.repeat(rows, c, axis=1), np.tile(cols, (1, r)))
+        idx = np.arange(s.start, s.stop).reshape(len(rows), r * c)
+        return idx[0] if one else idx
 
     def pattern(self) -> tuple[sp.csc_matrix, Array]:
         """(CSC matrix with 1-based entry ids as data, perm) with csc.data = values[perm]."""
@@ -143,6 +149,25 @@ class Structure:
         return A
 
 
+#: Clarabel's settings. Iterative refinement of the KKT solves is off: on Problems 1 and 2 it took ~45 %
+#: of the solve time (bench, 2026-12-13). Without it the equality rows would only be met to ~1e-9,
+#: which Step 1's chain of 100 double-integrator rows turns into micrometres of position error, so
+#: the feasibility tolerance is tightened from Clarabel's 1e-8 to 1e-10 instead (residuals ~1e-11,
+#: about one more interior-point iteration). The duality-gap tolerance is 1e-6 (absolute and
+#: relative): the SCPs stop on cost changes of 1e-4 (Step 1) and 2e-2 (Step 2), so 1e-8 only bought
+#: two or three more iterations. Infeasibility tolerances are Clarabel's defaults. A solve that ends
+#: short of 'Solved' without an infeasibility certificate is repeated with refinement on.
+CLARABEL_SETTINGS: dict[str, object] = {
+    "verbose": False,
+    "presolve_enable": False,
+    "input_sparse_dropzeros": False,
+    "tol_gap_abs": 1e-6,
+    "tol_gap_rel": 1e-6,
+    "tol_feas": 1e-10,
+    "iterative_refinement_enable": False,
+}
+
+
 @lru_cache(maxsize=8)
 def inscribed_directions(count: int) -> tuple[Array, float]:
     """(directions [count x 3], cos(gamma)) of an inscribed polyhedron of the unit ball.
@@ -172,6 +197,7 @@ class Subproblem:
         self._last_z: Array | None = None
         self._P = st.P
         self._P_new = False
+        self._P_sym: sp.csc_matrix | None = None
 
     # ------------------------------------------------------------------ public
     def solve(self, A_values: Array, b: Array, q: Array, P_data: Array | None = None) -> SolveOutcome:
@@ -180,6 +206,7 @@ class Subproblem:
             self._P = self.st.P.copy()
             self._P.data = np.asarray(P_data, float)
             self._P_new = True
+            self._P_sym = None
         if self.backend == "clarabel":
             return self._clarabel(A_values, b, q)
         if self.backend == "osqp":
@@ -193,8 +220,10 @@ class Subproblem:
         return float(0.5 * z @ (self._Pfull() @ z) + q @ z)
 
     def _Pfull(self) -> sp.csc_matrix:
-        P = self._P
-        return (P + P.T - sp.diags(P.diagonal())).tocsc()
+        if self._P_sym is None:
+            P = self._P
+            self._P_sym = (P + P.T - sp.diags(P.diagonal())).tocsc()
+        return self._P_sym
 
     # ------------------------------------------------------------------ clarabel
     def _clarabel(self, A_values: Array, b: Array, q: Array) -> SolveOutcome:
@@ -205,12 +234,8 @@ class Subproblem:
         t0 = time.perf_counter()
         if self._solver is None:
             settings = clarabel.DefaultSettings()
-            settings.verbose = False
-            settings.presolve_enable = False
-            settings.input_sparse_dropzeros = False
-            settings.tol_gap_abs = 1e-8
-            settings.tol_gap_rel = 1e-8
-            settings.tol_feas = 1e-8
+            for key, value in CLARABEL_SETTINGS.items():
+                setattr(settings, key, value)
             cones = []
             if st.n_zero:
                 cones.append(clarabel.ZeroConeT(st.n_zero))
@@ -223,9 +248,20 @@ class Subproblem:
         else:
             self._solver.update(q=q, A=A.data, b=b)  # type: ignore[attr-defined]
         self._P_new = False
-        sol = self._solver.solve()  # type: ignore[attr-defined]
-        dt = time.perf_counter() - t0
+        solver = self._solver
+        sol = solver.solve()  # type: ignore[attr-defined]
         status = str(sol.status)
+        if status != "Solved" and "Infeasible" not in status:
+            # the fast path could not reach full accuracy: the same problem again with iterative
+            # refinement of the KKT solves (Clarabel's default), then back to the fast path
+            settings = solver.get_settings()  # type: ignore[attr-defined]
+            settings.iterative_refinement_enable = True
+            solver.update(settings=settings)  # type: ignore[attr-defined]
+            sol = solver.solve()  # type: ignore[attr-defined]
+            status = str(sol.status)
+            settings.iterative_refinement_enable = False
+            solver.update(settings=settings)  # type: ignore[attr-defined]
+        dt = time.perf_counter() - t0
         if status in ("Solved", "AlmostSolved"):
             z = np.asarray(sol.x)
             return SolveOutcome("optimal", z, self.cost(z, q), dt, status)

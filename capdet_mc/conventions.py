@@ -148,7 +148,9 @@ def skew(a: Array) -> Array:
 
 def cross(a: Array, b: Array) -> Array:
     """a x b for two 3-vectors (np.cross is slow on tiny arrays)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    ax, ay, az = np.asarray(a, float).tolist()
+    bx, by, bz = np.asarray(b, float).tolist()
+    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
 
 
 # --------------------------------------------------------------------------- Pinocchio <-> paper

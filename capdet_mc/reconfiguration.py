@@ -14,7 +14,7 @@ N2 uniform nodes over [0, t_ps]. Per node the variables are ``u_bar = [w0; u_m]`
   held torque; the last node carries the pre-set's entry torque), in the exact CoM-frame form
   ``tau_bar = H_bar a + c_bar + K f0`` of :mod:`capdet_mc.comframe`. Eq. 75 linearises about the
   reference (previous iterate) in accelerations and velocities; we also linearise in joint angles
-  (finite differences) and attitude (analytic), since the attitude is free to move far between
+  (analytic, RNEA derivatives) and attitude (analytic), since the attitude is free to move far between
   iterations and frozen inertial-frame inertias make the SCP cycle. The exact-dynamics residual of
   the returned trajectory is reported.
 * Limits: joint angles (eq. 76, continuous joints have none), joint torques (eq. 77),
@@ -108,19 +108,13 @@ class ReconfigurationResult(SCPResult):
 
 
 def linearize_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, a: Array,
-                    f0: Array, h: float = 1e-6) -> tuple[Array, Array, Array, Array, Array]:
+                    f0: Array) -> tuple[Array, Array, Array, Array, Array]:
     """Batched :func:`linearized_dynamics` over N reference states ([N x ...] arrays)."""
     N, m = ubar.shape
-    n = theta.shape[1]
-    Hbar, cbar, K, B_u = reduced_terms_batch(model, data, q0, theta, ubar, with_velocity_jacobian=True)
-    assert B_u is not None
+    Hbar, cbar, K, derivs = reduced_terms_batch(model, data, q0, theta, ubar, accel_force=(a, f0))
+    assert derivs is not None
+    B_u, B_th = derivs
     tau = np.einsum("nij,nj->ni", Hbar, a) + cbar + np.einsum("nij,nj->ni", K, f0)
-    B_th = np.empty((N, m, n))
-    for j in range(n):
-        tp = theta.copy()
-        tp[:, j] += h
-        H2, c2, K2, _ = reduced_terms_batch(model, data, q0, tp, ubar)
-        B_th[:, :, j] = (np.einsum("nij,nj->ni", H2, a) + c2 + np.einsum("nij,nj->ni", K2, f0) - tau) / h
     B_phi = np.empty((N, m, 3))
     for j in range(3):
         e = np.zeros(3)
@@ -139,20 +133,20 @@ def linearize_batch(model: ChaserModel, data: object, q0: Array, theta: Array, u
 
 
 def linearized_dynamics(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, a: Array,
-                        f0: Array, h: float = 1e-6) -> tuple[Array, Array, Array, Array, Array]:
+                        f0: Array) -> tuple[Array, Array, Array, Array, Array]:
     """tau_bar at the reference and its derivatives: (tau, H_bar, B_u, B_theta, B_q).
 
     ``tau ~ tau_ref + H_bar (a - a_ref) + B_u (u - u_ref) + B_theta (theta - theta_ref) + B_q (q - q_ref)``.
 
-    * B_u: analytic, from Pinocchio's RNEA derivatives (``c_bar = c_u - G c_r`` with G velocity-free).
-    * B_theta: forward differences of the exact reduced dynamics.
+    * B_u, B_theta: analytic, from Pinocchio's RNEA derivatives at the CoM acceleration that the reduction
+      implies (see :func:`capdet_mc.comframe.reduced_terms_batch`).
     * B_q: analytic, by equivariance: rotating the whole chaser by a small inertial ``dphi`` with inertial
       u_bar, a, f0 held gives ``tau(dphi) = P tau_0(P^T u, P^T a, dR^T f0)``, ``P = blkdiag(dR, I)``, so
       ``d tau / d phi_j = E_j tau - B_u E_j u - H_bar E_j a - K (e_j x f0)``; and
       ``dphi = 2 vec(dq (x) q^*)`` maps it to the quaternion components.
     """
     out = linearize_batch(model, data, np.asarray(q0, float)[None], np.asarray(theta, float)[None],
-                          np.asarray(ubar, float)[None], np.asarray(a, float)[None], np.asarray(f0, float)[None], h)
+                          np.asarray(ubar, float)[None], np.asarray(a, float)[None], np.asarray(f0, float)[None])
     return tuple(x[0] for x in out)  # type: ignore[return-value]
 
 
@@ -254,130 +248,94 @@ class _Problem2:
         self.dt = dt
         B = Builder(L.size)
         vals: list[Array] = []
-        b: list[Array] = []
-        I = lambda k: np.ones(k)  # noqa: E731
+        K = N - 1
+        rhs: list[tuple[Array, Array | float]] = []  # (rows, values) of b, filled once the row count is known
 
-        dense = B.dense
+        def rows_of(count: int, width: int) -> Array:
+            return B.add_rows(count * width) + np.arange(count * width).reshape(count, width)
 
-        def eye_block(rows: Array, cols: Array, value: float | Array, rhs: Array) -> None:
+        def eye(rows: Array, cols: Array, value: float | Array, rhs_value: Array | float) -> None:
             B.block(rows, cols)
-            vals.append(np.broadcast_to(np.asarray(value, float), (len(rows),)).copy())
-            b.append(np.asarray(rhs, float))
+            vals.append(np.broadcast_to(np.asarray(value, float), np.shape(rows)).ravel().copy())
+            rhs.append((rows, rhs_value))
+
+        def dense(rows: Array, cols: Array, value: Array | float = 0.0) -> Array:
+            idx = B.dense(rows, cols)
+            vals.append(np.broadcast_to(np.asarray(value, float), idx.shape).ravel().copy())
+            return idx
 
         # ---------------- zero cone
-        r = B.add_rows(m)
-        eye_block(r + np.arange(m), L.U[0], 1.0, np.zeros(m))
-        r = B.add_rows(n)
-        eye_block(r + np.arange(n), L.TH[0], 1.0, prob.theta_init)
-        r = B.add_rows(4)
-        eye_block(r + np.arange(4), L.Q[0], 1.0, prob.q_init)
+        eye(rows_of(1, m)[0], L.U[0], 1.0, 0.0)
+        eye(rows_of(1, n)[0], L.TH[0], 1.0, prob.theta_init)
+        eye(rows_of(1, 4)[0], L.Q[0], 1.0, prob.q_init)
         # eq. 64 is solved for the accelerations, a[k] = (u[k+1] - u[k]) / dt, which are substituted
         # (the last node's is the pre-set's entry acceleration); eq. 67 then reads
         # theta[k+1] = theta[k] + dt (u_m[k] + u_m[k+1]) / 2
-        for k in range(N - 1):
-            rows = B.add_rows(n) + np.arange(n)
-            B.block(np.concatenate([rows] * 4), np.concatenate([L.TH[k + 1], L.TH[k], L.U[k, 3:], L.U[k + 1, 3:]]))
-            vals.append(np.concatenate([I(n), -I(n), -0.5 * dt[k] * I(n), -0.5 * dt[k] * I(n)]))
-            b.append(np.zeros(n))
+        r = rows_of(K, n)
+        half_dt = -0.5 * dt[:, None] * np.ones(n)
+        eye(r, L.TH[1:], 1.0, 0.0)
+        eye(r, L.TH[:-1], -1.0, 0.0)
+        eye(r, L.U[:-1, 3:], half_dt, 0.0)
+        eye(r, L.U[1:, 3:], half_dt, 0.0)
         # eq. 74 (values per iteration)
-        self.q_rows = []
-        self.q_slices = []
-        for k in range(N - 1):
-            rows = B.add_rows(4) + np.arange(4)
-            self.q_rows.append(rows)
-            B.block(rows, L.Q[k + 1])
-            vals.append(I(4))
-            s2 = dense(rows, L.Q[k])
-            s3 = dense(rows, L.U[k, :3])
-            s4 = dense(rows, L.U[k + 1, :3])
-            vals.append(np.zeros(16 + 12 + 12))
-            b.append(np.zeros(4))
-            self.q_slices.append((s2, s3, s4))
+        self.q_rows_arr = rows_of(K, 4)
+        eye(self.q_rows_arr, L.Q[1:], 1.0, 0.0)
+        self.iq = [dense(self.q_rows_arr, L.Q[:-1]), dense(self.q_rows_arr, L.U[:-1, :3]),
+                   dense(self.q_rows_arr, L.U[1:, :3])]
         # eq. 75 (values per iteration), at interval midpoints: tau[k] is held on [t_k, t_k+1) and
         # produces the interval's constant acceleration a[k] at the midpoint state (second order);
         # the last node carries the pre-set's entry torque.
-        self.d_rows = []
-        self.d_slices = []
-        for k in range(N):
-            rows = B.add_rows(m) + np.arange(m)
-            self.d_rows.append(rows)
-            B.block(rows, L.TAU[k])
-            vals.append(I(m))
-            nodes = [k, k + 1] if k < N - 1 else [k]
-            sl = []
-            for j in nodes:
-                sl += [dense(rows, L.U[j]), dense(rows, L.TH[j]), dense(rows, L.Q[j])]
-            self.d_slices.append(sl)
-            vals.append(np.zeros(len(nodes) * (m * m + m * n + m * 4)))
-            b.append(np.zeros(m))
+        self.d_rows_arr = rows_of(N, m)
+        eye(self.d_rows_arr, L.TAU, 1.0, 0.0)
+        mid = self.d_rows_arr[:-1]
+        self.id_mid = [dense(mid, X[:-1]) for X in (L.U, L.TH, L.Q)] + [dense(mid, X[1:]) for X in (L.U, L.TH, L.Q)]
+        self.id_last = [dense(self.d_rows_arr[-1], X[-1]) for X in (L.U, L.TH, L.Q)]
         # eq. 79-82 and the entry acceleration
-        r = B.add_rows(n)
-        eye_block(r + np.arange(n), L.TH[N - 1], 1.0, prob.theta_ps)
-        r = B.add_rows(n)
-        eye_block(r + np.arange(n), L.U[N - 1, 3:], 1.0, np.zeros(n))
-        r = B.add_rows(3)
-        eye_block(r + np.arange(3), L.U[N - 1, :3], 1.0, prob.w_ps)
-        rows = B.add_rows(3) + np.arange(3)
-        dense(rows, L.Q[N - 1])
-        vals.append(cv.quat_left_matrix(cv.quat_conj(prob.q_ps))[:3].ravel())
-        b.append(np.zeros(3))
+        eye(rows_of(1, n)[0], L.TH[N - 1], 1.0, prob.theta_ps)
+        eye(rows_of(1, n)[0], L.U[N - 1, 3:], 1.0, 0.0)
+        eye(rows_of(1, 3)[0], L.U[N - 1, :3], 1.0, prob.w_ps)
+        dense(rows_of(1, 3)[0], L.Q[N - 1], cv.quat_left_matrix(cv.quat_conj(prob.q_ps))[:3].ravel())
         n_zero = B.n_rows
 
         # ---------------- non-negative cone
         lim = np.where(~prob.continuous)[0]
-        for k in range(N):  # eq. 76
-            if len(lim):
-                r = B.add_rows(len(lim))
-                eye_block(r + np.arange(len(lim)), L.TH[k, lim], 1.0, prob.joint_max[lim])
-                r = B.add_rows(len(lim))
-                eye_block(r + np.arange(len(lim)), L.TH[k, lim], -1.0, -prob.joint_min[lim])
-        for k in range(N):  # eq. 77
-            r = B.add_rows(n)
-            eye_block(r + np.arange(n), L.TAU[k, 3:], 1.0, prob.tau_max)
-            r = B.add_rows(n)
-            eye_block(r + np.arange(n), L.TAU[k, 3:], -1.0, prob.tau_max)
+        if len(lim):  # eq. 76, per node: upper then lower limits
+            r = rows_of(N, 2 * len(lim))
+            eye(r[:, : len(lim)], L.TH[:, lim], 1.0, prob.joint_max[lim])
+            eye(r[:, len(lim) :], L.TH[:, lim], -1.0, -prob.joint_min[lim])
+        r = rows_of(N, 2 * n)  # eq. 77
+        eye(r[:, :n], L.TAU[:, 3:], 1.0, prob.tau_max)
+        eye(r[:, n:], L.TAU[:, 3:], -1.0, prob.tau_max)
         rho_th = np.deg2rad(cfg.rho_theta_deg)
         rho_w = np.deg2rad(cfg.rho_omega_deg_s)
         # eq. 61-62: the L1 ball |x - x_ref|_1 <= rho as its 2^d facets sigma . (x - x_ref) <= rho,
-        # sigma in {-1, 1}^d (exact, no auxiliary variables)
-        self.tr_th_rows, self.tr_w_rows = [], []
+        # sigma in {-1, 1}^d (exact, no auxiliary variables); per node the joint facets, then the base's
         self.signs_th = np.array(np.meshgrid(*[[-1.0, 1.0]] * n)).reshape(n, -1).T
         self.signs_w = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T
-        for k in range(N):
-            for var, signs, rho, store in ((L.TH[k], self.signs_th, rho_th, self.tr_th_rows),
-                                           (L.U[k, :3], self.signs_w, rho_w, self.tr_w_rows)):
-                rows = B.add_rows(len(signs)) + np.arange(len(signs))
-                dense(rows, var)
-                vals.append(signs.ravel())
-                b.append(np.full(len(signs), rho))
-                store.append(rows)
+        r = rows_of(N, len(self.signs_th) + len(self.signs_w))
+        self.tr_th_arr, self.tr_w_arr = r[:, : len(self.signs_th)], r[:, len(self.signs_th) :]
+        dense(self.tr_th_arr, L.TH, np.tile(self.signs_th.ravel(), (N, 1)))
+        dense(self.tr_w_arr, L.U[:, :3], np.tile(self.signs_w.ravel(), (N, 1)))
+        rhs += [(self.tr_th_arr, rho_th), (self.tr_w_arr, rho_w)]
         self.rho_th, self.rho_w = rho_th, rho_w
         n_nonneg = B.n_rows - n_zero
         # ---------------- second-order cones: |n0| <= n0_max (eq. 78)
-        for k in range(N):
-            r = B.add_rows(4)
-            B.block(r + 1 + np.arange(3), L.TAU[k, :3])
-            vals.append(-I(3))
-            b.append(np.array([prob.n0_max, 0.0, 0.0, 0.0]))
+        r = rows_of(N, 4)
+        eye(r[:, 1:], L.TAU[:, :3], -1.0, 0.0)
+        rhs.append((r[:, 0], prob.n0_max))
         A_pat, perm = B.pattern()
+        b = np.zeros(B.n_rows)
+        for rows, value in rhs:
+            b[rows] = value
         # ---------------- cost (eq. 63)
         wts = np.concatenate([dt, [0.0]])  # held torque on each interval: exact integral of tau^T W2 tau
         pdiag = np.zeros(L.size)
         pdiag[L.TAU] = 2.0 * cfg.weight * wts[:, None]
         P = sp.triu(sp.diags(pdiag)).tocsc()
         self.values = np.concatenate(vals)
-        self.b = np.concatenate(b)
+        self.b = b
         self.q = np.zeros(L.size)
         self.sub = Subproblem(Structure(L.size, P, A_pat, perm, n_zero, n_nonneg, [4] * N), backend, facets)
-        # index arrays of the per-iteration numbers, so that update() assigns them in one go
-        span = lambda sl: np.arange(sl.start, sl.stop)  # noqa: E731
-        self.iq = [np.stack([span(t[i]) for t in self.q_slices]) for i in range(3)]
-        self.q_rows_arr = np.stack(self.q_rows)
-        self.id_mid = [np.stack([span(sl[i]) for sl in self.d_slices[:-1]]) for i in range(6)]
-        self.id_last = [span(sl) for sl in self.d_slices[-1]]
-        self.d_rows_arr = np.stack(self.d_rows)
-        self.tr_th_arr = np.stack(self.tr_th_rows)
-        self.tr_w_arr = np.stack(self.tr_w_rows)
 
     def update(self, model: ChaserModel, data: object, ref: Trajectory2) -> None:
         """Re-linearise about the reference trajectory (eq. 74, 75) and move the trust regions."""

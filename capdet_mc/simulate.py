@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
+from scipy.linalg.lapack import dposv
 
 from . import conventions as cv
 from .chaser import ChaserModel, ChaserState, symmetric
@@ -41,7 +42,9 @@ def chaser_state(x: Array, n: int) -> ChaserState:
 
 def _unpack(x: Array, n: int) -> tuple[Array, Array, Array]:
     """(unit q0, R0, Pinocchio configuration) of an integration state."""
-    q0 = x[3:7] / np.sqrt(x[3:7] @ x[3:7])
+    qx, qy, qz, qw = x[3:7].tolist()
+    k = 1.0 / (qx * qx + qy * qy + qz * qz + qw * qw) ** 0.5
+    q0 = np.array([qx * k, qy * k, qz * k, qw * k])
     q = x[: 7 + n].copy()
     q[3:7] = q0
     return q0, cv.quat_to_matrix(q0), q
@@ -50,21 +53,19 @@ def _unpack(x: Array, n: int) -> tuple[Array, Array, Array]:
 def _qdot(x: Array, n: int, q0: Array, R0: Array) -> Array:
     v = x[7 + n :]
     wx, wy, wz = v[3:6].tolist()
-    dq = 0.5 * cv.quat_mul(q0, np.array([wx, wy, wz, 0.0]))  # body rates: q_dot = 1/2 q (x) w_b
     out = np.empty(7 + n)
     out[:3] = R0 @ v[:3]
-    out[3:7] = dq
+    out[3:7] = 0.5 * cv.quat_mul(q0, np.array([wx, wy, wz, 0.0]))  # body rates: q_dot = 1/2 q (x) w_b
     out[7:] = v[6:]
     return out
 
 
 def base_wrench_pin(model: ChaserModel, R0: Array, f0: Array, n0: Array) -> Array:
     """Pinocchio generalised force of f0 at the base CoM and torque n0 (inertial), [6+n]."""
-    lever = R0 @ model.pin_model.inertias[1].lever
-    F0, N0 = cv.base_generalized_force(f0, n0, lever)
+    F0, N0 = cv.base_generalized_force(f0, n0, R0 @ model.base_lever_body)
     tau = np.zeros(6 + model.n)
-    tau[:3] = R0.T @ F0
-    tau[3:6] = R0.T @ N0
+    tau[:3] = F0 @ R0
+    tau[3:6] = N0 @ R0
     return tau
 
 
@@ -85,11 +86,15 @@ def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: 
     n = model.n
     q0, R0, q = _unpack(x, n)
     v = x[7 + n :]
-    M = symmetric(pin.crba(model.pin_model, data, q))
+    M = pin.crba(model.pin_model, data, q)  # upper triangle only
     nle = pin.nonLinearEffects(model.pin_model, data, q, v)
     tau_b = base_wrench_pin(model, R0, f0, n0)[:6]
-    a_b = np.linalg.solve(M[:6, :6], tau_b - nle[:6] - M[:6, 6:] @ a_m)
-    tau_m = M[6:, :6] @ a_b + M[6:, 6:] @ a_m + nle[6:]
+    M_bm = M[:6, 6:]
+    # M_bb a_b = tau_b - nle_b - M_bm a_m, by Cholesky on M_bb's upper triangle (M_bb is SPD)
+    _, a_b, info = dposv(M[:6, :6], tau_b - nle[:6] - M_bm @ a_m, lower=0)
+    if info != 0:
+        raise np.linalg.LinAlgError("base inertia not positive definite")
+    tau_m = a_b @ M_bm + symmetric(M[6:, 6:]) @ a_m + nle[6:]
     return np.concatenate([_qdot(x, n, q0, R0), a_b, a_m]), tau_m
 
 
@@ -190,7 +195,7 @@ def integrate_prescribed(model: ChaserModel, x_start: Array, t_start: float, t_s
         ev = np.unique(np.concatenate([inside, [b]]))
         if b < a:
             ev = ev[::-1]
-        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, t_eval=ev)
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, t_eval=ev, first_step=abs(b - a))
         if not sol.success:
             raise RuntimeError(f"pre-set integration failed: {sol.message}")
         for tt, yy in zip(sol.t, sol.y.T, strict=True):

@@ -70,7 +70,7 @@ def test_linearized_dynamics_against_central_differences(chaser, trial):
 
     close(Hbar, fd_a, 1e-8)
     close(B_u, fd_u, 1e-7)
-    close(B_th, fd_th, 1e-4)  # the module uses forward differences (h = 1e-6)
+    close(B_th, fd_th, 1e-7)
     close(B_q, fd_q, 1e-6)
     # the reduced inertia is symmetric positive definite (a kinetic energy)
     np.testing.assert_allclose(Hbar, Hbar.T, atol=1e-12)
@@ -89,7 +89,7 @@ def test_batched_linearisation_as_the_solver_uses_it(chaser):
     for k in range(len(states)):
         args = [q0[k], theta[k], ubar[k], a[k], f0[k]]
         np.testing.assert_allclose(tau[k], tau_of(chaser, data, *args), rtol=1e-10, atol=1e-13)
-        for which, got, rtol in ((3, Hbar[k], 1e-8), (2, B_u[k], 1e-7), (1, B_th[k], 1e-4), (0, B_q[k], 1e-6)):
+        for which, got, rtol in ((3, Hbar[k], 1e-8), (2, B_u[k], 1e-7), (1, B_th[k], 1e-7), (0, B_q[k], 1e-6)):
             x = args[which]
             cols = []
             for j in range(len(x)):
