@@ -230,9 +230,11 @@ class Subproblem:
         import clarabel
 
         st = self.st
-        A = st.matrix(A_values)
+        a_data = np.asarray(A_values, float)[st.A_perm]  # A's CSC values
         t0 = time.perf_counter()
         if self._solver is None:
+            A = st.A_pattern.copy()
+            A.data = a_data
             settings = clarabel.DefaultSettings()
             for key, value in CLARABEL_SETTINGS.items():
                 setattr(settings, key, value)
@@ -244,9 +246,9 @@ class Subproblem:
             cones.extend(clarabel.SecondOrderConeT(k) for k in st.soc)
             self._solver = clarabel.DefaultSolver(self._P, q, A, b, cones, settings)
         elif self._P_new:
-            self._solver.update(P=self._P.data, q=q, A=A.data, b=b)  # type: ignore[attr-defined]
+            self._solver.update(P=self._P.data, q=q, A=a_data, b=b)  # type: ignore[attr-defined]
         else:
-            self._solver.update(q=q, A=A.data, b=b)  # type: ignore[attr-defined]
+            self._solver.update(q=q, A=a_data, b=b)  # type: ignore[attr-defined]
         self._P_new = False
         solver = self._solver
         sol = solver.solve()  # type: ignore[attr-defined]

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
+from scipy.spatial.transform import Rotation
 
 from . import conventions as cv
 from .chaser import ChaserModel, ChaserState
@@ -133,6 +134,49 @@ def _attitude(geom: TerminalGeometry, axis: Array, phi: float) -> Array:
     return cv.quat_mul(cv.quat_exp(0.5 * phi * axis), align)
 
 
+def _velocity_map(formulation: str, A: Array, J: Array) -> Array:
+    """L [(6+n) x 12] with ``u_rel = L [t_ec; mom]`` for capture_detumble at one attitude (eq. 32-35).
+
+    A, J [6 x (6+n)]: momentum map and end-effector Jacobian; t_ec [6] the end-effector twist to match
+    relative to the CoM motion (eq. 30), mom [6] = [0; h_c] (eq. 33-34). Both formulations are linear
+    in these 12 numbers; ``u_rel`` is the velocity relative to the CoM translation.
+    """
+    n = A.shape[1] - 6
+    I6 = np.eye(6)
+    Z6 = np.zeros((6, 6))
+    if formulation == "paper":
+        J0, Jm = J[:, :6], J[:, 6:]
+        A0, A0m = A[:, :6], A[:, 6:]
+        Jm_pinv = np.linalg.pinv(Jm)
+        # u0 = (A0 - A0m Jm^+ J0)^-1 (mom - A0m Jm^+ t_ec) (eq. 35); um = Jm^+ (t_ec - J0 u0) (eq. 32)
+        U0 = np.linalg.solve(A0 - A0m @ Jm_pinv @ J0, np.hstack([-A0m @ Jm_pinv, I6]))
+        Um = Jm_pinv @ (np.hstack([I6, Z6]) - J0 @ U0)
+        return np.vstack([U0, Um])
+    # exact_linear: A u = mom (6), J_lin u = t_ec[:3] (3); spare freedom: least squares on the angular rows
+    E = np.vstack([A, J[:3]])
+    pick = np.zeros((9, 12))
+    pick[:6, 6:] = I6
+    pick[6:, :3] = np.eye(3)
+    Up = np.linalg.pinv(E) @ pick
+    _, sv, Vt = np.linalg.svd(E)
+    rank = int(np.sum(sv > 1e-10 * sv[0]))
+    N = Vt[rank:].T
+    if N.shape[1] > 0:
+        ang = np.hstack([np.zeros((3, 3)), np.eye(3), np.zeros((3, 6))])
+        Up = Up + N @ (np.linalg.pinv(J[3:] @ N) @ (ang - J[3:] @ Up))
+    assert Up.shape == (6 + n, 12)
+    return Up
+
+
+def _capture_inputs(m_c: float, m_r: float, r_c: Array, v_g: Array, w_r: Array, h_r: Array) -> tuple[Array, Array]:
+    """(v_c [3] from eq. 23, [t_ec; mom] [12] from eq. 24, 30, 33-34) for capture_detumble; inertial."""
+    mu = m_c * m_r / (m_c + m_r)
+    # eq. 23 with r_r = 0: pinv([v]x) = -[v]x / |v|^2 for v = r_r - r_c = -r_c
+    v_c = cv.cross(-r_c, h_r) * (-1.0 / float(r_c @ r_c)) / mu
+    h_c = -h_r - mu * cv.cross(r_c, v_c)  # eq. 24
+    return v_c, np.concatenate([v_g - v_c, w_r, np.zeros(3), h_c])
+
+
 def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r: float, r_c: Array, r_g: Array,
                 v_g: Array, w_r: Array, h_r: Array, r0: Array) -> tuple[Array, Array]:
     """(u [6+n], v_c [3]) at capture for one attitude; A, J: momentum map and EE Jacobian there."""
@@ -142,31 +186,8 @@ def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r
         u[:3] = cv.cross(w_r, r0)
         u[3:6] = w_r
         return u, cv.cross(w_r, r_c)
-    mu = m_c * m_r / (m_c + m_r)
-    # eq. 23 with r_r = 0: pinv([v]x) = -[v]x / |v|^2 for v = r_r - r_c = -r_c
-    v_c = cv.cross(-r_c, h_r) * (-1.0 / float(r_c @ r_c)) / mu
-    h_c = -h_r - mu * cv.cross(r_c, v_c)  # eq. 24
-    t_ec = np.concatenate([v_g - v_c, w_r])  # eq. 30
-    mom = np.concatenate([np.zeros(3), h_c])  # eq. 33-34
-    if formulation == "paper":
-        J0, Jm = J[:, :6], J[:, 6:]
-        A0, A0m = A[:, :6], A[:, 6:]
-        Jm_pinv = np.linalg.pinv(Jm)
-        u0 = np.linalg.solve(A0 - A0m @ Jm_pinv @ J0, mom - A0m @ Jm_pinv @ t_ec)  # eq. 35
-        um = Jm_pinv @ (t_ec - J0 @ u0)  # eq. 32
-        u_rel = np.concatenate([u0, um])
-    else:  # exact_linear: A u = mom (6), J_lin u = t_ec[:3] (3); least squares on the angular rows
-        E = np.vstack([A, J[:3]])
-        e = np.concatenate([mom, t_ec[:3]])
-        u_p, *_ = np.linalg.lstsq(E, e, rcond=None)
-        _, sv, Vt = np.linalg.svd(E)
-        rank = int(np.sum(sv > 1e-10 * sv[0]))
-        N = Vt[rank:].T
-        if N.shape[1] > 0:
-            y, *_ = np.linalg.lstsq(J[3:] @ N, t_ec[3:] - J[3:] @ u_p, rcond=None)
-            u_p = u_p + N @ y
-        u_rel = u_p
-    u = u_rel.copy()
+    v_c, inputs = _capture_inputs(m_c, m_r, r_c, v_g, w_r, h_r)
+    u = _velocity_map(formulation, A, J) @ inputs
     u[:3] += v_c  # eq. 36: r0_dot = rc_dot + r0c_dot
     return u, v_c
 
@@ -203,6 +224,28 @@ def _rotation_angle(qa: Array, qb: Array) -> float:
     return float(2 * np.arccos(min(1.0, abs(float(np.dot(qa, qb))))))
 
 
+def _joint_rate_norms(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array,
+                      formulation: str, phis: Array) -> Array:
+    """|u_m^f| of capture_detumble for each phi [k], from one velocity map.
+
+    Rotation equivariance: the attitude for phi is ``R_phi R_0`` with R_phi the rotation by phi about the
+    approach axis, which fixes r_c, v_c, t_ec and h_c. Rotating the whole scene by R_phi^T brings the chaser
+    back to R_0 and leaves the joint rates unchanged, so ``u_m(phi) = L_m(R_0) blkdiag(R_phi^T x 4) [t_ec; mom]``:
+    one pseudo-inverse per target state instead of one per phi.
+    """
+    R_r = cv.quat_to_matrix(q_r)
+    r_g = R_r @ target.grapple_point_body
+    axis = R_r @ target.grapple_axis_body
+    h_r = R_r @ target.inertia_body @ R_r.T @ w_r
+    r_c = r_g + geom.reach * axis
+    _, inputs = _capture_inputs(chaser.mass, target.mass, r_c, cv.cross(w_r, r_g), w_r, h_r)
+    A, J = geom.rotated(cv.quat_to_matrix(_attitude(geom, axis, 0.0)))
+    Lm = _velocity_map(formulation, A, J)[6:]
+    Rt = Rotation.from_rotvec(np.outer(-np.asarray(phis, float), axis)).as_matrix()  # R_phi^T [k x 3 x 3]
+    rotated = np.einsum("kij,bj->kbi", Rt, inputs.reshape(4, 3)).reshape(len(Rt), 12)
+    return np.linalg.norm(rotated @ Lm.T, axis=1)
+
+
 def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
                     q_r: Array, w_r: Array, kind: str, formulation: str, samples: int,
                     q0_initial: Array, refine: bool = True) -> TerminalState:
@@ -210,16 +253,19 @@ def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom
 
     ``refine=False`` stops at the best grid angle (used to rank start times quickly, Sec. 4.4).
     """
+    grid = np.linspace(-np.pi, np.pi, samples, endpoint=False)
     if kind == "capture_only":
+        axis = cv.quat_to_matrix(q_r) @ target.grapple_axis_body
+
         def score(phi: float) -> float:
-            R_r = cv.quat_to_matrix(q_r)
-            return _rotation_angle(_attitude(geom, R_r @ target.grapple_axis_body, phi), q0_initial)
+            return _rotation_angle(_attitude(geom, axis, phi), q0_initial)
+
+        vals = np.array([score(p) for p in grid])
     else:
         def score(phi: float) -> float:
-            ts = terminal_state(chaser, data, target, geom, q_r, w_r, kind, formulation, phi)
-            return float(np.linalg.norm(ts.u_m))
-    grid = np.linspace(-np.pi, np.pi, samples, endpoint=False)
-    vals = np.array([score(p) for p in grid])
+            return float(_joint_rate_norms(chaser, target, geom, q_r, w_r, formulation, np.array([phi]))[0])
+
+        vals = _joint_rate_norms(chaser, target, geom, q_r, w_r, formulation, grid)
     i = int(np.argmin(vals))
     if not refine:
         return terminal_state(chaser, data, target, geom, q_r, w_r, kind, formulation, float(grid[i]))
