@@ -78,11 +78,13 @@ def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: object) -> Cha
     return ChaserState(r_c - align.as_matrix() @ c_b, q0, theta, np.zeros(6 + chaser.n))
 
 
-def _zoh_mean(knots: Array, values: Array, a: float, b: float) -> Array:
-    """Time average over [a, b] of a zero-order-hold signal (values[k] on [knots[k], knots[k+1]))."""
-    edges = np.unique(np.concatenate([[a, b], knots[(knots > a) & (knots < b)]]))
-    mids = 0.5 * (edges[1:] + edges[:-1])
-    return (np.diff(edges)[:, None] * zoh(knots, values, mids)).sum(axis=0) / (b - a)
+def _zoh_means(knots: Array, values: Array, edges: Array) -> Array:
+    """Time averages over [edges[i], edges[i+1]] of a zero-order-hold signal (values[k] on [knots[k], knots[k+1])),
+    [len(edges)-1 x d]: differences of its exact running integral (piecewise linear)."""
+    k = zoh_index(knots, edges, len(values))
+    cum = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values[:-1] * np.diff(knots)[: len(values) - 1, None], axis=0)])
+    integral = cum[k] + values[k] * (edges - knots[k])[:, None]
+    return np.diff(integral, axis=0) / np.diff(edges)[:, None]
 
 
 def _com_at(step1: TranslationResult, mass: float, t: Array) -> tuple[Array, Array]:
@@ -276,8 +278,7 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     # ---------------- Step 2
     tic = time.perf_counter()
     t2 = np.linspace(0.0, t_ps, g.step2.nodes)
-    f2 = np.vstack([_zoh_mean(t1, step1.f0, a, b) for a, b in zip(t2[:-1], t2[1:], strict=True)]
-                   + [zoh(t1, step1.f0, np.array([t_ps]))])
+    f2 = np.vstack([_zoh_means(t1, step1.f0, t2), zoh(t1, step1.f0, np.array([t_ps]))])
     prob2 = ReconfigurationProblem(
         t=t2, f0=f2, q_init=s_init.q0, theta_init=s_init.theta, q_ps=s_ps.q0, w_ps=s_ps.u[3:6],
         theta_ps=profile.theta(t_ps), a_ps=a_ps, joint_min=chaser.joint_min, joint_max=chaser.joint_max,

@@ -340,3 +340,19 @@ def test_two_solves_give_identical_trajectories(in_process, cli_run):
     b = tr_cli.to_numpy(dtype=float)
     assert a.shape == b.shape
     np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+
+
+def test_step2_interval_forces_are_exact_means_of_step1_force():
+    """Step 2 sees Step 1's held force as its mean over each Step 2 interval: the closed form equals a
+    piecewise quadrature that splits every interval at Step 1's knots."""
+    from capdet_mc.solve import _zoh_means
+
+    rng = np.random.default_rng(7)
+    knots = np.linspace(0.0, 90.0, 101)
+    values = rng.normal(size=(100, 3))
+    edges = np.linspace(0.0, 83.3, 101)  # Step 2's grid ends at t_ps, between two Step 1 knots
+    got = _zoh_means(knots, values, edges)
+    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        pts = np.unique(np.concatenate([[a, b], knots[(knots > a) & (knots < b)]]))
+        k = np.searchsorted(knots, 0.5 * (pts[1:] + pts[:-1]), side="right") - 1
+        np.testing.assert_allclose(got[i], (np.diff(pts)[:, None] * values[k]).sum(axis=0) / (b - a), atol=1e-13)
