@@ -37,7 +37,7 @@ def run(backend: str, samples: int, nodes: int, rate: float, verify: bool = Fals
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--samples", type=int, default=5)
+    ap.add_argument("--samples", type=int, default=7)
     ap.add_argument("--nodes", type=int, default=101)
     ap.add_argument("--rate", type=float, default=3.0)
     args = ap.parse_args()
