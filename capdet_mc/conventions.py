@@ -222,3 +222,17 @@ def base_generalized_force(f0: Array, n0: Array, lever: Array) -> tuple[Array, A
     ``lever`` is the base CoM minus the base-link frame origin, inertial [3].
     """
     return np.asarray(f0, float), np.asarray(n0, float) + cross(lever, f0)
+
+
+def pin_base_wrench(R0: Array, f0: Array, n0: Array, lever_body: Array) -> Array:
+    """Pinocchio's free-flyer generalised force (base frame) [6] of a force f0 at the base CoM and a base
+    torque n0, both inertial [3]; ``lever_body`` = base CoM minus base-link origin, base frame [3].
+
+    The same wrench as :func:`base_generalized_force` mapped by :func:`pin_generalized_force`:
+    ``[R0^T F0; R0^T N0] = [f_b; n_b + lever_body x f_b]`` with ``f_b = R0^T f0``, ``n_b = R0^T n0``
+    (a lean path for the integrators' right-hand sides).
+    """
+    fx, fy, fz = (np.asarray(f0, float) @ R0).tolist()
+    nx, ny, nz = (np.asarray(n0, float) @ R0).tolist()
+    lx, ly, lz = np.asarray(lever_body, float).tolist()
+    return np.array([fx, fy, fz, nx + ly * fz - lz * fy, ny + lz * fx - lx * fz, nz + lx * fy - ly * fx])

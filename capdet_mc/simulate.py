@@ -62,10 +62,8 @@ def _qdot(x: Array, n: int, q0: Array, R0: Array) -> Array:
 
 def base_wrench_pin(model: ChaserModel, R0: Array, f0: Array, n0: Array) -> Array:
     """Pinocchio generalised force of f0 at the base CoM and torque n0 (inertial), [6+n]."""
-    F0, N0 = cv.base_generalized_force(f0, n0, R0 @ model.base_lever_body)
     tau = np.zeros(6 + model.n)
-    tau[:3] = F0 @ R0
-    tau[3:6] = N0 @ R0
+    tau[:6] = cv.pin_base_wrench(R0, f0, n0, model.base_lever_body)
     return tau
 
 
@@ -88,7 +86,7 @@ def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: 
     v = x[7 + n :]
     M = pin.crba(model.pin_model, data, q)  # upper triangle only
     nle = pin.nonLinearEffects(model.pin_model, data, q, v)
-    tau_b = base_wrench_pin(model, R0, f0, n0)[:6]
+    tau_b = cv.pin_base_wrench(R0, f0, n0, model.base_lever_body)
     M_bm = M[:6, 6:]
     # M_bb a_b = tau_b - nle_b - M_bm a_m, by Cholesky on M_bb's upper triangle (M_bb is SPD)
     _, a_b, info = dposv(M[:6, :6], tau_b - nle[:6] - M_bm @ a_m, lower=0)
@@ -156,14 +154,15 @@ def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: flo
     ts, xs = [0.0], [x.copy()]
     for a, b in zip(knots[:-1], knots[1:], strict=True):
         ev = None if t_eval is None else t_eval[(t_eval > a) & (t_eval <= b)]
+        dense = ev is not None and len(ev) > 0  # no t_eval: no dense-output evaluations, keep the end point
         sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, first_step=b - a,
-                        t_eval=ev if ev is not None and len(ev) else [b])
+                        t_eval=ev if dense else None)
         if not sol.success:
             raise RuntimeError(f"forward simulation failed at t={a:.3f}: {sol.message}")
         x = sol.y[:, -1].copy()
         x[3:7] /= np.linalg.norm(x[3:7])
-        ts.extend(sol.t.tolist())
-        xs.extend(sol.y.T)
+        ts.extend(sol.t.tolist() if dense else [b])
+        xs.extend(sol.y.T if dense else [sol.y[:, -1]])
     return np.asarray(ts), np.asarray(xs)
 
 
@@ -248,6 +247,10 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     the limits; the force is Step 1's, open loop. It shows whether the plan can be *followed* on the real
     dynamics within the actuator limits. Returns (t [k], x [k x dim], largest commanded control as a
     fraction of its limit, before saturation).
+
+    Each control interval (0.1 s of smooth dynamics at 10 Hz) is integrated by scipy's RK45 under error
+    control at ``rtol``: one 6-stage step usually meets it, where DOP853 spends 12 (same results to
+    ~1e-10 on the paper scenario, 25 % less time).
     """
     data = model.new_data()
     n = model.n
@@ -285,7 +288,7 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
         def rhs(_t: float, y: Array, f0: Array = f0, n0: Array = n0, tm: Array = tm) -> Array:
             return forward_rhs(model, data, y, f0, n0, tm)
 
-        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, t_eval=[b], first_step=b - a)
+        sol = solve_ivp(rhs, (a, b), x, method="RK45", rtol=rtol, atol=rtol * 1e-3, first_step=b - a)
         if not sol.success:
             raise RuntimeError(f"tracking simulation failed at t={a:.3f}: {sol.message}")
         x = sol.y[:, -1].copy()

@@ -214,6 +214,16 @@ def test_base_generalized_force_is_virtual_power_of_force_at_com(rng):
         )
 
 
+def test_pin_base_wrench_is_the_generalised_force_mapped_to_pinocchio(rng):
+    """The integrators' lean path equals base_generalized_force followed by pin_generalized_force."""
+    for _ in range(N_RANDOM):
+        R0 = Rotation.from_quat(random_quat(rng)).as_matrix()
+        f0, n0, lever_b = rng.normal(size=(3, 3))
+        F0, N0 = cv.base_generalized_force(f0, n0, R0 @ lever_b)
+        tau = cv.pin_generalized_force(R0, np.concatenate([F0, N0, np.zeros(3)]))
+        np.testing.assert_allclose(cv.pin_base_wrench(R0, f0, n0, lever_b), tau[:6], rtol=1e-12, atol=1e-14)
+
+
 def _paper_accel_from_aba(chaser, s: ChaserState, tau_paper):
     """u_dot from Pinocchio's ABA: u = T^-1 v, so d/dt u[:3] = R0 (v_dot[:3] + w_local x v[:3]) etc."""
     R0 = s.R0
