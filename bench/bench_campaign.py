@@ -212,7 +212,7 @@ def memory(jobs: int, nodes: int, tmp: Path) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--jobs", type=int, default=16, help="paper jobs for the throughput runs")
+    ap.add_argument("--jobs", type=int, default=48, help="paper jobs for the throughput runs")
     ap.add_argument("--memory-jobs", type=int, default=200, help="jobs of the memory run (0 = skip)")
     ap.add_argument("--memory-nodes", type=int, default=21, help="N1 = N2 of the memory run")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "bench_campaign.json")
