@@ -275,14 +275,15 @@ class ChaserModel:
 
 
 @lru_cache(maxsize=16)
-def _lower(n: int) -> tuple[Array, Array]:
+def lower_triangle(n: int) -> tuple[Array, Array]:
+    """Indices of the strict lower triangle of an n x n matrix (cached)."""
     return np.tril_indices(n, -1)
 
 
 def symmetric(M_upper: Array) -> Array:
     """Full symmetric matrix from Pinocchio's upper-triangular CRBA output (a copy)."""
     M = np.array(M_upper, dtype=float, copy=True)
-    il = _lower(M.shape[0])
+    il = lower_triangle(M.shape[0])
     M[il] = M.T[il]
     return M
 

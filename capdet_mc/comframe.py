@@ -18,7 +18,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from . import conventions as cv
-from .chaser import ChaserModel
+from .chaser import ChaserModel, lower_triangle
 
 Array = NDArray[np.float64]
 
@@ -65,7 +65,7 @@ def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Arra
     for k in range(N):
         M[k] = pin.crba(pm, data, cfg[k])
         nle[k] = pin.nonLinearEffects(pm, data, cfg[k], v[k])
-    il = np.tril_indices(6 + n, -1)
+    il = lower_triangle(6 + n)
     M[:, il[0], il[1]] = M[:, il[1], il[0]]
     Tt = np.swapaxes(T, 1, 2)
     H = Tt @ M @ T

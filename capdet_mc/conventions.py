@@ -129,16 +129,27 @@ def quat_to_matrix(q: Array) -> Array:
             [2 * k * (x * y + z * w), 1 - 2 * k * (x * x + z * z), 2 * k * (y * z - x * w)],
             [2 * k * (x * z - y * w), 2 * k * (y * z + x * w), 1 - 2 * k * (x * x + y * y)],
         ])
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=-2,
-    )
+    # batched: R = I + sum_p C_p (q_i q_j)_p / |q|^2 over the nine products below (a handful of array ops)
+    prod = q[..., _QI] * q[..., _QJ] / np.sum(q * q, axis=-1, keepdims=True)
+    return (prod @ _QC + _QE).reshape(q.shape[:-1] + (3, 3))
+
+
+# products [xx, yy, zz, xy, xz, yz, wx, wy, wz] and their coefficients in the row-major entries of R
+_QI = np.array([0, 1, 2, 0, 0, 1, 3, 3, 3])
+_QJ = np.array([0, 1, 2, 1, 2, 2, 0, 1, 2])
+_QC = 2.0 * np.array([
+    # R00 R01 R02 R10 R11 R12 R20 R21 R22
+    [0, 0, 0, 0, -1, 0, 0, 0, -1],   # xx
+    [-1, 0, 0, 0, 0, 0, 0, 0, -1],   # yy
+    [-1, 0, 0, 0, -1, 0, 0, 0, 0],   # zz
+    [0, 1, 0, 1, 0, 0, 0, 0, 0],     # xy
+    [0, 0, 1, 0, 0, 0, 1, 0, 0],     # xz
+    [0, 0, 0, 0, 0, 1, 0, 1, 0],     # yz
+    [0, 0, 0, 0, 0, -1, 0, 1, 0],    # wx
+    [0, 0, 1, 0, 0, 0, -1, 0, 0],    # wy
+    [0, -1, 0, 1, 0, 0, 0, 0, 0],    # wz
+], dtype=float)
+_QE = np.eye(3).ravel()
 
 
 def skew(a: Array) -> Array:

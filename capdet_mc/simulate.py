@@ -98,6 +98,8 @@ def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: 
 
 def zoh_index(knots: Array, t: float | Array, count: int) -> Array:
     """Index k of the zero-order-hold interval [knots[k], knots[k+1]) holding time(s) t, clipped to [0, count)."""
+    if np.ndim(t) == 0:  # scalar fast path (hot in the integrators' right-hand sides)
+        return np.intp(min(max(int(np.searchsorted(knots, t, side="right")) - 1, 0), count - 1))
     return np.clip(np.searchsorted(knots, t, side="right") - 1, 0, count - 1)
 
 
@@ -128,7 +130,7 @@ class Controls:
 
     def torques(self, t: float) -> tuple[Array, Array]:
         tt = self.t_tau
-        k = int(np.clip(np.searchsorted(tt, t, side="right") - 1, 0, len(tt) - 1))
+        k = min(max(int(np.searchsorted(tt, t, side="right")) - 1, 0), len(tt) - 1)
         if t < self.t_hold_end or k == len(tt) - 1:
             return self.n0[k], self.tau_m[k]
         w = (t - tt[k]) / (tt[k + 1] - tt[k])
@@ -225,9 +227,9 @@ class Reference:
 
     def at(self, t: float) -> tuple[Array, Array, Array, Array, Array]:
         """(q0, w0, theta, u_m, a = [dw0; du_m]) at time t."""
-        k = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2))
-        h = self.t[k + 1] - self.t[k]
-        tau = float(np.clip(t - self.t[k], 0.0, h))
+        k = min(max(int(np.searchsorted(self.t, t, side="right")) - 1, 0), len(self.t) - 2)
+        h = float(self.t[k + 1] - self.t[k])
+        tau = min(max(float(t - self.t[k]), 0.0), h)
         a = np.concatenate([(self.w0[k + 1] - self.w0[k]) / h, (self.u_m[k + 1] - self.u_m[k]) / h])
         w = self.w0[k] + a[:3] * tau
         um = self.u_m[k] + a[3:] * tau
