@@ -17,7 +17,7 @@ overrides:
   # kept; the open-loop one (sim_* columns) is off here because it drifts metres over the final
   # spin-up whatever the plan, and costs ~1.5 s per maneuver. `capdet-mc solve` runs both.
   # For the guidance statistics alone (Figs. 7-10) set verify.forward_simulation: false (the
-  # tracking check adds ~0.45 s per feasible maneuver); the paper's own campaign did not simulate.
+  # tracking check adds ~0.4 s per feasible maneuver); the paper's own campaign did not simulate.
   verify.forward_simulation: true
   verify.open_loop: false
   verify.closed_loop: true
@@ -28,7 +28,7 @@ sweep:
 samples: 100            # random initial attitude + spin direction per (t_f, rate, strategy) cell
 root_seed: 2019         # sample i: SeedSequence(2019, spawn_key=(i,)), the same in every cell
 time_limit: 600         # s per maneuver, then 'timeout'
-estimate_job_seconds: 0.7   # s per maneuver on one core (closed-loop check only; bench_campaign, 49 paper jobs, 2026-12-13); `plan` uses measured times once results exist
+estimate_job_seconds: 0.65  # s per maneuver on one core (closed-loop check only; bench_campaign, 49 paper jobs, 2026-12-13); `plan` uses measured times once results exist
 flush: {seconds: 30, jobs: 200}
 slurm:
   shards: 50
