@@ -156,7 +156,7 @@ class Structure:
 #: about one more interior-point iteration). The duality-gap tolerance is 1e-6 (absolute and
 #: relative): the SCPs stop on cost changes of 1e-4 (Step 1) and 2e-2 (Step 2), so 1e-8 only bought
 #: two or three more iterations. Infeasibility tolerances are Clarabel's defaults. A solve that ends
-#: short of 'Solved' without an infeasibility certificate is repeated with refinement on.
+#: short of 'Solved' without an infeasibility certificate is repeated with Clarabel's defaults.
 CLARABEL_SETTINGS: dict[str, object] = {
     "verbose": False,
     "presolve_enable": False,
@@ -166,6 +166,17 @@ CLARABEL_SETTINGS: dict[str, object] = {
     "tol_feas": 1e-10,
     "iterative_refinement_enable": False,
 }
+#: The fallback: Clarabel's defaults but for the structural settings, which must not change after setup.
+CLARABEL_FALLBACK: dict[str, object] = {"verbose": False, "presolve_enable": False, "input_sparse_dropzeros": False}
+
+
+def _clarabel_settings(values: dict[str, object]) -> object:
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    for key, value in values.items():
+        setattr(settings, key, value)
+    return settings
 
 
 @lru_cache(maxsize=8)
@@ -235,9 +246,7 @@ class Subproblem:
         if self._solver is None:
             A = st.A_pattern.copy()
             A.data = a_data
-            settings = clarabel.DefaultSettings()
-            for key, value in CLARABEL_SETTINGS.items():
-                setattr(settings, key, value)
+            settings = _clarabel_settings(CLARABEL_SETTINGS)
             cones = []
             if st.n_zero:
                 cones.append(clarabel.ZeroConeT(st.n_zero))
@@ -254,15 +263,12 @@ class Subproblem:
         sol = solver.solve()  # type: ignore[attr-defined]
         status = str(sol.status)
         if status != "Solved" and "Infeasible" not in status:
-            # the fast path could not reach full accuracy: the same problem again with iterative
-            # refinement of the KKT solves (Clarabel's default), then back to the fast path
-            settings = solver.get_settings()  # type: ignore[attr-defined]
-            settings.iterative_refinement_enable = True
-            solver.update(settings=settings)  # type: ignore[attr-defined]
+            # the fast path fell short: the same problem again with Clarabel's own defaults (iterative
+            # refinement on, its tolerances and iteration cap), then back to the fast path
+            solver.update(settings=_clarabel_settings(CLARABEL_FALLBACK))  # type: ignore[attr-defined]
             sol = solver.solve()  # type: ignore[attr-defined]
             status = str(sol.status)
-            settings.iterative_refinement_enable = False
-            solver.update(settings=settings)  # type: ignore[attr-defined]
+            solver.update(settings=_clarabel_settings(CLARABEL_SETTINGS))  # type: ignore[attr-defined]
         dt = time.perf_counter() - t0
         if status in ("Solved", "AlmostSolved"):
             z = np.asarray(sol.x)

@@ -210,3 +210,18 @@ def test_osqp_solutions_never_violate_the_true_cone():
         out = Subproblem(st, "osqp").solve(vals, b, q)
         assert out.status == "optimal"
         assert np.linalg.norm(out.z) <= radius + 1e-6
+
+
+def test_clarabel_fast_path_that_falls_short_is_repeated_with_clarabels_defaults(monkeypatch):
+    """A fast-path solve that ends short of 'Solved' (here: an iteration cap of 2) is solved again with
+    Clarabel's own defaults, giving the same answer as SLSQP; the fast path is restored afterwards."""
+    import capdet_mc.conic as conic
+
+    c, a, beta, x3 = CASES[0]
+    st, vals, b, q, const = projection_problem(c, a, beta, x3)
+    monkeypatch.setitem(conic.CLARABEL_SETTINGS, "max_iter", 2)
+    sub = Subproblem(st, "clarabel")
+    out = sub.solve(vals, b, q)
+    assert out.status == "optimal" and out.detail == "Solved"
+    np.testing.assert_allclose(out.z, slsqp_projection(c, a, beta, x3), atol=1e-6)
+    assert sub._solver.get_settings().max_iter == 2  # back on the fast path for the next solve
