@@ -162,6 +162,8 @@ class Step1Config(_Strict):
     eps_rel: float = Field(1e-4, gt=0, description="stop when |J_k - J_k-1| <= eps_rel |J_k-1| (eq. 44)")
     max_iter: int = Field(30, ge=3)
     weight: float = Field(1.0, gt=0, description="W1 = weight * I3")
+    interior_separation: Literal["radial", "nearest"] = Field(
+        "radial", description="hull iteration: separating plane for seed nodes inside the hull (see keepout.py)")
 
 
 class Step2Config(_Strict):

@@ -49,32 +49,55 @@ def box_signed_distance(p_body: Array, center: Array, half: Array, rot: Array) -
 
 @dataclass(frozen=True)
 class Hull:
-    """Convex hull of the target boxes: facet unit normals [f x 3] and offsets [f] (n . x <= b inside)."""
+    """Convex hull of the target boxes: facet unit normals [f x 3] and offsets [f] (n . x <= b inside),
+    vertices [v x 3] and their centroid [3] (an interior point), body frame."""
 
     normals: Array
     offsets: Array
+    vertices: Array
+    center: Array
 
     @classmethod
     def of(cls, target: TargetModel) -> Hull:
         pts = np.vstack([b.vertices() for b in target.boxes])
         h = ConvexHull(pts)
         eq = h.equations  # n . x + c <= 0 inside, unit normals
-        return cls(eq[:, :3].copy(), -eq[:, 3].copy())
+        verts = pts[h.vertices]
+        return cls(eq[:, :3].copy(), -eq[:, 3].copy(), verts, verts.mean(axis=0))
 
     def signed_distance(self, p_body: Array) -> tuple[Array, Array]:
         vals = p_body @ self.normals.T - self.offsets
         j = np.argmax(vals, axis=1)
         return vals[np.arange(len(p_body)), j], self.normals[j]
 
+    def radial_support(self, p_body: Array) -> tuple[Array, Array]:
+        """(value [k], unit direction [k x 3]) of the hull's supporting plane along ``u = (p - center) / |p - center|``:
+        value ``u . p - max_v u . v`` (<= 0 inside the hull). Its linearisation ``u . x - max_v u . v`` is a
+        lower bound of the signed distance everywhere, like every supporting plane."""
+        rel = p_body - self.center
+        norm = np.linalg.norm(rel, axis=1, keepdims=True)
+        u = np.where(norm > 1e-9, rel / np.where(norm > 1e-9, norm, 1.0), np.array([0.0, 0.0, 1.0]))
+        support = np.max(u @ self.vertices.T, axis=1)
+        return np.sum(u * p_body, axis=1) - support, u
 
-def signed_distances(target: TargetModel, hull: Hull, stage: str, p: Array, R_r: Array) -> tuple[Array, Array]:
+
+def signed_distances(target: TargetModel, hull: Hull, stage: str, p: Array, R_r: Array,
+                     interior: str = "nearest") -> tuple[Array, Array]:
     """Signed distances of inertial points p [k x 3] to the pieces of `stage` at target attitudes R_r [k x 3 x 3].
 
     stage 'hull' -> (d [k x 1], n [k x 1 x 3]); 'pieces' -> (d [k x nbox], n [k x nbox x 3]); gradients inertial.
+    ``interior='radial'`` (hull stage): points inside the hull get the supporting plane along the direction from
+    the hull's centroid instead of the nearest facet's (see :meth:`Hull.radial_support`).
     """
     p_body = np.einsum("kji,kj->ki", R_r, p)  # R^T p (target CoM at the origin)
     if stage == "hull":
         d, g = hull.signed_distance(p_body)
+        if interior == "radial":
+            inside = d < 0
+            if np.any(inside):
+                d_r, g_r = hull.radial_support(p_body[inside])
+                d, g = d.copy(), g.copy()
+                d[inside], g[inside] = d_r, g_r
         return d[:, None], np.einsum("kij,kj->ki", R_r, g)[:, None, :]
     ds, gs = [], []
     for b in target.boxes:
@@ -86,5 +109,5 @@ def signed_distances(target: TargetModel, hull: Hull, stage: str, p: Array, R_r:
 
 def union_signed_distance(target: TargetModel, p: Array, R_r: Array) -> Array:
     """Exact signed distance of inertial points [k x 3] to the union of boxes (min over boxes), [k]."""
-    d, _ = signed_distances(target, Hull(np.zeros((0, 3)), np.zeros(0)), "pieces", p, R_r)
+    d, _ = signed_distances(target, Hull(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros(3)), "pieces", p, R_r)
     return d.min(axis=1)

@@ -173,7 +173,7 @@ def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, 
         stg = stage(name)
         if name != "none":
             assert r_ref is not None
-            d, g = signed_distances(prob.target, hull, name, r_ref, prob.R_r)
+            d, g = signed_distances(prob.target, hull, name, r_ref, prob.R_r, cfg.interior_separation)
             stg.set_keepout(d, g, r_ref, prob.radius)
         out = stg.sub.solve(stg.values, stg.b, stg.q)
         if not res.record(out, k, f"step 1 iteration {k} ({name} keep-out)"):

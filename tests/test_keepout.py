@@ -273,3 +273,46 @@ def test_signed_distances_rotate_with_the_target(target):
         dj, nj = hull.signed_distance((R_r[j].T @ p[j])[None, :])
         assert d[j, 0] == pytest.approx(dj[0], abs=1e-12)
         np.testing.assert_allclose(n[j, 0], R_r[j] @ nj[0], atol=1e-12)
+
+
+# --------------------------------------------------------------------------- interior seed points (hull iteration)
+def test_radial_support_plane_is_a_supporting_plane_below_the_true_distance(hull_case):
+    """For a seed point inside the hull the radial plane u . x = max_v u . v touches the hull (some vertex on it,
+    none beyond) and its linearisation never exceeds the signed distance of any point: a sphere whose centre
+    satisfies u . x - max_v u . v >= R cannot meet the hull."""
+    hull, pts, _, A, b = hull_case
+    rng = np.random.default_rng(21)
+    P = rng.uniform(-1.0, 1.0, (60, 3)) * np.array([0.6, 3.5, 0.9])  # mostly inside the body and panels
+    d_in, _ = hull.signed_distance(P)
+    P = P[d_in < -1e-3]
+    assert len(P) > 30
+    val, u = hull.radial_support(P)
+    np.testing.assert_allclose(np.linalg.norm(u, axis=1), 1.0, atol=1e-12)
+    assert np.all(val <= 1e-12)  # inside: on the inner side of its own supporting plane
+    offsets = np.sum(u * P, axis=1) - val  # plane offsets max_v u . v
+    np.testing.assert_allclose(np.max(pts @ u.T, axis=0), offsets, atol=1e-12)  # touches the hull, no vertex beyond
+    X = rng.uniform(-6, 6, (40, 3))
+    far = np.max(X @ A.T - b, axis=1) > 1e-6
+    true = np.array([polytope_distance(x, A, b, pts.mean(axis=0)) for x in X[far]])
+    for i in range(len(P)):
+        lin = val[i] + (X - P[i]) @ u[i]
+        assert np.all(lin[far] <= true + 1e-9)
+        d_x, _ = hull.signed_distance(X[~far])
+        assert np.all(lin[~far] <= d_x + 1e-12)  # inside: below minus the depth as well
+
+
+def test_interior_option_changes_only_points_inside_the_hull(target):
+    rng = np.random.default_rng(22)
+    hull = Hull.of(target)
+    R_r = Rotation.random(200, random_state=rng).as_matrix()
+    p = np.einsum("kij,kj->ki", R_r, rng.uniform(-1, 1, (200, 3)) * np.array([1.5, 4.5, 1.5]))  # around the target
+    d0, n0 = signed_distances(target, hull, "hull", p, R_r)
+    d1, n1 = signed_distances(target, hull, "hull", p, R_r, interior="radial")
+    out = d0[:, 0] >= 0
+    assert out.sum() > 50 and (~out).sum() > 20
+    np.testing.assert_array_equal(d1[out], d0[out])
+    np.testing.assert_array_equal(n1[out], n0[out])
+    p_body = np.einsum("kji,kj->ki", R_r, p)
+    val, u = hull.radial_support(p_body[~out])
+    np.testing.assert_allclose(d1[~out, 0], val, atol=1e-12)
+    np.testing.assert_allclose(n1[~out, 0], np.einsum("kij,kj->ki", R_r[~out], u), atol=1e-12)
