@@ -174,7 +174,19 @@ class Step2Config(_Strict):
     max_iter: int = Field(30, ge=2)
     rho_theta_deg: float = Field(0.5, gt=0, description="trust region on theta_m per node, L1, deg (eq. 61)")
     rho_omega_deg_s: float = Field(0.5, gt=0, description="trust region on w0 per node, L1, deg/s (eq. 62)")
+    rho_omega_max_deg_s: float = Field(
+        16.0, gt=0, description="largest w0 trust region: an infeasible subproblem is re-solved with the w0 trust "
+        "region widened by rho_growth up to this (Table 1: rho_w0 >= 0.5 deg/s); = rho_omega_deg_s keeps it fixed")
+    rho_growth: float = Field(4.0, gt=1, description="factor of each widening of the w0 trust region")
     weight: float = Field(1.0, gt=0, description="W2 = weight * I")
+
+    @field_validator("rho_omega_max_deg_s")
+    @classmethod
+    def _max_above_start(cls, hi: float, info: ValidationInfo) -> float:
+        lo = info.data.get("rho_omega_deg_s")
+        if lo is not None and hi < lo:
+            raise ValueError("rho_omega_max_deg_s must be >= rho_omega_deg_s")
+        return hi
 
 
 class GuidanceConfig(_Strict):

@@ -25,7 +25,10 @@ N2 uniform nodes over [0, t_ps]. Per node the variables are ``u_bar = [w0; u_m]`
   inconsistent whenever the linearised quaternion leaves the unit sphere). The acceleration at the
   last node is the pre-set's initial acceleration, so the cost's last torque is the physical one.
 * Trust regions (eq. 61-62): L1 balls per node on theta_m and w0 around the reference, written exactly
-  as their 2^d facets (no auxiliary variables).
+  as their 2^d facets (no auxiliary variables). Table 1 fixes rho_theta = 0.5 deg and bounds
+  rho_w0 >= 0.5 deg/s: a subproblem that is infeasible is solved again with the w0 ball widened
+  (x ``rho_growth`` up to ``rho_omega_max_deg_s``) before Step 2 is declared infeasible, since at
+  iteration 1 the ball sits around the initial guess, which may need more base torque than exists.
 * Cost (eq. 63): the integral of ``tau^T W2 tau``. The torque of node n is *held* on
   [t_n, t_n+1) (the transcription holds the acceleration constant there), so the integral is exactly
   ``sum_n tau[n]^T W2 tau[n] dt`` (eq. 63 is the trapezoidal rule of the same integral for torques
@@ -105,6 +108,8 @@ class ReconfigurationResult(SCPResult):
     dynamics_residual: float | None = None
     controls: tuple[Array, Array, Array] | None = None
     quaternion_norm_error: float | None = None
+    trust_region_widenings: int = 0
+    rho_omega_final: float | None = None
 
 
 def linearize_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, a: Array,
@@ -369,6 +374,15 @@ class _Problem2:
         self.b[self.tr_th_arr] = self.rho_th + ref.theta @ self.signs_th.T
         self.b[self.tr_w_arr] = self.rho_w + ref.w0 @ self.signs_w.T
 
+    def widen_omega(self, factor: float, cap: float) -> bool:
+        """Widen the w0 trust region (eq. 62) by ``factor`` up to ``cap`` (rad/s); False when already at the cap."""
+        if self.rho_w >= cap * (1 - 1e-12):
+            return False
+        new = min(self.rho_w * factor, cap)
+        self.b[self.tr_w_arr] += new - self.rho_w  # b = rho + sigma . w_ref
+        self.rho_w = new
+        return True
+
     def unpack(self, z: Array) -> Trajectory2:
         L = self.L
         U = z[L.U]
@@ -436,6 +450,14 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
     for k in range(1, cfg.max_iter + 1):
         p2.update(model, data, ref)
         out = p2.sub.solve(p2.values, p2.b, p2.q)
+        # an infeasible subproblem may only be too tight a w0 trust region around a poor reference (the
+        # first one is the initial guess): the same linearisation again with it widened (Table 1 gives
+        # rho_w0 >= 0.5 deg/s), until feasible or at the cap; the widening is kept from then on
+        while out.status == "infeasible" and p2.widen_omega(cfg.rho_growth, np.deg2rad(cfg.rho_omega_max_deg_s)):
+            res.solver_time += out.solver_time
+            res.trust_region_widenings += 1
+            out = p2.sub.solve(p2.values, p2.b, p2.q)
+        res.rho_omega_final = float(np.rad2deg(p2.rho_w))
         if not res.record(out, k, f"step 2 iteration {k}"):
             break
         ref = p2.unpack(out.z)

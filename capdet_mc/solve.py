@@ -289,7 +289,9 @@ def _solve(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, 
     spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis
     step2 = solve_reconfiguration(chaser, prob2, g.step2, g.backend, g.polyhedron_facets, spin_inertia)
     summary["steps"]["step2"] = _step_summary(step2, dynamics_residual=step2.dynamics_residual,
-                                              quaternion_norm_error=step2.quaternion_norm_error)
+                                              quaternion_norm_error=step2.quaternion_norm_error,
+                                              trust_region_widenings=step2.trust_region_widenings,
+                                              rho_omega_final_deg_s=step2.rho_omega_final)
     timing["step2"] = time.perf_counter() - tic
     if step2.status != "optimal":
         summary.update(status="infeasible" if step2.status == "infeasible" else step2.status, failed_step="step2",

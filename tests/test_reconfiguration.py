@@ -208,17 +208,7 @@ def solved():
     problem and result on the way (a wrapper around the solver entry point, nothing changed)."""
     sc = with_overrides(load_scenario(), {"target.rate_deg_s": 3.0, "maneuver.seed": 0, "guidance.step1.nodes": 41,
                                           "guidance.step2.nodes": 41, "verify.forward_simulation": False})
-    seen = {}
-    real = solve_mod.solve_reconfiguration
-
-    def spy(model, prob, cfg, backend, facets=32, spin_inertia=None):
-        res = real(model, prob, cfg, backend, facets, spin_inertia)
-        seen.update(model=model, prob=prob, cfg=cfg, res=res, spin_inertia=spin_inertia)
-        return res
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(solve_mod, "solve_reconfiguration", spy)
-        result = solve_mod.solve_maneuver(sc)
+    result, seen = solve_capturing(sc)
     return sc, result, seen
 
 
@@ -234,9 +224,8 @@ def test_initial_guess_of_the_paper_problem(solved):
     check_guess(seen["prob"], initial_guess(seen["prob"], seen["spin_inertia"]))
 
 
-def test_step2_trajectory_satisfies_problem_2(solved):
-    sc, result, seen = solved
-    prob, res = seen["prob"], seen["res"]
+def check_problem2(prob, res, q_norm_tol=2e-3):
+    """Every constraint of Problem 2 on a returned Step 2 solution (q_norm_tol: |q| - 1 of the linearised chain)."""
     tr = res.trajectory
     dt = np.diff(prob.t)
     ubar = np.hstack([tr.w0, tr.u_m])
@@ -268,7 +257,46 @@ def test_step2_trajectory_satisfies_problem_2(solved):
     # the attitude follows the rates (eq. 70-74 without the linearisation): the SCP stops at a 2 % cost
     # change, so the linearised quaternion step leaves a residual, but a small one (< 1e-3 rad per step)
     assert attitude_step_error(prob.t, tr.w0, tr.q0) <= 5e-4
-    assert res.quaternion_norm_error <= 2e-3  # linearised unit-norm (eq. 74): |q| within 0.2 % of 1
+    assert res.quaternion_norm_error <= q_norm_tol  # linearised unit-norm (eq. 74): |q| within 0.2 % of 1
+
+
+def test_step2_trajectory_satisfies_problem_2(solved):
+    _, _, seen = solved
+    check_problem2(seen["prob"], seen["res"])
+
+
+def solve_capturing(sc):
+    seen = {}
+    real = solve_mod.solve_reconfiguration
+
+    def spy(model, prob, cfg, backend, facets=32, spin_inertia=None):
+        res = real(model, prob, cfg, backend, facets, spin_inertia)
+        seen.update(model=model, prob=prob, cfg=cfg, res=res, spin_inertia=spin_inertia)
+        return res
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(solve_mod, "solve_reconfiguration", spy)
+        result = solve_mod.solve_maneuver(sc)
+    return result, seen
+
+
+def test_infeasible_first_subproblem_is_resolved_by_widening_the_base_rate_trust_region():
+    """6 deg/s, t_f = 80 s: around the initial guess the paper's 0.5 deg/s w0 trust region admits no torque-feasible
+    motion, so with it fixed Step 2 is declared infeasible at iteration 1. Widened on infeasibility (Table 1 only
+    bounds rho_w0 from below) the same maneuver converges, and the solution meets every constraint of Problem 2."""
+    base = {"target.rate_deg_s": 6.0, "maneuver.sample": 6, "maneuver.t_f": 80.0, "guidance.step1.nodes": 41,
+            "guidance.step2.nodes": 41, "verify.forward_simulation": False}
+    fixed = solve_mod.solve_maneuver(with_overrides(load_scenario(), {**base, "guidance.step2.rho_omega_max_deg_s": 0.5}))
+    assert fixed.summary["status"] == "infeasible" and fixed.summary["failed_step"] == "step2"
+    assert "iteration 1" in fixed.summary["message"]
+    assert fixed.summary["steps"]["step2"]["trust_region_widenings"] == 0
+    result, seen = solve_capturing(with_overrides(load_scenario(), base))
+    assert result.summary["status"] == "feasible", result.summary["message"]
+    res = seen["res"]
+    assert res.trust_region_widenings >= 1 and res.rho_omega_final > 0.5
+    assert res.rho_omega_final <= seen["cfg"].rho_omega_max_deg_s
+    # a 4x wider w0 ball allows longer linearisation steps: the unit norm of eq. 74 drifts to ~0.2 %
+    check_problem2(seen["prob"], res, q_norm_tol=5e-3)
 
 
 def test_step2_torques_produce_the_planned_accelerations(solved):
