@@ -328,6 +328,35 @@ def test_timing_and_mismatch_quantiles(report: Path, rows: pd.DataFrame) -> None
             assert r["n"] == g[col].notna().sum()
 
 
+def test_plans_the_tracking_check_misses_are_counted(campaign: Path, tmp_path: Path) -> None:
+    """Feasible plans whose closed-loop check ends > 1 cm from the fixture are shown per cell, never hidden.
+    The tiny campaign ran without simulation, so its part files get tracking errors written in (same schema)."""
+    import pyarrow.parquet as pq
+
+    copy = tmp_path / "tracked"
+    shutil.copytree(campaign, copy)
+    rng = np.random.default_rng(3)
+    for part in sorted(copy.glob("part-*.parquet")):
+        t = pq.read_table(part)
+        df = t.to_pandas()
+        feas = df["status"] == "feasible"
+        df.loc[feas, "cl_ee_position_error"] = rng.choice([2e-4, 0.05], size=int(feas.sum()))
+        pq.write_table(type(t).from_pandas(df, schema=t.schema, preserve_index=False), part)
+    out = tmp_path / "rep"
+    r = run_cli("report", copy, "--out", out)
+    assert r.returncode == 0, r.stderr
+    got = table(out, "tracking_missed")
+    rows = pd.read_parquet(copy)
+    feas = rows[rows["status"] == "feasible"]
+    for (strategy, rate), g in feas.groupby(["strategy", "rate_deg_s"]):
+        r_ = got[(got["strategy"] == strategy) & np.isclose(got["rate_deg_s"], rate)].iloc[0]
+        assert r_["feasible"] == len(g)
+        assert r_["tracking_missed"] == int((g["cl_ee_position_error"] > 0.01).sum())
+    assert got["tracking_missed"].sum() > 0
+    text = (out / "report.md").read_text()
+    assert f"1 cm from the fixture: {int(got['tracking_missed'].sum())} of {len(feas)}" in text
+
+
 # --------------------------------------------------------------------------- partial and degenerate campaigns
 def test_partial_campaign_counts_missing_per_cell(partial: Path, tmp_path: Path) -> None:
     folder = tmp_path / "partial"

@@ -564,6 +564,9 @@ def _unit(col: str) -> str:
     return ""
 
 
+TRACKING_MISS_M = 0.01  # a tracked capture ends within 1 cm of the fixture (the feasible plans here: ~0.2 mm median)
+
+
 def _verification(c: Campaign, w: _Writer) -> None:
     """Terminal errors of the solver's forward simulations (open loop ``sim_*``, closed loop ``cl_*``)."""
     cols = [
@@ -588,6 +591,17 @@ def _verification(c: Campaign, w: _Writer) -> None:
         q.insert(1, "unit", _unit(col))
         parts.append(q)
     w.add_table("verification", pd.concat(parts, ignore_index=True), "Verification errors over the feasible cases")
+    if "cl_ee_position_error" in cols:
+        # a plan the guidance calls feasible but the tracking check cannot follow is shown, never hidden
+        feas = c.df[S.categorize(c.df) == "feasible"]
+        err = pd.to_numeric(feas["cl_ee_position_error"], errors="coerce")
+        feas = feas[np.isfinite(err)].assign(missed=err[np.isfinite(err)] > TRACKING_MISS_M)
+        by = [a for a in ("strategy", "rate_deg_s") if a in feas.columns]
+        if len(feas) and by:
+            t = feas.groupby(by)["missed"].agg(feasible="size", tracking_missed="sum").reset_index()
+            w.doc.p(f"Feasible plans whose closed-loop tracking check ends more than {TRACKING_MISS_M * 100:.0f} cm from "
+                    f"the fixture: {int(feas['missed'].sum())} of {len(feas)}.")
+            w.add_table("tracking_missed", t, f"Feasible plans the tracking check misses by > {TRACKING_MISS_M * 100:.0f} cm")
 
 
 # --------------------------------------------------------------------------- entry point
