@@ -15,7 +15,7 @@ overrides:
   # Verification on the full nonlinear dynamics, per maneuver: the closed-loop tracking simulation
   # (cl_* columns: does the plan reach the fixture with |h_comb| ~ 0 within the actuator limits?) is
   # kept; the open-loop one (sim_* columns) is off here because it drifts metres over the final
-  # spin-up whatever the plan, and costs ~1.5 s per maneuver. `capdet-mc solve` runs both.
+  # spin-up whatever the plan, and costs ~1.1 s per maneuver. `capdet-mc solve` runs both.
   # For the guidance statistics alone (Figs. 7-10) set verify.forward_simulation: false (the
   # tracking check adds ~0.4 s per feasible maneuver); the paper's own campaign did not simulate.
   verify.forward_simulation: true
