@@ -353,6 +353,12 @@ def test_plans_the_tracking_check_misses_are_counted(campaign: Path, tmp_path: P
         assert r_["feasible"] == len(g)
         assert r_["tracking_missed"] == int((g["cl_ee_position_error"] > 0.01).sum())
     assert got["tracking_missed"].sum() > 0
+    f7 = table(out, "fig7a_feasibility_vs_rate")
+    for (strategy, rate), g in rows.groupby(["strategy", "rate_deg_s"]):
+        r_ = f7[(f7["strategy"] == strategy) & np.isclose(f7["rate_deg_s"], rate)].iloc[0]
+        ok = (g["status"] == "feasible") & (g["cl_ee_position_error"] <= 0.01)
+        assert r_["tracked"] == int(ok.sum())
+        assert r_["tracked_pct"] == pytest.approx(100.0 * ok.sum() / g["status"].isin(DECIDED).sum())
     text = (out / "report.md").read_text()
     assert f"1 cm from the fixture: {int(got['tracking_missed'].sum())} of {len(feas)}" in text
 

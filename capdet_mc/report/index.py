@@ -307,9 +307,18 @@ def _fig7(c: Campaign, w: _Writer, df: pd.DataFrame, exp: pd.DataFrame | None) -
         return
     by = ["strategy"] if "strategy" in df else []
     t = S.feasibility(df, by + ["rate_deg_s"], exp)
+    tracked = _tracked(df, by + ["rate_deg_s"])
+    if tracked is not None:
+        # beyond the paper: feasible plans that the closed-loop tracking check also follows to the fixture
+        t = t.merge(tracked, on=by + ["rate_deg_s"], how="left")
+        t["tracked"] = t["tracked"].fillna(0).astype(int)
+        t["tracked_pct"] = np.where(t["decided"] > 0, 100.0 * t["tracked"] / t["decided"].clip(lower=1), np.nan)
     if not by:
         t.insert(0, "strategy", "(single)")
     d.h(3, "Fig. 7A: feasibility vs initial tumbling rate")
+    if tracked is not None:
+        d.p(f"`tracked` / `tracked_pct`: feasible plans whose closed-loop tracking check also ends within "
+            f"{TRACKING_MISS_M * 100:.0f} cm of the fixture, counted among the decided jobs.")
     p = F.grouped_feasibility(
         t,
         "rate_deg_s",
@@ -565,6 +574,15 @@ def _unit(col: str) -> str:
 
 
 TRACKING_MISS_M = 0.01  # a tracked capture ends within 1 cm of the fixture (the feasible plans here: ~0.2 mm median)
+
+
+def _tracked(df: pd.DataFrame, by: list[str]) -> pd.DataFrame | None:
+    """Per group: feasible rows whose closed-loop check ends within TRACKING_MISS_M (None without such data)."""
+    if "cl_ee_position_error" not in df or not _present(df, "cl_ee_position_error"):
+        return None
+    err = pd.to_numeric(df["cl_ee_position_error"], errors="coerce")
+    ok = (S.categorize(df) == "feasible") & np.isfinite(err) & (err <= TRACKING_MISS_M)
+    return df.assign(tracked=ok).groupby(by, dropna=False)["tracked"].sum().astype(int).reset_index()
 
 
 def _verification(c: Campaign, w: _Writer) -> None:
