@@ -21,6 +21,7 @@ minimises the base rotation from the initial attitude (our choice, documented he
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -177,7 +178,7 @@ def _capture_inputs(m_c: float, m_r: float, r_c: Array, v_g: Array, w_r: Array, 
     return v_c, np.concatenate([v_g - v_c, w_r, np.zeros(3), h_c])
 
 
-def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r: float, r_c: Array, r_g: Array,
+def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r: float, r_c: Array,
                 v_g: Array, w_r: Array, h_r: Array, r0: Array) -> tuple[Array, Array]:
     """(u [6+n], v_c [3]) at capture for one attitude; A, J: momentum map and EE Jacobian there."""
     n = A.shape[1] - 6
@@ -192,20 +193,25 @@ def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r
     return u, v_c
 
 
-def terminal_state(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
-                   q_r: Array, w_r: Array, kind: str, formulation: str, phi: float) -> TerminalState:
-    """The terminal state for target attitude q_r (xyzw) and angular velocity w_r (inertial) at t_f."""
+def _target_at_capture(target: TargetModel, geom: TerminalGeometry, q_r: Array,
+                       w_r: Array) -> tuple[Array, Array, Array, Array, Array]:
+    """(r_g, approach axis, v_g (eq. 28), h_r (eq. 9), r_c on the axis at the grasp reach (eq. 21)), inertial [3]
+    each, for the target attitude q_r (xyzw) and angular velocity w_r at t_f; the target CoM at the origin."""
     R_r = cv.quat_to_matrix(q_r)
     r_g = R_r @ target.grapple_point_body
     axis = R_r @ target.grapple_axis_body
-    v_g = cv.cross(w_r, r_g)  # eq. 28
-    h_r = R_r @ target.inertia_body @ R_r.T @ w_r  # eq. 9
-    r_c = r_g + geom.reach * axis  # eq. 21, chaser CoM on the approach axis
+    return r_g, axis, cv.cross(w_r, r_g), R_r @ target.inertia_body @ R_r.T @ w_r, r_g + geom.reach * axis
+
+
+def terminal_state(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
+                   q_r: Array, w_r: Array, kind: str, formulation: str, phi: float) -> TerminalState:
+    """The terminal state for target attitude q_r (xyzw) and angular velocity w_r (inertial) at t_f."""
+    r_g, axis, v_g, h_r, r_c = _target_at_capture(target, geom, q_r, w_r)
     q0 = _attitude(geom, axis, phi)  # eq. 22
     R0 = cv.quat_to_matrix(q0)
     r0 = r_c - R0 @ geom.c_b  # eq. 37-38
     A, J = geom.rotated(R0)
-    u, v_c = _velocities(kind, formulation, A, J, chaser.mass, target.mass, r_c, r_g, v_g, w_r, h_r, r0)
+    u, v_c = _velocities(kind, formulation, A, J, chaser.mass, target.mass, r_c, v_g, w_r, h_r, r0)
     twist = J @ u
     mom = A @ u
     h_c = mom[3:]
@@ -224,26 +230,27 @@ def _rotation_angle(qa: Array, qb: Array) -> float:
     return float(2 * np.arccos(min(1.0, abs(float(np.dot(qa, qb))))))
 
 
-def _joint_rate_norms(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array,
-                      formulation: str, phis: Array) -> Array:
-    """|u_m^f| of capture_detumble for each phi [k], from one velocity map.
+def _joint_rate_scan(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array,
+                     formulation: str) -> Callable[[Array], Array]:
+    """phis [k] -> |u_m^f| [k] of capture_detumble, from one velocity map built here once per target state.
 
     Rotation equivariance: the attitude for phi is ``R_phi R_0`` with R_phi the rotation by phi about the
     approach axis, which fixes r_c, v_c, t_ec and h_c. Rotating the whole scene by R_phi^T brings the chaser
     back to R_0 and leaves the joint rates unchanged, so ``u_m(phi) = L_m(R_0) blkdiag(R_phi^T x 4) [t_ec; mom]``:
     one pseudo-inverse per target state instead of one per phi.
     """
-    R_r = cv.quat_to_matrix(q_r)
-    r_g = R_r @ target.grapple_point_body
-    axis = R_r @ target.grapple_axis_body
-    h_r = R_r @ target.inertia_body @ R_r.T @ w_r
-    r_c = r_g + geom.reach * axis
-    _, inputs = _capture_inputs(chaser.mass, target.mass, r_c, cv.cross(w_r, r_g), w_r, h_r)
+    _, axis, v_g, h_r, r_c = _target_at_capture(target, geom, q_r, w_r)
+    _, inputs = _capture_inputs(chaser.mass, target.mass, r_c, v_g, w_r, h_r)
     A, J = geom.rotated(cv.quat_to_matrix(_attitude(geom, axis, 0.0)))
     Lm = _velocity_map(formulation, A, J)[6:]
-    Rt = Rotation.from_rotvec(np.outer(-np.asarray(phis, float), axis)).as_matrix()  # R_phi^T [k x 3 x 3]
-    rotated = np.einsum("kij,bj->kbi", Rt, inputs.reshape(4, 3)).reshape(len(Rt), 12)
-    return np.linalg.norm(rotated @ Lm.T, axis=1)
+    vecs = inputs.reshape(4, 3)
+
+    def norms(phis: Array) -> Array:
+        Rt = Rotation.from_rotvec(np.outer(-np.asarray(phis, float), axis)).as_matrix()  # R_phi^T [k x 3 x 3]
+        rotated = np.einsum("kij,bj->kbi", Rt, vecs).reshape(len(Rt), 12)
+        return np.linalg.norm(rotated @ Lm.T, axis=1)
+
+    return norms
 
 
 def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
@@ -262,10 +269,12 @@ def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom
 
         vals = np.array([score(p) for p in grid])
     else:
-        def score(phi: float) -> float:
-            return float(_joint_rate_norms(chaser, target, geom, q_r, w_r, formulation, np.array([phi]))[0])
+        scan = _joint_rate_scan(chaser, target, geom, q_r, w_r, formulation)
 
-        vals = _joint_rate_norms(chaser, target, geom, q_r, w_r, formulation, grid)
+        def score(phi: float) -> float:
+            return float(scan(np.array([phi]))[0])
+
+        vals = scan(grid)
     i = int(np.argmin(vals))
     if not refine:
         return terminal_state(chaser, data, target, geom, q_r, w_r, kind, formulation, float(grid[i]))

@@ -224,13 +224,13 @@ def test_phi_minimises_joint_rate_over_the_grid(chaser, target, geom, formulatio
 def test_phi_scan_by_equivariance_equals_one_solve_per_attitude(chaser, target, geom, formulation):
     """The phi scan rotates the scene instead of the chaser (one velocity map per target state): its
     |u_m^f| equals the full terminal solve at each attitude."""
-    from capdet_mc.terminal import _joint_rate_norms
+    from capdet_mc.terminal import _joint_rate_scan
 
     data = chaser.new_data()
     for i, rate_deg in [(1, 2.0), (5, 7.0)]:
         q_r, w_r = target_case(i, rate_deg)
         phis = np.random.default_rng(i).uniform(-np.pi, np.pi, 9)
-        fast = _joint_rate_norms(chaser, target, geom, q_r, w_r, formulation, phis)
+        fast = _joint_rate_scan(chaser, target, geom, q_r, w_r, formulation)(phis)
         full = [np.linalg.norm(terminal_state(chaser, data, target, geom, q_r, w_r, "capture_detumble", formulation,
                                               p).u_m) for p in phis]
         np.testing.assert_allclose(fast, full, rtol=1e-10)
