@@ -99,15 +99,16 @@ def signed_distances(target: TargetModel, hull: Hull, stage: str, p: Array, R_r:
                 d, g = d.copy(), g.copy()
                 d[inside], g[inside] = d_r, g_r
         return d[:, None], np.einsum("kij,kj->ki", R_r, g)[:, None, :]
-    ds, gs = [], []
-    for b in target.boxes:
-        d, g = box_signed_distance(p_body, b.center, b.half_extents, b.rotation)
-        ds.append(d)
-        gs.append(np.einsum("kij,kj->ki", R_r, g))
-    return np.stack(ds, axis=1), np.stack(gs, axis=1)
+    d, g = _box_distances(target, p_body)
+    return d, np.einsum("kij,kbj->kbi", R_r, g)
+
+
+def _box_distances(target: TargetModel, p_body: Array) -> tuple[Array, Array]:
+    """Signed distances [k x nbox] and unit gradients [k x nbox x 3] of body-frame points to every box."""
+    out = [box_signed_distance(p_body, b.center, b.half_extents, b.rotation) for b in target.boxes]
+    return np.stack([d for d, _ in out], axis=1), np.stack([g for _, g in out], axis=1)
 
 
 def union_signed_distance(target: TargetModel, p: Array, R_r: Array) -> Array:
     """Exact signed distance of inertial points [k x 3] to the union of boxes (min over boxes), [k]."""
-    d, _ = signed_distances(target, Hull(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros(3)), "pieces", p, R_r)
-    return d.min(axis=1)
+    return _box_distances(target, np.einsum("kji,kj->ki", R_r, p))[0].min(axis=1)
