@@ -116,15 +116,14 @@ class TargetMotion:
     def propagate(cls, model: TargetModel, q0: Array, w0: Array, t_end: float, rtol: float = 1e-12) -> TargetMotion:
         Ib = model.inertia_body
         Ib_inv = np.linalg.inv(Ib)
-        out = np.empty(7)
-
         def rhs(_t: float, x: Array) -> Array:
             # Euler's equations I w_dot = -w x (I w) in the body frame; q_dot = 1/2 q (x) [wb; 0]
             wx, wy, wz = x[4:].tolist()
             hx, hy, hz = (Ib @ x[4:]).tolist()
-            out[4:] = Ib_inv @ np.array([hy * wz - hz * wy, hz * wx - hx * wz, hx * wy - hy * wx])
+            out = np.empty(7)
             out[:4] = 0.5 * cv.quat_mul(x[:4], np.array([wx, wy, wz, 0.0]))
-            return out.copy()
+            out[4:] = Ib_inv @ np.array([hy * wz - hz * wy, hz * wx - hx * wz, hx * wy - hy * wx])
+            return out
 
         R = cv.quat_to_matrix(q0)
         x0 = np.concatenate([q0 / np.linalg.norm(q0), R.T @ w0])
