@@ -576,13 +576,22 @@ def _unit(col: str) -> str:
 TRACKING_MISS_M = 0.01  # a tracked capture ends within 1 cm of the fixture (the feasible plans here: ~0.2 mm median)
 
 
-def _tracked(df: pd.DataFrame, by: list[str]) -> pd.DataFrame | None:
-    """Per group: feasible rows whose closed-loop check ends within TRACKING_MISS_M (None without such data)."""
+def _tracking_checked(df: pd.DataFrame) -> pd.DataFrame | None:
+    """The feasible rows the closed-loop check ran on, with ``missed`` = it ended more than TRACKING_MISS_M from
+    the fixture (None when the dataset has no closed-loop results)."""
     if "cl_ee_position_error" not in df or not _present(df, "cl_ee_position_error"):
         return None
     err = pd.to_numeric(df["cl_ee_position_error"], errors="coerce")
-    ok = (S.categorize(df) == "feasible") & np.isfinite(err) & (err <= TRACKING_MISS_M)
-    return df.assign(tracked=ok).groupby(by, dropna=False)["tracked"].sum().astype(int).reset_index()
+    keep = (S.categorize(df) == "feasible") & np.isfinite(err)
+    return df[keep].assign(missed=err[keep] > TRACKING_MISS_M)
+
+
+def _tracked(df: pd.DataFrame, by: list[str]) -> pd.DataFrame | None:
+    """Per group: feasible rows whose closed-loop check ends within TRACKING_MISS_M (None without such data)."""
+    checked = _tracking_checked(df)
+    if checked is None:
+        return None
+    return checked.assign(tracked=~checked["missed"]).groupby(by, dropna=False)["tracked"].sum().astype(int).reset_index()
 
 
 def _verification(c: Campaign, w: _Writer) -> None:
@@ -609,11 +618,8 @@ def _verification(c: Campaign, w: _Writer) -> None:
         q.insert(1, "unit", _unit(col))
         parts.append(q)
     w.add_table("verification", pd.concat(parts, ignore_index=True), "Verification errors over the feasible cases")
-    if "cl_ee_position_error" in cols:
-        # a plan the guidance calls feasible but the tracking check cannot follow is shown, never hidden
-        feas = c.df[S.categorize(c.df) == "feasible"]
-        err = pd.to_numeric(feas["cl_ee_position_error"], errors="coerce")
-        feas = feas[np.isfinite(err)].assign(missed=err[np.isfinite(err)] > TRACKING_MISS_M)
+    feas = _tracking_checked(c.df)  # a plan the guidance calls feasible but tracking cannot follow is shown
+    if feas is not None:
         by = [a for a in ("strategy", "rate_deg_s") if a in feas.columns]
         if len(feas) and by:
             t = feas.groupby(by)["missed"].agg(feasible="size", tracking_missed="sum").reset_index()
