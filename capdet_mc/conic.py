@@ -143,11 +143,6 @@ class Structure:
     def m(self) -> int:
         return self.A_pattern.shape[0]
 
-    def matrix(self, values: Array) -> sp.csc_matrix:
-        A = self.A_pattern.copy()
-        A.data = np.asarray(values, float)[self.A_perm]
-        return A
-
 
 #: Clarabel's settings. Iterative refinement of the KKT solves is off: on Problems 1 and 2 it took ~45 %
 #: of the solve time (bench, 2026-12-13). Without it the equality rows would only be met to ~1e-9,

@@ -60,20 +60,14 @@ def _qdot(x: Array, n: int, q0: Array, R0: Array) -> Array:
     return out
 
 
-def base_wrench_pin(model: ChaserModel, R0: Array, f0: Array, n0: Array) -> Array:
-    """Pinocchio generalised force of f0 at the base CoM and torque n0 (inertial), [6+n]."""
-    tau = np.zeros(6 + model.n)
-    tau[:6] = cv.pin_base_wrench(R0, f0, n0, model.base_lever_body)
-    return tau
-
-
 def forward_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array, tau_m: Array) -> Array:
     """dx/dt under all controls (Pinocchio ABA), [len(x)]."""
     n = model.n
     q0, R0, q = _unpack(x, n)
     v = x[7 + n :]
-    tau = base_wrench_pin(model, R0, f0, n0)
-    tau[6:] += tau_m
+    tau = np.empty(6 + n)
+    tau[:6] = cv.pin_base_wrench(R0, f0, n0, model.base_lever_body)
+    tau[6:] = tau_m
     a = pin.aba(model.pin_model, data, q, v, tau)
     return np.concatenate([_qdot(x, n, q0, R0), a])
 
