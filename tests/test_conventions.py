@@ -50,6 +50,15 @@ def test_quat_to_matrix_matches_scipy(rng):
         assert np.allclose(cv.quat_to_matrix(3.7 * q), Rotation.from_quat(q).as_matrix(), atol=1e-13)
 
 
+def test_batched_quat_to_matrix_matches_scipy(rng):
+    """The batched path (its own product map, not the single-quaternion formula) against scipy, any leading
+    shape, quaternions not normalised."""
+    q = rng.normal(size=(2, 7, 4)) * rng.uniform(0.2, 5.0, size=(2, 7, 1))
+    ref = Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(2, 7, 3, 3)
+    np.testing.assert_allclose(cv.quat_to_matrix(q), ref, atol=1e-13)
+    np.testing.assert_allclose(cv.quat_to_matrix(q[0]), ref[0], atol=1e-13)
+
+
 def test_left_right_matrices_reproduce_product(rng):
     for _ in range(N_RANDOM):
         p, q = rng.normal(size=4), rng.normal(size=4)  # not unit: the identities are bilinear
