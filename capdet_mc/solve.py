@@ -36,7 +36,7 @@ from .preset import PresetProfile, integrate_preset, preset_duration
 from .reconfiguration import ReconfigurationProblem, solve_reconfiguration
 from .simulate import Controls, Reference, chaser_state, prescribed_rhs, simulate, simulate_tracking, zoh, zoh_index
 from .target import TargetModel, TargetMotion, initial_state
-from .terminal import TerminalGeometry, TerminalState, combined_angular_momentum, select_terminal
+from .terminal import TerminalGeometry, TerminalState, combined_angular_momentum, grid_joint_rate, select_terminal
 from .translation import TranslationProblem, TranslationResult, solve_translation
 
 Array = NDArray[np.float64]
@@ -104,22 +104,19 @@ def _choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Targe
     if m.strategy == "wait" and rate > 0:
         window = min(2 * np.pi / rate, m.capture_window_max)
     motion = TargetMotion.propagate(target, q_init, w_init, window + m.t_f)
-    starts = np.linspace(0.0, window, sc.guidance.wait_samples) if window > 0 else np.array([0.0])
-    best: tuple[float, float] | None = None
-    for ts in starts:  # rank start times on the phi grid, then refine phi at the best one
-        q_r, w_r = motion.state(ts + m.t_f)
-        term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
-                               sc.guidance.phi_samples, q0_chaser, refine=len(starts) == 1)
-        score = float(np.linalg.norm(term.u_m))
-        if best is None or score < best[0] - 1e-12:
-            best = (score, float(ts))
-    assert best is not None
-    if len(starts) == 1:
-        return best[1], motion, term
-    q_r, w_r = motion.state(best[1] + m.t_f)
+    t_start = 0.0
+    if window > 0:  # rank start times by |u_m^f| on the phi grid (the earliest of near-ties), refine at the best
+        best = np.inf
+        for ts in np.linspace(0.0, window, sc.guidance.wait_samples):
+            q_r, w_r = motion.state(ts + m.t_f)
+            score = grid_joint_rate(chaser, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
+                                    sc.guidance.phi_samples, q0_chaser)
+            if score < best - 1e-12:
+                best, t_start = score, float(ts)
+    q_r, w_r = motion.state(t_start + m.t_f)
     term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
                            sc.guidance.phi_samples, q0_chaser)
-    return best[1], motion, term
+    return t_start, motion, term
 
 
 def step1_problem(sc: Scenario, chaser: ChaserModel, data: object, r_ko: float, target: TargetModel, motion: TargetMotion,

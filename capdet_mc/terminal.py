@@ -253,13 +253,10 @@ def _joint_rate_scan(chaser: ChaserModel, target: TargetModel, geom: TerminalGeo
     return norms
 
 
-def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
-                    q_r: Array, w_r: Array, kind: str, formulation: str, samples: int,
-                    q0_initial: Array, refine: bool = True) -> TerminalState:
-    """Terminal state with phi chosen on a grid of `samples` angles, then refined (Sec. 4.3).
-
-    ``refine=False`` stops at the best grid angle (used to rank start times quickly, Sec. 4.4).
-    """
+def _phi_scores(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array, kind: str,
+                formulation: str, samples: int, q0_initial: Array) -> tuple[Array, Array, Callable[[float], float]]:
+    """(phi grid [samples], score on it, score function) of the phi choice (Sec. 4.3): |u_m^f| for
+    capture_detumble; the base rotation from the initial attitude for capture_only (where u_m^f = 0)."""
     grid = np.linspace(-np.pi, np.pi, samples, endpoint=False)
     if kind == "capture_only":
         axis = cv.quat_to_matrix(q_r) @ target.grapple_axis_body
@@ -267,17 +264,29 @@ def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom
         def score(phi: float) -> float:
             return _rotation_angle(_attitude(geom, axis, phi), q0_initial)
 
-        vals = np.array([score(p) for p in grid])
-    else:
-        scan = _joint_rate_scan(chaser, target, geom, q_r, w_r, formulation)
+        return grid, np.array([score(p) for p in grid]), score
+    scan = _joint_rate_scan(chaser, target, geom, q_r, w_r, formulation)
 
-        def score(phi: float) -> float:
-            return float(scan(np.array([phi]))[0])
+    def rate(phi: float) -> float:
+        return float(scan(np.array([phi]))[0])
 
-        vals = scan(grid)
+    return grid, scan(grid), rate
+
+
+def grid_joint_rate(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array,
+                    kind: str, formulation: str, samples: int, q0_initial: Array) -> float:
+    """|u_m^f| (rad/s) at the best angle of the phi grid: the wait strategy's ranking of start times (Sec. 4.4)."""
+    if kind == "capture_only":
+        return 0.0  # every body moves rigidly with the target
+    return float(_phi_scores(chaser, target, geom, q_r, w_r, kind, formulation, samples, q0_initial)[1].min())
+
+
+def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
+                    q_r: Array, w_r: Array, kind: str, formulation: str, samples: int,
+                    q0_initial: Array) -> TerminalState:
+    """Terminal state with phi chosen on a grid of `samples` angles, then refined (Sec. 4.3)."""
+    grid, vals, score = _phi_scores(chaser, target, geom, q_r, w_r, kind, formulation, samples, q0_initial)
     i = int(np.argmin(vals))
-    if not refine:
-        return terminal_state(chaser, data, target, geom, q_r, w_r, kind, formulation, float(grid[i]))
     step = 2 * np.pi / samples
     res = minimize_scalar(score, bounds=(grid[i] - step, grid[i] + step), method="bounded",
                           options={"xatol": 1e-4})
