@@ -28,16 +28,17 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from . import __version__
-from . import conventions as cv
-from .chaser import ChaserModel, ChaserState, wrap_to_range
 from .config import Scenario
-from .conic import SCPResult
-from .preset import PresetProfile, integrate_preset, preset_duration
-from .reconfiguration import ReconfigurationProblem, solve_reconfiguration
-from .simulate import Controls, Reference, chaser_state, prescribed_rhs, simulate, simulate_tracking, zoh, zoh_index
-from .target import TargetModel, TargetMotion, initial_state
-from .terminal import TerminalGeometry, TerminalState, combined_angular_momentum, grid_joint_rate, select_terminal
-from .translation import TranslationProblem, TranslationResult, solve_translation
+from .guidance.conic import SCPResult
+from .guidance.preset import PresetProfile, integrate_preset, preset_duration
+from .guidance.reconfiguration import ReconfigurationProblem, solve_reconfiguration
+from .guidance.terminal import TerminalGeometry, TerminalState, combined_angular_momentum, grid_joint_rate, select_terminal
+from .guidance.translation import TranslationProblem, TranslationResult, solve_translation
+from .model import conventions as cv
+from .model.chaser import ChaserModel, ChaserState, wrap_to_range
+from .model.dynamics import chaser_state, prescribed_rhs, zoh, zoh_index
+from .model.target import TargetModel, TargetMotion, initial_state
+from .verification.simulate import Controls, Reference, simulate, simulate_tracking
 
 Array = NDArray[np.float64]
 SCHEMA_VERSION = 1

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from capdet_mc import conventions as cv
-from capdet_mc.chaser import ChaserModel, ChaserState
 from capdet_mc.config import ChaserConfig, LimitsConfig, TargetConfig
-from capdet_mc.target import TargetModel
+from capdet_mc.model import conventions as cv
+from capdet_mc.model.chaser import ChaserModel, ChaserState
+from capdet_mc.model.target import TargetModel
 
 GRASP = np.array([-np.pi, np.pi / 4, -np.pi / 4])  # Table 1 grasping configuration
 STOWED = np.array([np.pi, np.pi / 2, np.pi / 2])  # Table 1 initial configuration

@@ -24,12 +24,10 @@ from typer.testing import CliRunner
 
 from capdet_mc.campaign import schema as sch
 from capdet_mc.campaign import store
-from capdet_mc.campaign.cli import make_app
 from capdet_mc.campaign.runner import run_campaign
 from capdet_mc.campaign.spec import load_campaign
-from capdet_mc.target import initial_state
-
-pytest.importorskip("capdet_mc.solve")
+from capdet_mc.cli.campaign import make_app
+from capdet_mc.model.target import initial_state
 
 TINY = """\
 name: tiny
@@ -119,7 +117,7 @@ def test_same_rows_with_one_worker_any_order_and_fresh_solver_processes(camp_fil
 
 def test_kill9_mid_run_then_resume_equals_an_uninterrupted_run(camp_file: Path, reference: dict[str, dict]) -> None:
     out = camp_file.parent / "killed"
-    cmd = [sys.executable, "-m", "capdet_mc.campaign.cli", "run", str(camp_file), "--out", str(out)]
+    cmd = [sys.executable, "-m", "capdet_mc.cli.campaign", "run", str(camp_file), "--out", str(out)]
     proc = subprocess.Popen(
         [*cmd, "--workers", "2", "--progress", "none"],
         start_new_session=True,

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from capdet_mc.campaign.cli import make_app
 from capdet_mc.campaign.spec import campaign_from_dict, format_value, load_campaign, parse_shard
+from capdet_mc.cli.campaign import make_app
 from capdet_mc.config import ConfigError
-from capdet_mc.target import initial_state
+from capdet_mc.model.target import initial_state
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "campaigns" / "paper-fig7.yaml"

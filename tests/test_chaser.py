@@ -1,4 +1,4 @@
-"""capdet_mc.chaser on the paper chaser (Table 1, SPART's SC_3DoF numbers).
+"""capdet_mc.model.chaser on the paper chaser (Table 1, SPART's SC_3DoF numbers).
 
 References: an independent hand-written forward kinematics and mass model from the URDF numbers
 (scipy rotations, numpy only), central finite differences, Pinocchio's centroidal momentum, and
@@ -14,9 +14,9 @@ from conftest import GRASP, STOWED, central_diff, moved, random_chaser_state, re
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from capdet_mc import conventions as cv
-from capdet_mc.chaser import ChaserModel, ChaserState, wrap_to_range
 from capdet_mc.config import ChaserConfig, ConfigError, LimitsConfig
+from capdet_mc.model import conventions as cv
+from capdet_mc.model.chaser import ChaserModel, ChaserState, wrap_to_range
 
 Z = np.array([0.0, 0.0, 1.0])
 X = np.array([1.0, 0.0, 0.0])

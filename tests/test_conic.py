@@ -1,4 +1,4 @@
-"""One conic formulation, three backends (capdet_mc.conic) against scipy and analytic answers.
+"""One conic formulation, three backends (capdet_mc.guidance.conic) against scipy and analytic answers.
 
 Test problems are stated twice: once in the module's standard form (``A z + s = b``, ``s`` in
 zero x non-negative x second-order cones) and once directly for scipy's SLSQP or by hand.
@@ -11,7 +11,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import minimize
 
-from capdet_mc.conic import Builder, Structure, Subproblem, inscribed_directions
+from capdet_mc.guidance.conic import Builder, Structure, Subproblem, inscribed_directions
 
 BACKENDS = ["clarabel", "osqp", "ipopt"]
 
@@ -187,7 +187,7 @@ def test_inscribed_directions_cover_the_sphere(count):
         worst = min(worst, float(np.min(np.max(x @ d.T, axis=1))))
     assert worst >= cosg - 1e-12
     assert worst - cosg <= 0.05 * (1 - cosg)  # not a loose bound: random directions nearly reach it
-    # the give-away stated in capdet_mc.conic: 22 % (16 facets), 5.8 % (64)
+    # the give-away stated in capdet_mc.guidance.conic: 22 % (16 facets), 5.8 % (64)
     assert 1 - cosg == pytest.approx({16: 0.22, 32: 0.114, 64: 0.058, 128: 1 - cosg}[count], abs=0.006)
 
 
@@ -215,7 +215,7 @@ def test_osqp_solutions_never_violate_the_true_cone():
 def test_clarabel_fast_path_that_falls_short_is_repeated_with_clarabels_defaults(monkeypatch):
     """A fast-path solve that ends short of 'Solved' (here: an iteration cap of 2) is solved again with
     Clarabel's own defaults, giving the same answer as SLSQP; the fast path is restored afterwards."""
-    import capdet_mc.conic as conic
+    import capdet_mc.guidance.conic as conic
 
     c, a, beta, x3 = CASES[0]
     st, vals, b, q, const = projection_problem(c, a, beta, x3)

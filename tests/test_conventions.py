@@ -1,4 +1,4 @@
-"""capdet_mc.conventions: quaternion algebra and the Pinocchio <-> paper conversions.
+"""capdet_mc.model.conventions: quaternion algebra and the Pinocchio <-> paper conversions.
 
 References: scipy's Rotation (quaternion algebra), central finite differences (Jacobians, time
 derivatives of H), Pinocchio's ABA (forward dynamics in its own coordinates), and the Lagrange /
@@ -13,8 +13,8 @@ import pytest
 from conftest import central_diff, moved, random_quat, rel_err
 from scipy.spatial.transform import Rotation
 
-from capdet_mc import conventions as cv
-from capdet_mc.chaser import ChaserState
+from capdet_mc.model import conventions as cv
+from capdet_mc.model.chaser import ChaserState
 
 N_RANDOM = 20
 

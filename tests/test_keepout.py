@@ -13,8 +13,8 @@ from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
-from capdet_mc.keepout import Hull, box_signed_distance, signed_distances, union_signed_distance
-from capdet_mc.target import Box, TargetModel
+from capdet_mc.model.keepout import Hull, box_signed_distance, signed_distances, union_signed_distance
+from capdet_mc.model.target import Box, TargetModel
 
 
 # --------------------------------------------------------------------------- references

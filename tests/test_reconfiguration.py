@@ -1,7 +1,7 @@
 """Step 2, the internal re-configuration (Sec. 4.2, Problem 2).
 
 References: central finite differences of the exact reduced (CoM-frame) dynamics for the analytic
-linearisation, Pinocchio's articulated-body algorithm (through simulate.forward_rhs) for the reduced
+linearisation, Pinocchio's articulated-body algorithm (through model.dynamics.forward_rhs) for the reduced
 dynamics themselves, and the transcription's own rules (eq. 64, 67) and limits (eq. 76-78) and entry
 conditions (eq. 79-82) re-checked on the initial guess and on a solved paper maneuver.
 """
@@ -13,18 +13,18 @@ import pytest
 from conftest import STOWED, random_quat
 from scipy.spatial.transform import Rotation
 
-from capdet_mc import conventions as cv
 from capdet_mc import solve as solve_mod
-from capdet_mc.chaser import ChaserState
 from capdet_mc.config import load_scenario, with_overrides
-from capdet_mc.reconfiguration import (
+from capdet_mc.guidance.reconfiguration import (
     ReconfigurationProblem,
     initial_guess,
     linearize_batch,
     linearized_dynamics,
     reduced_dynamics,
 )
-from capdet_mc.simulate import forward_rhs, state_vector
+from capdet_mc.model import conventions as cv
+from capdet_mc.model.chaser import ChaserState
+from capdet_mc.model.dynamics import forward_rhs, state_vector
 
 
 def random_reduced_state(chaser, rng):

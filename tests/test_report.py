@@ -20,15 +20,9 @@ import pandas as pd
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-c", "from capdet_mc.cli import main; main()"]
+CLI = [sys.executable, "-c", "from capdet_mc.cli.main import main; main()"]
 DECIDED = {"feasible", "infeasible", "not_converged"}
 
-
-def _engine_missing() -> str | None:
-    for mod in ("capdet_mc/solve.py", "capdet_mc/campaign/runner.py", "capdet_mc/campaign/cli.py"):
-        if not (ROOT / mod).is_file():
-            return f"campaign engine / guidance not available yet ({mod} missing): cannot build a real campaign"
-    return None
 
 
 def run_cli(
@@ -83,9 +77,6 @@ samples: 2
 @pytest.fixture(scope="session")
 def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """2 t_f x 2 rates x 2 strategies x 2 samples = 16 real maneuvers."""
-    why = _engine_missing()
-    if why:
-        pytest.skip(why)
     tmp = tmp_path_factory.mktemp("campaign")
     return _campaign(tmp, "tiny", TINY)
 
@@ -93,9 +84,6 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def partial(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The same 16-job campaign, of which only shard 0/3 has run (a campaign still in progress)."""
-    why = _engine_missing()
-    if why:
-        pytest.skip(why)
     tmp = tmp_path_factory.mktemp("partial")
     return _campaign(tmp, "tiny", TINY, extra=("--shard", "0/3"))
 
@@ -114,9 +102,6 @@ def single(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     Three jobs fail in the runner (error, crashed, timeout): the report must show them as such.
     """
-    why = _engine_missing()
-    if why:
-        pytest.skip(why)
     tmp = tmp_path_factory.mktemp("single")
     return _campaign(
         tmp,

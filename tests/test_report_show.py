@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-c", "from capdet_mc.cli import main; main()"]
+CLI = [sys.executable, "-c", "from capdet_mc.cli.main import main; main()"]
 # (rate deg/s, t_f s, strategy): tried in order until one is feasible (a trajectory to show)
 CANDIDATES = [("1", "80", "nowait"), ("0", "90", "nowait"), ("2", "100", "nowait"), ("1", "80", "wait")]
 
@@ -26,8 +26,6 @@ def run_cli(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProc
 
 @pytest.fixture(scope="session")
 def solve_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    if not (ROOT / "capdet_mc" / "solve.py").is_file():
-        pytest.skip("guidance not available yet (capdet_mc/solve.py missing): cannot write a real solve folder")
     tmp = tmp_path_factory.mktemp("solve")
     scenario = tmp / "scenario.yaml"  # the paper scenario on a coarser capture-angle grid (faster)
     scenario.write_text("guidance:\n  phi_samples: 12\n  wait_samples: 7\n")

@@ -1,4 +1,4 @@
-"""capdet_mc.target: torque-free rigid body (Euler's equations) and its random initial state.
+"""capdet_mc.model.target: torque-free rigid body (Euler's equations) and its random initial state.
 
 References: conservation of inertial angular momentum and kinetic energy (torque-free motion),
 the principal-axis spin solution, eq. 5 / eq. 9 / eq. 28 checked by finite differences, and the
@@ -12,9 +12,9 @@ import pytest
 from conftest import central_diff, random_quat
 from scipy.spatial.transform import Rotation
 
-from capdet_mc import conventions as cv
 from capdet_mc.config import TargetConfig
-from capdet_mc.target import TargetModel, TargetMotion, initial_state, random_initial_state
+from capdet_mc.model import conventions as cv
+from capdet_mc.model.target import TargetModel, TargetMotion, initial_state, random_initial_state
 
 RATE = np.deg2rad(10.0)  # Table 1's largest tumbling rate
 

@@ -1,6 +1,6 @@
 """Terminal conditions at capture (Sec. 3.1, eq. 19-38; phi selection Sec. 4.3).
 
-Every quantity is re-derived here, independently of capdet_mc.terminal: the chaser's momenta,
+Every quantity is re-derived here, independently of capdet_mc.guidance.terminal: the chaser's momenta,
 centre of mass and end-effector kinematics come straight from Pinocchio on the converted
 configuration / velocity (pin.computeCentroidalMomentum, forward kinematics, getFrameVelocity),
 the target's momentum from scipy rotations (eq. 9), the grapple velocity from eq. 28 and the
@@ -15,10 +15,10 @@ import pytest
 from conftest import GRASP, STOWED
 from scipy.spatial.transform import Rotation
 
-from capdet_mc import conventions as cv
-from capdet_mc.chaser import wrap_to_range
-from capdet_mc.target import random_initial_state
-from capdet_mc.terminal import TerminalGeometry, select_terminal, terminal_state
+from capdet_mc.guidance.terminal import TerminalGeometry, select_terminal, terminal_state
+from capdet_mc.model import conventions as cv
+from capdet_mc.model.chaser import wrap_to_range
+from capdet_mc.model.target import random_initial_state
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 RATES_DEG = [0.5, 1.0, 2.0, 3.0, 4.0, 5.0, 6.5, 8.0, 9.0, 10.0]  # ~10 random targets over 0-10 deg/s
@@ -224,7 +224,7 @@ def test_phi_minimises_joint_rate_over_the_grid(chaser, target, geom, formulatio
 def test_phi_scan_by_equivariance_equals_one_solve_per_attitude(chaser, target, geom, formulation):
     """The phi scan rotates the scene instead of the chaser (one velocity map per target state): its
     |u_m^f| equals the full terminal solve at each attitude."""
-    from capdet_mc.terminal import _joint_rate_scan
+    from capdet_mc.guidance.terminal import _joint_rate_scan
 
     data = chaser.new_data()
     for i, rate_deg in [(1, 2.0), (5, 7.0)]:

@@ -16,14 +16,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from capdet_mc.chaser import wrap_to_range
 from capdet_mc.config import load_scenario, with_overrides
-from capdet_mc.keepout import union_signed_distance
-from capdet_mc.preset import PresetProfile, preset_duration
+from capdet_mc.guidance.preset import PresetProfile, preset_duration
+from capdet_mc.guidance.terminal import TerminalGeometry
+from capdet_mc.guidance.translation import solve_translation
+from capdet_mc.model.chaser import wrap_to_range
+from capdet_mc.model.keepout import union_signed_distance
+from capdet_mc.model.target import Box, TargetModel, initial_state
 from capdet_mc.solve import _choose_start, build_chaser, initial_chaser_state, step1_problem
-from capdet_mc.target import Box, TargetModel, initial_state
-from capdet_mc.terminal import TerminalGeometry
-from capdet_mc.translation import solve_translation
 
 
 def build_problem(rate_deg: float, nodes: int, seed: int = 0, sample: int = 0):

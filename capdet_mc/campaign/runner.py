@@ -312,7 +312,7 @@ class CampaignRunner:
         return todo, n, skipped
 
     def payload(self, job: Job, attempt: int) -> dict[str, Any]:
-        from ..target import initial_state
+        from ..model.target import initial_state
 
         sc = self.campaign.scenario(job)
         q, w = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)

@@ -32,7 +32,7 @@ def capdet_mc_command() -> list[str]:
     found = shutil.which("capdet-mc")
     if found:
         return [str(Path(found).resolve())]
-    return [sys.executable, "-c", "from capdet_mc.cli import main; main()"]
+    return [sys.executable, "-c", "from capdet_mc.cli.main import main; main()"]
 
 
 @dataclass

@@ -27,10 +27,10 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .config import Step1Config
+from ..config import Step1Config
+from ..model.keepout import Hull, signed_distances, union_signed_distance
+from ..model.target import TargetModel
 from .conic import Builder, SCPResult, Structure, Subproblem
-from .keepout import Hull, signed_distances, union_signed_distance
-from .target import TargetModel
 
 Array = NDArray[np.float64]
 

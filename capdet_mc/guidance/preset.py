@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .chaser import ChaserModel, ChaserState
-from .simulate import chaser_state, integrate_prescribed, state_vector
+from ..model.chaser import ChaserModel, ChaserState
+from ..model.dynamics import chaser_state, integrate_prescribed, state_vector
 from .terminal import TerminalState
 
 Array = NDArray[np.float64]
@@ -71,7 +71,7 @@ class PresetProfile:
 class PresetMotion:
     """Sampled pre-set period: times t [k] (increasing, t_ps .. t_f) and the chaser state there.
 
-    x [k x (13 + 2n)] integration states (see :mod:`capdet_mc.simulate`), tau_m [k x n] joint
+    x [k x (13 + 2n)] integration states (see :mod:`capdet_mc.verification.simulate`), tau_m [k x n] joint
     torques that realise the ramp, states: ChaserState per sample (paper convention).
     """
 

@@ -1,4 +1,4 @@
-"""capdet-mc command line: ``solve``, and the commands registered by ``campaign`` and ``report``.
+"""capdet-mc command line: the app; each command group registers itself from its own module of this package.
 
 Bad input (YAML, URDF, options) is one line on stderr naming the file/field and what was expected,
 exit code 2, no traceback.
@@ -7,12 +7,13 @@ exit code 2, no traceback.
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
-from typing import Any
 
 import typer
 
-from .config import ConfigError
+from ..config import ConfigError
+from . import campaign as campaign_cmd
+from . import report as report_cmd
+from . import solve as solve_cmd
 
 app = typer.Typer(
     add_completion=False,
@@ -22,38 +23,10 @@ app = typer.Typer(
 )
 
 
-def fail(message: str, code: int = 2) -> None:
-    """Print one error line and exit (code 2 = bad input)."""
-    typer.echo(f"capdet-mc: error: {message}", err=True)
-    raise typer.Exit(code)
-
-
-def guarded(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn ConfigError into one line and exit code 2."""
-    import functools
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return fn(*args, **kwargs)
-        except ConfigError as e:
-            fail(str(e))
-
-    return wrapper
-
-
 def _register_subcommands() -> None:
-    from . import solve_cli
-
-    solve_cli.register(app)
-    for mod in ("capdet_mc.campaign.cli", "capdet_mc.report.cli"):
-        try:
-            module = __import__(mod, fromlist=["register"])
-        except ModuleNotFoundError as e:
-            if e.name != mod:
-                raise
-            continue
-        module.register(app)
+    solve_cmd.register(app)
+    campaign_cmd.register(app)
+    report_cmd.register(app)
 
 
 def main() -> None:

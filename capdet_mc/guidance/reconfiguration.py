@@ -12,7 +12,7 @@ N2 uniform nodes over [0, t_ps]. Per node the variables are ``u_bar = [w0; u_m]`
   reference, ``w_mid = (w[n] + w[n+1]) / 2``.
 * Dynamics (eq. 59, 75), imposed at each interval's midpoint state (second-order accurate for the
   held torque; the last node carries the pre-set's entry torque), in the exact CoM-frame form
-  ``tau_bar = H_bar a + c_bar + K f0`` of :mod:`capdet_mc.comframe`. Eq. 75 linearises about the
+  ``tau_bar = H_bar a + c_bar + K f0`` of :mod:`capdet_mc.model.comframe`. Eq. 75 linearises about the
   reference (previous iterate) in accelerations and velocities; we also linearise in joint angles
   (analytic, RNEA derivatives) and attitude (analytic), since the attitude is free to move far between
   iterations and frozen inertial-frame inertias make the SCP cycle. The exact-dynamics residual of
@@ -50,10 +50,10 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from . import conventions as cv
-from .chaser import ChaserModel
-from .comframe import reduced_dynamics, reduced_terms, reduced_terms_batch  # noqa: F401 (re-exported)
-from .config import Step2Config
+from ..config import Step2Config
+from ..model import conventions as cv
+from ..model.chaser import ChaserModel
+from ..model.comframe import reduced_dynamics, reduced_terms, reduced_terms_batch  # noqa: F401 (re-exported)
 from .conic import Builder, SCPResult, Structure, Subproblem
 
 Array = NDArray[np.float64]
@@ -144,7 +144,7 @@ def linearized_dynamics(model: ChaserModel, data: object, q0: Array, theta: Arra
     ``tau ~ tau_ref + H_bar (a - a_ref) + B_u (u - u_ref) + B_theta (theta - theta_ref) + B_q (q - q_ref)``.
 
     * B_u, B_theta: analytic, from Pinocchio's RNEA derivatives at the CoM acceleration that the reduction
-      implies (see :func:`capdet_mc.comframe.reduced_terms_batch`).
+      implies (see :func:`capdet_mc.model.comframe.reduced_terms_batch`).
     * B_q: analytic, by equivariance: rotating the whole chaser by a small inertial ``dphi`` with inertial
       u_bar, a, f0 held gives ``tau(dphi) = P tau_0(P^T u, P^T a, dR^T f0)``, ``P = blkdiag(dR, I)``, so
       ``d tau / d phi_j = E_j tau - B_u E_j u - H_bar E_j a - K (e_j x f0)``; and

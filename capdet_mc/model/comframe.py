@@ -40,7 +40,7 @@ def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Arra
     """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3], derivs).
 
     Pinocchio (CRBA, nonLinearEffects, RNEA derivatives) per state; every conversion to the paper's
-    coordinates (:mod:`capdet_mc.conventions`: ``H = T^T M T``, ``C u = T^T nle`` at r0_dot = 0,
+    coordinates (:mod:`capdet_mc.model.conventions`: ``H = T^T M T``, ``C u = T^T nle`` at r0_dot = 0,
     ``d(C u)/du = T^T dnle/dv T``) and the CoM-frame reduction are vectorised.
 
     With ``accel_force = (a [N x m], f0 [N x 3])`` (inertial), derivs = (B_u, B_theta): the analytic

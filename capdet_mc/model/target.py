@@ -20,8 +20,8 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
+from ..config import TargetConfig
 from . import conventions as cv
-from .config import TargetConfig
 
 Array = NDArray[np.float64]
 

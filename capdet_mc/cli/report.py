@@ -6,9 +6,11 @@ from pathlib import Path
 
 import typer
 
+from .errors import guarded
+
 
 def register(app: typer.Typer) -> None:
-    from ..cli import guarded
+
 
     @app.command("report")
     @guarded
@@ -17,8 +19,8 @@ def register(app: typer.Typer) -> None:
         out: Path | None = typer.Option(None, "--out", help="output folder (default: RESULTS_DIR/report)"),
     ) -> None:
         """Figures of the paper's Sec. 5 (Figs. 7-10) and more, with the table behind each, from a campaign."""
-        from .data import load_campaign
-        from .index import build_report
+        from ..report.data import load_campaign
+        from ..report.index import build_report
 
         camp = load_campaign(results_dir)
         dest = out if out is not None else Path(results_dir) / "report"
@@ -41,7 +43,7 @@ def register(app: typer.Typer) -> None:
         seconds: float = typer.Option(10.0, "--seconds", min=1.0, max=120.0, help="animation length, s"),
     ) -> None:
         """Pictures of one maneuver: 3-D path around the tumbling target, time histories, momenta, animation."""
-        from .show import load_solve, show
+        from ..report.show import load_solve, show
 
         sol = load_solve(solve_dir)
         dest = out if out is not None else Path(solve_dir) / "show"

@@ -29,9 +29,9 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
 
-from . import conventions as cv
-from .chaser import ChaserModel, ChaserState
-from .target import TargetModel
+from ..model import conventions as cv
+from ..model.chaser import ChaserModel, ChaserState
+from ..model.target import TargetModel
 
 Array = NDArray[np.float64]
 

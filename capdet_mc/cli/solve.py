@@ -7,6 +7,8 @@ from typing import Any
 
 import typer
 
+from .errors import guarded
+
 
 def _overrides(rate: float | None, t_f: float | None, seed: int | None, sample: int | None, strategy: str | None,
                maneuver: str | None, terminal_velocity: str | None, backend: str | None,
@@ -24,7 +26,7 @@ def _overrides(rate: float | None, t_f: float | None, seed: int | None, sample: 
 
 
 def register(app: typer.Typer) -> None:
-    from .cli import guarded
+
 
     @app.command("solve")
     @guarded
@@ -43,14 +45,14 @@ def register(app: typer.Typer) -> None:
         no_verify: bool = typer.Option(False, "--no-verify", help="skip the forward simulation"),
     ) -> None:
         """Solve one capture-and-detumble maneuver and write files from which it can be re-derived."""
-        from .config import load_scenario, with_overrides
-        from .solve import solve_maneuver, write_outputs
+        from ..config import load_scenario, with_overrides
+        from ..solve import solve_maneuver, write_outputs
 
         sc = load_scenario(scenario)
         o = _overrides(rate_deg_s, t_f, seed, sample, strategy, maneuver, terminal_velocity, backend, nodes, no_verify)
         if o:
             sc = with_overrides(sc, o, source="command line")
-        from .solve import build_chaser
+        from ..solve import build_chaser
 
         build_chaser(sc)  # bad URDF / limits -> ConfigError before any work
         res = solve_maneuver(sc)

@@ -3,7 +3,7 @@
 :class:`ChaserModel` is immutable (Pinocchio's ``model``, masses, limits, reach); every call
 takes a :class:`ChaserState` and a per-call work buffer ``data = model.new_data()``, and
 returns quantities in the paper's coordinates (inertial, ``u = [r0_dot; w0; u_m]``; see
-:mod:`capdet_mc.conventions`, the only place that converts from Pinocchio's).
+:mod:`capdet_mc.model.conventions`, the only place that converts from Pinocchio's).
 
 SPART's convention: the URDF root link is the base; fixed joints are merged into their parent
 (so the paper chaser's base is the 100 kg cube plus the 5 kg post, 105 kg, Table 1).
@@ -22,8 +22,8 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from ..config import ChaserConfig, ConfigError, LimitsConfig
 from . import conventions as cv
-from .config import ChaserConfig, ConfigError, LimitsConfig
 
 Array = NDArray[np.float64]
 

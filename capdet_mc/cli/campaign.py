@@ -1,6 +1,6 @@
 """``capdet-mc run | plan | status | submit``: Monte Carlo campaigns from a YAML sweep.
 
-Bad input is one line on stderr and exit code 2 (:func:`capdet_mc.cli.guarded`). ``run`` exits 0
+Bad input is one line on stderr and exit code 2 (:func:`capdet_mc.cli.errors.guarded`). ``run`` exits 0
 when every job of the (shard of the) campaign has a committed row, whatever their statuses, and
 130 when interrupted (Ctrl-C / SIGTERM) after committing the finished jobs.
 """
@@ -14,11 +14,11 @@ from typing import Annotated
 
 import typer
 
-from ..cli import guarded
+from ..campaign import schema as sch
+from ..campaign import store
+from ..campaign.spec import Campaign, load_campaign, parse_shard
 from ..config import ConfigError
-from . import schema as sch
-from . import store
-from .spec import Campaign, load_campaign, parse_shard
+from .errors import guarded
 
 CampaignArg = Annotated[Path, typer.Argument(help="campaign YAML file", show_default=False)]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="output folder (default: the campaign's output, else results/<name>)")]
@@ -42,7 +42,7 @@ def cmd_run(
     time_limit: Annotated[float | None, typer.Option("--time-limit", help="override the per-job wall limit, s")] = None,
 ) -> None:
     """Run (or resume) a campaign: every job not yet committed under the output folder."""
-    from .runner import CampaignRunner
+    from ..campaign.runner import CampaignRunner
 
     if progress not in ("auto", "rich", "plain", "none"):
         raise ConfigError(f"--progress: expected auto, rich, plain or none, got {progress!r}")
@@ -94,7 +94,7 @@ def cmd_plan(
     out: OutOpt = None,
 ) -> None:
     """Dry run: job, cell and shard counts and a time estimate. Writes nothing."""
-    from .runner import default_workers
+    from ..campaign.runner import default_workers
 
     camp = _load(campaign)
     cfg = camp.cfg
@@ -208,7 +208,7 @@ def cmd_submit(
     dry_run: Annotated[bool, typer.Option("--dry-run", help="write and print the scripts, do not submit")] = False,
 ) -> None:
     """Write an sbatch job array (one `capdet-mc run --shard` per task) + an afterok report job; submit."""
-    from . import slurm
+    from ..campaign import slurm
 
     camp = _load(campaign)
     sub = slurm.prepare(
@@ -249,7 +249,7 @@ def register(app: typer.Typer) -> None:
 
 
 def make_app() -> typer.Typer:
-    """A stand-alone app with just the campaign commands (``python -m capdet_mc.campaign.cli``)."""
+    """A stand-alone app with just the campaign commands (``python -m capdet_mc.cli.campaign``)."""
     app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False)
     register(app)
     return app
