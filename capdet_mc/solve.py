@@ -12,9 +12,7 @@ time, 0 at the start, ``t_f`` at capture.
 from __future__ import annotations
 
 import json
-import os
 import platform
-import tempfile
 import time
 import traceback
 from dataclasses import dataclass
@@ -29,6 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from . import __version__
 from .config import Scenario
+from .files import atomic_write, atomic_write_bytes
 from .guidance.conic import SCPResult
 from .guidance.preset import PresetProfile, integrate_preset, preset_duration
 from .guidance.reconfiguration import ReconfigurationProblem, solve_reconfiguration
@@ -426,40 +425,20 @@ def _terminal_errors(chaser: ChaserModel, data: object, target: TargetModel, ter
 
 
 # --------------------------------------------------------------------------- files
-def _atomic_write_bytes(path: Path, payload: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(payload)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_outputs(result: ManeuverResult, out_dir: str | Path) -> Path:
     """Write chaser.urdf, trajectory.parquet (if any) and summary.json, each atomically."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write_bytes(out / "chaser.urdf", Path(result.chaser_urdf).read_bytes())
+    atomic_write_bytes(out / "chaser.urdf", Path(result.chaser_urdf).read_bytes())
     if result.trajectory is not None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
         table = pa.Table.from_pandas(result.trajectory, preserve_index=False)
-        fd, tmp = tempfile.mkstemp(dir=out, prefix=".trajectory.", suffix=".tmp")
-        os.close(fd)
-        try:
-            pq.write_table(table, tmp)
-            os.replace(tmp, out / "trajectory.parquet")
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write(out / "trajectory.parquet", lambda fh: pq.write_table(table, fh))
     else:
         (out / "trajectory.parquet").unlink(missing_ok=True)
-    _atomic_write_bytes(out / "summary.json", (json.dumps(result.summary, indent=2, default=_json_default) + "\n").encode())
+    atomic_write_bytes(out / "summary.json", (json.dumps(result.summary, indent=2, default=_json_default) + "\n").encode())
     return out
 
 

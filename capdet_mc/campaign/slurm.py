@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..config import ConfigError
+from ..files import atomic_write_bytes
 from . import store
 from .spec import Campaign
 
@@ -192,8 +193,8 @@ def prepare(
     (sdir / "logs").mkdir(parents=True, exist_ok=True)
     array_script = sdir / f"{camp.name}-array.sbatch"
     report_script = sdir / f"{camp.name}-report.sbatch"
-    store.atomic_write_bytes(array_script, array_text.encode())
-    store.atomic_write_bytes(report_script, report_text.encode())
+    atomic_write_bytes(array_script, array_text.encode())
+    atomic_write_bytes(report_script, report_text.encode())
     return Submission(out, k, min(par, k), array_script, report_script, array_text, report_text)
 
 

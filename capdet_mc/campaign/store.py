@@ -38,6 +38,7 @@ import pyarrow.parquet as pq
 import yaml
 
 from ..config import ConfigError
+from ..files import atomic_write, atomic_write_bytes, fsync_dir
 from . import schema as sch
 
 META_FILE = "_campaign.json"
@@ -52,29 +53,6 @@ def _host_tag() -> str:
     return re.sub(r"[^A-Za-z0-9]", "", socket.gethostname())[:40] or "host"
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.parent / f".{path.name}.{os.getpid()}.tmp"
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-
-
 # --------------------------------------------------------------------------- part files
 def list_parts(out_dir: Path) -> list[Path]:
     """Committed part files (sorted by name, i.e. by commit time then writer)."""
@@ -87,14 +65,7 @@ def write_part(out_dir: Path, table: pa.Table, seq: int) -> Path:
     """Write ``table`` as a new part file atomically; returns its final path."""
     ts = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
     name = f"part-{ts}-{_host_tag()}-{os.getpid()}-{seq:06d}.parquet"
-    final = out_dir / name
-    tmp = out_dir / f".{name}.tmp"
-    with open(tmp, "wb") as f:
-        pq.write_table(table, f, compression="zstd")
-        f.flush()
-        os.fsync(f.fileno())
-    os.rename(tmp, final)
-    _fsync_dir(out_dir)
+    final = atomic_write(out_dir / name, lambda fh: pq.write_table(table, fh, compression="zstd"))
     return final
 
 
@@ -431,7 +402,7 @@ class PartWriter:
             except FileNotFoundError:
                 pass
         self.parts = [p for p in self.parts if p not in set(small)] + [merged]
-        _fsync_dir(self.out_dir)
+        fsync_dir(self.out_dir)
 
     @property
     def pending(self) -> int:
