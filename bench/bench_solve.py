@@ -15,7 +15,7 @@ import statistics
 import time
 
 from capdet_mc.config import load_scenario, with_overrides
-from capdet_mc.solve import solve_maneuver
+from capdet_mc.maneuver.solve import solve_maneuver
 
 
 def run(backend: str, samples: int, nodes: int, rate: float, verify: bool = False) -> list[dict]:
@@ -28,10 +28,10 @@ def run(backend: str, samples: int, nodes: int, rate: float, verify: bool = Fals
         t0 = time.perf_counter()
         r = solve_maneuver(sc)
         wall = time.perf_counter() - t0
-        st = r.summary["steps"]
+        st = r.summary.model_dump()["steps"]
         solver = sum((st[k] or {}).get("solver_time") or 0.0 for k in ("step1", "step2"))
-        out.append({"wall": wall, "solver": solver, "status": r.summary["status"],
-                    "verify": r.summary["timing"].get("verify", 0.0)})
+        out.append({"wall": wall, "solver": solver, "status": r.summary.status,
+                    "verify": r.summary.timing.get("verify", 0.0)})
     return out
 
 

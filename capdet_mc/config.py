@@ -205,6 +205,13 @@ class VerifyConfig(_Strict):
     tracking_bandwidth: float = Field(1.0, gt=0, description="closed loop: natural frequency of the tracking law, rad/s")
     control_rate_hz: float = Field(10.0, gt=0, description="closed loop: sample rate of the tracking law, Hz")
     rtol: float = Field(1e-7, gt=0, description="relative tolerance of the verification integrators")
+    ee_tolerance: float = Field(0.01, gt=0, description="verified: tracking ends within this of the fixture, m")
+    momentum_tolerance_rel: float = Field(
+        0.01, gt=0, description="verified: simulated h_comb within this fraction of |h_r| of the planned h_comb")
+    momentum_tolerance_abs: float = Field(
+        1e-3, ge=0, description="verified: plus this absolute allowance, N m s (a target that does not tumble)")
+    max_saturated_fraction: float = Field(
+        0.05, ge=0, le=1, description="verified: largest share of tracking control samples with a saturated command")
 
 
 class Scenario(_Strict):

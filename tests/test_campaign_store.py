@@ -10,6 +10,7 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
@@ -19,53 +20,50 @@ from capdet_mc.campaign import store
 from capdet_mc.campaign.runner import CampaignRunner
 from capdet_mc.campaign.spec import campaign_from_dict
 from capdet_mc.config import ConfigError
+from capdet_mc.maneuver.summary import (
+    CaptureSummary,
+    LimitsSummary,
+    Step1Summary,
+    Step2Summary,
+    Steps,
+    Summary,
+    TargetSummary,
+    VerificationSummary,
+)
+from capdet_mc.verification.checks import TerminalErrors
 
-SUMMARY = {
-    "schema_version": 1,
-    "status": "feasible",
-    "failed_step": None,
-    "message": "ok",
-    "t_start": 0.0,
-    "t_ps": 82.0,
-    "steps": {
-        "step1": {
-            "status": "converged",
-            "iterations": 4,
-            "cost": 1.5,
-            "cost_history": [3.0, 2.0, 1.5],
-            "solve_time": 0.2,
-            "solver_time": 0.1,
-        },
-        "step2": {
-            "status": "converged",
-            "iterations": 3,
-            "cost": 0.5,
-            "cost_history": [1.0, 0.5],
-            "solve_time": 0.3,
-            "solver_time": 0.2,
-        },
-    },
-    "capture": {
-        "h_comb": [0.0, 0.0, 1.0],
-        "h_comb_norm": 1.0,
-        "h_r_norm": 2.0,
-        "h_r_normalized": 0.1,
-        "u_m_f_norm": 0.3,
-        "contact_linear_mismatch": 1e-9,
-        "contact_angular_mismatch": 2e-9,
-        "phi": 0.25,
-    },
-    "verification": {
-        "ee_position_error": 1e-4,
-        "ee_velocity_error": 2e-4,
-        "ee_angular_velocity_error": 3e-4,
-        "h_comb_norm_sim": 1.01,
-        "com_position_error": 4e-4,
-        "joint_error": 5e-4,
-        "closed_loop": {"ee_position_error": 1e-3, "h_comb_norm_sim": 1.1, "peak_control_fraction": 0.7},
-    },
-    "timing": {"terminal": 0.01, "step1": 0.2, "step2": 0.3, "verify": 0.1, "total": 0.61},
-}
+
+def _errors(**kw: float) -> TerminalErrors:
+    base = dict(ee_position_error=1e-4, ee_velocity_error=2e-4, ee_angular_velocity_error=3e-4, com_position_error=4e-4,
+                com_velocity_error=1e-5, base_attitude_error=1e-3, joint_error=5e-4, h_comb_norm_sim=1.01,
+                h_comb_norm_planned=1.0, h_r_norm=2.0, h_comb_error=0.01)
+    return TerminalErrors(**{**base, **kw})
+
+
+SUMMARY = Summary(
+    status="feasible", message="ok", t_start=0.0, t_ps=82.0, scenario="paper", maneuver="capture_detumble",
+    strategy="nowait", terminal_velocity="paper", backend="clarabel", seed=0, sample=0, rate_deg_s=3.0, t_f=90.0,
+    n1=41, n2=41, end_effector_link="Link_EE", joint_names=["j1", "j2", "j3"], chaser_mass=130.0,
+    target=TargetSummary(mass=130.0, inertia_body=np.eye(3).tolist(), position=[0.0, 0.0, 0.0],
+                         grapple_point_body=[0.0, 0.0, 1.0], grapple_axis_body=[0.0, 0.0, 1.0], shape={"boxes": []},
+                         initial_attitude=[0.0, 0.0, 0.0, 1.0], initial_angular_velocity=[0.0, 0.0, 0.05]),
+    limits=LimitsSummary(force_max=6.25, base_torque_max=1.0, joint_torque_max=[1.0] * 3, joint_min=[None, -1.0, -1.0],
+                         joint_max=[None, 1.0, 1.0], continuous=[True, False, False]),
+    steps=Steps(step1=Step1Summary(status="optimal", iterations=3, cost=1.5, cost_history=[3.0, 2.0, 1.5], solve_time=0.2,
+                                   solver_time=0.1),
+                step2=Step2Summary(status="optimal", iterations=3, cost=0.5, cost_history=[1.0, 0.7, 0.5], solve_time=0.3,
+                                   solver_time=0.2)),
+    capture=CaptureSummary(h_comb=[0.0, 0.0, 1.0], h_comb_norm=1.0, h_r=[0.0, 0.0, 2.0], h_r_norm=2.0, h_r_normalized=0.1,
+                           u_m_f=[0.3, 0.0, 0.0], u_m_f_norm=0.3, contact_linear_mismatch=1e-9, contact_angular_mismatch=2e-9,
+                           phi=0.25, r_c_f=[0.0, 0.0, 2.9], v_c_f=[0.0, 0.0, 0.0], w0_f=[0.0, 0.0, 0.0],
+                           q0_f=[0.0, 0.0, 0.0, 1.0], grasp_reach=1.9, keep_out_radius=2.04),
+    verification=VerificationSummary(open_loop=_errors(),
+                                     closed_loop=_errors(ee_position_error=1e-3, h_comb_norm_sim=1.1, peak_control_fraction=0.7,
+                                                         saturated_fraction=0.0)),
+    verified=True,
+    timing={"terminal": 0.01, "step1": 0.2, "step2": 0.3, "verify": 0.1, "total": 0.61},
+    host="h", code_version="test",
+)
 
 
 @pytest.fixture
@@ -101,7 +99,7 @@ def test_rows_have_the_schema_and_the_issue_columns(camp, tmp_path: Path) -> Non
     ).split():
         assert col in sch.COLUMNS, col
     r = t.slice(0, 1).to_pylist()[0]
-    assert r["step1_cost_history"] == [3.0, 2.0, 1.5] and r["step2_iterations"] == 3
+    assert r["step1_cost_history"] == [3.0, 2.0, 1.5] and r["step2_iterations"] == 3 and r["verified"] is True
     assert r["sim_h_comb_norm"] == 1.01 and r["h_r_normalized"] == 0.1 and r["sim_joint_error"] == 5e-4
     assert r["cl_ee_position_error"] == 1e-3 and r["cl_h_comb_norm"] == 1.1 and r["cl_peak_control_fraction"] == 0.7
     assert json.loads(r["verification_json"])["closed_loop"]["peak_control_fraction"] == 0.7

@@ -13,8 +13,8 @@ import pytest
 from conftest import STOWED, random_quat
 from scipy.spatial.transform import Rotation
 
-from capdet_mc import solve as solve_mod
 from capdet_mc.config import load_scenario, with_overrides
+from capdet_mc.guidance import pipeline
 from capdet_mc.guidance.reconfiguration import (
     ReconfigurationProblem,
     initial_guess,
@@ -22,6 +22,7 @@ from capdet_mc.guidance.reconfiguration import (
     linearized_dynamics,
     reduced_dynamics,
 )
+from capdet_mc.maneuver.solve import solve_maneuver
 from capdet_mc.model import conventions as cv
 from capdet_mc.model.chaser import ChaserState
 from capdet_mc.model.dynamics import forward_rhs, state_vector
@@ -214,7 +215,7 @@ def solved():
 
 def test_solved_maneuver_is_feasible(solved):
     sc, result, seen = solved
-    assert result.summary["status"] == "feasible", result.summary["message"]
+    assert result.summary.status == "feasible", result.summary.message
     assert seen["res"].status == "optimal"
     assert seen["res"].iterations >= 2
 
@@ -267,7 +268,7 @@ def test_step2_trajectory_satisfies_problem_2(solved):
 
 def solve_capturing(sc):
     seen = {}
-    real = solve_mod.solve_reconfiguration
+    real = pipeline.solve_reconfiguration
 
     def spy(model, prob, cfg, backend, facets=32, spin_inertia=None):
         res = real(model, prob, cfg, backend, facets, spin_inertia)
@@ -275,8 +276,8 @@ def solve_capturing(sc):
         return res
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(solve_mod, "solve_reconfiguration", spy)
-        result = solve_mod.solve_maneuver(sc)
+        mp.setattr(pipeline, "solve_reconfiguration", spy)
+        result = solve_maneuver(sc)
     return result, seen
 
 
@@ -286,12 +287,12 @@ def test_infeasible_first_subproblem_is_resolved_by_widening_the_base_rate_trust
     bounds rho_w0 from below) the same maneuver converges, and the solution meets every constraint of Problem 2."""
     base = {"target.rate_deg_s": 6.0, "maneuver.sample": 6, "maneuver.t_f": 80.0, "guidance.step1.nodes": 41,
             "guidance.step2.nodes": 41, "verify.forward_simulation": False}
-    fixed = solve_mod.solve_maneuver(with_overrides(load_scenario(), {**base, "guidance.step2.rho_omega_max_deg_s": 0.5}))
-    assert fixed.summary["status"] == "infeasible" and fixed.summary["failed_step"] == "step2"
-    assert "iteration 1" in fixed.summary["message"]
-    assert fixed.summary["steps"]["step2"]["trust_region_widenings"] == 0
+    fixed = solve_maneuver(with_overrides(load_scenario(), {**base, "guidance.step2.rho_omega_max_deg_s": 0.5}))
+    assert fixed.summary.status == "infeasible" and fixed.summary.failed_step == "step2"
+    assert "iteration 1" in fixed.summary.message
+    assert fixed.summary.steps.step2.trust_region_widenings == 0
     result, seen = solve_capturing(with_overrides(load_scenario(), base))
-    assert result.summary["status"] == "feasible", result.summary["message"]
+    assert result.summary.status == "feasible", result.summary.message
     res = seen["res"]
     assert res.trust_region_widenings >= 1 and res.rho_omega_final > 0.5
     assert res.rho_omega_final <= seen["cfg"].rho_omega_max_deg_s

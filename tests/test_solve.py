@@ -21,7 +21,8 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from capdet_mc.config import load_scenario, with_overrides
-from capdet_mc.solve import solve_maneuver, write_outputs
+from capdet_mc.maneuver.outputs import write_outputs
+from capdet_mc.maneuver.solve import solve_maneuver
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 N_NODES = 41
@@ -73,7 +74,7 @@ def load(out: Path):
 # --------------------------------------------------------------------------- status and files
 def test_paper_scenario_is_feasible(in_process):
     res, _ = in_process
-    s = res.summary
+    s = res.summary.model_dump()
     assert s["status"] == "feasible", s["message"]
     assert s["failed_step"] is None
     assert s["steps"]["step1"]["status"] == "optimal" and s["steps"]["step2"]["status"] == "optimal"
@@ -128,8 +129,11 @@ def test_summary_fields(cli_run):
     lim = s["limits"]
     assert lim["force_max"] == 6.25 and lim["base_torque_max"] == 1.0
     assert lim["joint_torque_max"] == [1.0, 1.0, 1.0]
-    np.testing.assert_allclose(lim["joint_max"], [np.pi, np.pi / 2, 1.75])
-    np.testing.assert_allclose(lim["joint_min"], [-np.pi, -np.pi / 2, -1.75])
+    # Joint_1's +-pi range is a full turn: continuous, so no angle limit was enforced (README decision 2)
+    assert lim["continuous"] == [True, False, False]
+    assert lim["joint_max"][0] is None and lim["joint_min"][0] is None
+    np.testing.assert_allclose(lim["joint_max"][1:], [np.pi / 2, 1.75])
+    np.testing.assert_allclose(lim["joint_min"][1:], [-np.pi / 2, -1.75])
     for k in ("step1", "step2"):
         st = s["steps"][k]
         assert st["status"] == "optimal" and st["iterations"] >= 1
@@ -250,7 +254,7 @@ def test_initial_row_and_limits_from_files(cli_run):
     assert np.all(np.linalg.norm(f, axis=1) <= lim["force_max"] * (1 + 1e-6))
     assert np.all(np.linalg.norm(n0, axis=1) <= lim["base_torque_max"] * (1 + 1e-6))
     assert np.all(np.abs(tau) <= np.array(lim["joint_torque_max"]) * (1 + 1e-6))
-    cont = np.array(s["continuous_joints"])
+    cont = np.array(s["limits"]["continuous"])
     assert cont.tolist() == [True, False, False]
     assert np.all(th[:, ~cont] <= np.array(lim["joint_max"])[~cont] + 1e-7)
     assert np.all(th[:, ~cont] >= np.array(lim["joint_min"])[~cont] - 1e-7)
@@ -297,7 +301,7 @@ def test_closed_loop_verification(cli_run):
 # --------------------------------------------------------------------------- impossible case, bad input
 def test_tiny_force_limit_is_infeasible_at_step1(tmp_path):
     res = solve_maneuver(scenario(**{"limits.force_max": 0.05, "verify.forward_simulation": False}))
-    s = res.summary
+    s = res.summary.model_dump()
     assert s["status"] == "infeasible" and s["failed_step"] == "step1"
     assert s["steps"]["step1"]["status"] == "infeasible"
     assert "Infeasible" in s["message"]  # the solver's certificate
@@ -332,7 +336,7 @@ def test_cli_bad_input(case, tmp_path):
 def test_two_solves_give_identical_trajectories(in_process, cli_run):
     res1, _ = in_process
     res2 = solve_maneuver(scenario(**{"verify.forward_simulation": False}))
-    assert res2.summary["status"] == "feasible"
+    assert res2.summary.status == "feasible"
     pd.testing.assert_frame_equal(res1.trajectory, res2.trajectory, check_exact=True)
     # and a separate process (the CLI, same scenario apart from the verification switch) writes the same table
     tr_cli, _ = load(cli_run[1])
@@ -345,13 +349,13 @@ def test_two_solves_give_identical_trajectories(in_process, cli_run):
 def test_step2_interval_forces_are_exact_means_of_step1_force():
     """Step 2 sees Step 1's held force as its mean over each Step 2 interval: the closed form equals a
     piecewise quadrature that splits every interval at Step 1's knots."""
-    from capdet_mc.solve import _zoh_means
+    from capdet_mc.guidance.pipeline import zoh_means
 
     rng = np.random.default_rng(7)
     knots = np.linspace(0.0, 90.0, 101)
     values = rng.normal(size=(100, 3))
     edges = np.linspace(0.0, 83.3, 101)  # Step 2's grid ends at t_ps, between two Step 1 knots
-    got = _zoh_means(knots, values, edges)
+    got = zoh_means(knots, values, edges)
     for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
         pts = np.unique(np.concatenate([[a, b], knots[(knots > a) & (knots < b)]]))
         k = np.searchsorted(knots, 0.5 * (pts[1:] + pts[:-1]), side="right") - 1

@@ -17,17 +17,17 @@ import pinocchio as pin
 import pytest
 
 from capdet_mc.config import load_scenario, with_overrides
+from capdet_mc.guidance.pipeline import build_chaser, choose_start, initial_chaser_state, step1_problem
 from capdet_mc.guidance.preset import PresetProfile, preset_duration
 from capdet_mc.guidance.terminal import TerminalGeometry
 from capdet_mc.guidance.translation import solve_translation
 from capdet_mc.model.chaser import wrap_to_range
 from capdet_mc.model.keepout import union_signed_distance
 from capdet_mc.model.target import Box, TargetModel, initial_state
-from capdet_mc.solve import _choose_start, build_chaser, initial_chaser_state, step1_problem
 
 
 def build_problem(rate_deg: float, nodes: int, seed: int = 0, sample: int = 0):
-    """Problem 1 as capdet_mc.solve builds it (solve.step1_problem). Returns (scenario, problem, chaser, terminal)."""
+    """Problem 1 as the pipeline builds it (pipeline.step1_problem). Returns (scenario, problem, chaser, terminal)."""
     sc = with_overrides(load_scenario(), {"target.rate_deg_s": rate_deg, "guidance.step1.nodes": nodes,
                                           "maneuver.seed": seed, "maneuver.sample": sample})
     chaser, r_ko = build_chaser(sc)
@@ -37,7 +37,7 @@ def build_problem(rate_deg: float, nodes: int, seed: int = 0, sample: int = 0):
     s_init = initial_chaser_state(sc, chaser, data)
     theta_f = wrap_to_range(np.asarray(sc.chaser.grasp_joints, float), chaser, s_init.theta)
     geom = TerminalGeometry.build(chaser, data, theta_f)
-    t_start, motion, term = _choose_start(sc, chaser, data, target, geom, q_init, w_init, s_init.q0)
+    t_start, motion, term = choose_start(sc, chaser, data, target, geom, q_init, w_init, s_init.q0)
     m = sc.maneuver
     dt_ps = preset_duration(chaser, theta_f, term.u_m, m.max_preset)
     profile = PresetProfile(m.t_f - dt_ps, m.t_f, theta_f, term.u_m)

@@ -196,7 +196,7 @@ def _run_request(req: dict[str, Any]) -> dict[str, Any]:
             os.kill(os.getpid(), signal.SIGSEGV)
             time.sleep(60)
         from capdet_mc.config import Scenario
-        from capdet_mc.solve import solve_maneuver
+        from capdet_mc.maneuver.solve import solve_maneuver
 
         sc = req["scenario"]
         if isinstance(sc, dict):
@@ -228,7 +228,7 @@ def child_main() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what an interrupt means
     info: dict[str, Any] = {"pid": os.getpid(), "code_version": code_version()}
     try:
-        import capdet_mc.solve  # noqa: F401 - warm the imports once per process
+        import capdet_mc.maneuver.solve  # noqa: F401 - warm the imports once per process
     except Exception as e:  # noqa: BLE001 - reported per job instead
         info["import_error"] = f"{type(e).__name__}: {e}"
     _send(proto_out, ("ready", info))

@@ -23,7 +23,9 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   ``sim_ee_velocity_error`` (m/s), ``sim_ee_angular_velocity_error`` (rad/s), ``sim_h_comb_norm``,
   ``sim_com_position_error``, ``sim_com_velocity_error``, ``sim_base_attitude_error`` (rad),
   ``sim_joint_error`` (rad); the same ``cl_*`` for the closed-loop tracking simulation plus
-  ``cl_peak_control_fraction``; ``capture_json`` / ``verification_json`` hold the solver's
+  ``cl_peak_control_fraction``, ``cl_saturated_fraction``, ``cl_h_comb_error``; ``verified`` (the plan's verdict,
+  :func:`capdet_mc.verification.checks.verdict`; null when tracking did not run);
+  ``step2_trust_region_widenings``; ``capture_json`` / ``verification_json`` hold the solver's
   capture and verification blocks verbatim;
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
   solver), ``terminal_time``, ``preset_time``, ``verify_time``, ``total_time`` (the solver's own total) and
@@ -48,7 +50,11 @@ from typing import Any
 
 import pyarrow as pa
 
-SCHEMA_VERSION = 1
+from ..maneuver.summary import SCHEMA_VERSION as SUMMARY_SCHEMA_VERSION
+from ..maneuver.summary import Summary
+
+#: One schema version for summary.json and the Parquet rows (history in capdet_mc.maneuver.summary).
+SCHEMA_VERSION = SUMMARY_SCHEMA_VERSION
 
 #: Terminal statuses. The first three come from the solver, the last three from the runner.
 SOLVER_STATUSES = ("feasible", "infeasible", "not_converged")
@@ -124,6 +130,10 @@ SCHEMA = pa.schema(
         pa.field("cl_h_comb_norm", _F),
         pa.field("cl_com_position_error", _F),
         pa.field("cl_peak_control_fraction", _F),
+        pa.field("cl_saturated_fraction", _F),
+        pa.field("cl_h_comb_error", _F),
+        pa.field("verified", pa.bool_()),
+        pa.field("step2_trust_region_widenings", _I),
         # the solver's capture and verification blocks verbatim (JSON), for anything not a column
         pa.field("capture_json", _S),
         pa.field("verification_json", _S),
@@ -186,62 +196,6 @@ DETERMINISTIC_COLUMNS: tuple[str, ...] = tuple(c for c in COLUMNS if c not in NO
 
 
 # --------------------------------------------------------------------------- row building
-def _num(x: Any) -> float | None:
-    if x is None:
-        return None
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v
-
-
-def _int(x: Any) -> int | None:
-    if x is None:
-        return None
-    try:
-        return int(x)
-    except (TypeError, ValueError):
-        return None
-
-
-def _str(x: Any) -> str | None:
-    return None if x is None else str(x)
-
-
-def _get(d: Any, *path: str) -> Any:
-    for p in path:
-        if not isinstance(d, dict):
-            return None
-        d = d.get(p)
-    return d
-
-
-def _history(x: Any) -> list[float] | None:
-    if x is None:
-        return None
-    try:
-        return [float(v) for v in x]
-    except (TypeError, ValueError):
-        return None
-
-
-def _json(x: Any) -> str | None:
-    if x is None:
-        return None
-    try:
-        return json.dumps(x, sort_keys=True, separators=(",", ":"), default=_json_default)
-    except (TypeError, ValueError):
-        return None
-
-
-def _json_default(o: Any) -> Any:
-    tolist = getattr(o, "tolist", None)
-    if callable(tolist):
-        return tolist()
-    raise TypeError(type(o).__name__)
-
-
 def empty_row() -> dict[str, Any]:
     """Every column set to None (schema_version set)."""
     row: dict[str, Any] = dict.fromkeys(COLUMNS)
@@ -288,48 +242,48 @@ def base_row(
     return row
 
 
-def summary_to_row(row: dict[str, Any], summary: dict[str, Any]) -> dict[str, Any]:
-    """Fill ``row`` (from :func:`base_row`) with the solver's summary dict; returns ``row``."""
-    status = summary.get("status")
-    if status not in STATUSES:
-        status = "error"
-    row["status"] = status
-    row["failed_step"] = _str(summary.get("failed_step"))
-    row["message"] = _str(summary.get("message"))
-    row["summary_schema_version"] = _int(summary.get("schema_version"))
-    row["t_start"] = _num(summary.get("t_start"))
-    row["t_ps"] = _num(summary.get("t_ps"))
-    for step in ("step1", "step2"):
-        st = _get(summary, "steps", step)
-        row[f"{step}_status"] = _str(_get(st, "status"))
-        row[f"{step}_cost"] = _num(_get(st, "cost"))
-        row[f"{step}_iterations"] = _int(_get(st, "iterations"))
-        row[f"{step}_cost_history"] = _history(_get(st, "cost_history"))
-        row[f"{step}_solve_time"] = _num(_get(st, "solve_time"))
-        row[f"{step}_solver_time"] = _num(_get(st, "solver_time"))
-    cap = summary.get("capture")
-    for col in (
-        "u_m_f_norm",
-        "contact_linear_mismatch",
-        "contact_angular_mismatch",
-        "h_r_norm",
-        "h_r_normalized",
-        "h_comb_norm",
-        "phi",
-    ):
-        row[col] = _num(_get(cap, col))
-    ver = summary.get("verification")
-    for prefix, block in (("sim", ver), ("cl", _get(ver, "closed_loop"))):
-        if not isinstance(block, dict):
-            continue
-        for k, v in block.items():
-            col = f"{prefix}_h_comb_norm" if k == "h_comb_norm_sim" else f"{prefix}_{k}"
-            if col in _COLUMN_SET and isinstance(v, int | float) and not isinstance(v, bool):
-                row[col] = float(v)
-    row["capture_json"] = _json(cap)
-    row["verification_json"] = _json(ver)
+_VERIFICATION_COLUMNS = ("ee_position_error", "ee_velocity_error", "ee_angular_velocity_error", "com_position_error",
+                         "com_velocity_error", "base_attitude_error", "joint_error", "h_comb_error",
+                         "peak_control_fraction", "saturated_fraction")
+
+
+def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
+    """Fill ``row`` (from :func:`base_row`) with a maneuver's typed summary; returns ``row``."""
+    row["status"] = summary.status
+    row["failed_step"] = summary.failed_step
+    row["message"] = summary.message
+    row["summary_schema_version"] = summary.schema_version
+    row["t_start"] = summary.t_start
+    row["t_ps"] = summary.t_ps
+    for name in ("step1", "step2"):
+        st = getattr(summary.steps, name)
+        row[f"{name}_status"] = st.status
+        row[f"{name}_cost"] = st.cost
+        row[f"{name}_iterations"] = st.iterations
+        row[f"{name}_cost_history"] = list(st.cost_history) if st.status is not None else None
+        row[f"{name}_solve_time"] = st.solve_time
+        row[f"{name}_solver_time"] = st.solver_time
+    row["step2_trust_region_widenings"] = summary.steps.step2.trust_region_widenings if summary.steps.step2.status else None
+    cap = summary.capture
+    if cap is not None:
+        for col in ("u_m_f_norm", "contact_linear_mismatch", "contact_angular_mismatch", "h_r_norm", "h_r_normalized",
+                    "h_comb_norm", "phi"):
+            row[col] = getattr(cap, col)
+        row["capture_json"] = cap.model_dump_json()
+    ver = summary.verification
+    if ver is not None:
+        for prefix, block in (("sim", ver.open_loop), ("cl", ver.closed_loop)):
+            if block is None:
+                continue
+            row[f"{prefix}_h_comb_norm"] = block.h_comb_norm_sim
+            for k in _VERIFICATION_COLUMNS:
+                col = f"{prefix}_{k}"
+                if col in _COLUMN_SET:
+                    row[col] = getattr(block, k)
+        row["verification_json"] = ver.model_dump_json()
+    row["verified"] = summary.verified
     for col in ("terminal", "preset", "verify", "total"):
-        row[f"{col}_time"] = _num(_get(summary, "timing", col))
+        row[f"{col}_time"] = summary.timing.get(col)
     return row
 
 

@@ -46,7 +46,7 @@ def main() -> None:
         where = f"{e.ctx.command_path}: " if e.ctx is not None else ""
         typer.echo(f"capdet-mc: error: {where}{' '.join(e.format_message().split())}", err=True)
         sys.exit(2)
-    except click_exc.Abort:
+    except typer.Abort:
         typer.echo("capdet-mc: aborted", err=True)
         sys.exit(130)
     sys.exit(rc if isinstance(rc, int) else 0)

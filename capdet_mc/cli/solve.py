@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import typer
 
 from .errors import guarded
+
+if TYPE_CHECKING:
+    from ..maneuver.summary import Summary
 
 
 def _overrides(rate: float | None, t_f: float | None, seed: int | None, sample: int | None, strategy: str | None,
@@ -46,52 +50,55 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Solve one capture-and-detumble maneuver and write files from which it can be re-derived."""
         from ..config import load_scenario, with_overrides
-        from ..solve import solve_maneuver, write_outputs
+        from ..maneuver.outputs import write_outputs
+        from ..maneuver.solve import solve_maneuver
 
         sc = load_scenario(scenario)
         o = _overrides(rate_deg_s, t_f, seed, sample, strategy, maneuver, terminal_velocity, backend, nodes, no_verify)
         if o:
             sc = with_overrides(sc, o, source="command line")
-        from ..solve import build_chaser
+        from ..guidance.pipeline import build_chaser
 
         build_chaser(sc)  # bad URDF / limits -> ConfigError before any work
         res = solve_maneuver(sc)
         write_outputs(res, out)
         _print_summary(res.summary, out)
-        if res.summary["status"] == "error":
+        if res.summary.status == "error":
             raise typer.Exit(1)
 
 
-def _print_summary(s: dict[str, Any], out: Path) -> None:
+def _print_summary(s: Summary, out: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
     con = Console()
-    color = {"feasible": "green", "infeasible": "yellow", "not_converged": "yellow"}.get(s["status"], "red")
-    con.print(f"[bold {color}]{s['status']}[/]" + (f" at {s['failed_step']}" if s.get("failed_step") else "")
-              + (f": {s['message']}" if s.get("message") else ""))
+    color = {"feasible": "green", "infeasible": "yellow", "not_converged": "yellow"}.get(s.status, "red")
+    con.print(f"[bold {color}]{s.status}[/]" + (f" at {s.failed_step}" if s.failed_step else "")
+              + (f": {s.message}" if s.message else ""))
     tab = Table(show_header=False, box=None)
-    tab.add_row("maneuver", f"{s['maneuver']} / {s['strategy']} / {s['terminal_velocity']} / {s['backend']}")
-    tab.add_row("rate, t_f", f"{s['rate_deg_s']:g} deg/s, {s['t_f']:g} s (start after {s['t_start'] or 0:.1f} s)")
-    cap = s.get("capture") or {}
-    if cap:
-        tab.add_row("|u_m^f|", f"{cap['u_m_f_norm']:.4f} rad/s")
-        tab.add_row("|h_r| -> |h_comb|", f"{cap['h_r_norm']:.3f} -> {cap['h_comb_norm']:.2e} N m s")
-        tab.add_row("contact mismatch", f"{cap['contact_linear_mismatch'] * 1e3:.1f} mm/s, "
-                    f"{cap['contact_angular_mismatch'] * 180 / 3.141592653589793:.2f} deg/s")
-    for k in ("step1", "step2"):
-        st = s["steps"].get(k) or {}
-        if st.get("status"):
-            cost = f"{st['cost']:.4g}" if st.get("cost") is not None else "-"
-            tab.add_row(k, f"{st['status']}, {st['iterations']} it, J = {cost}, {st['solve_time']:.2f} s")
-    v = s.get("verification")
-    if v:
-        tab.add_row("sim, open loop", f"EE {v['ee_position_error'] * 1e3:.1f} mm, {v['ee_velocity_error'] * 1e3:.1f} mm/s "
-                    f"off the fixture; |h_comb| {v['h_comb_norm_sim']:.3f} N m s")
-        cl = v.get("closed_loop")
-        if cl:
-            tab.add_row("sim, tracking", f"EE {cl['ee_position_error'] * 1e3:.1f} mm, {cl['ee_velocity_error'] * 1e3:.1f} mm/s "
-                        f"off the fixture; |h_comb| {cl['h_comb_norm_sim']:.3f} N m s; "
-                        f"peak control {cl['peak_control_fraction'] * 100:.0f} % of limits")
+    tab.add_row("maneuver", f"{s.maneuver} / {s.strategy} / {s.terminal_velocity} / {s.backend}")
+    tab.add_row("rate, t_f", f"{s.rate_deg_s:g} deg/s, {s.t_f:g} s (start after {s.t_start or 0:.1f} s)")
+    cap = s.capture
+    if cap is not None:
+        tab.add_row("|u_m^f|", f"{cap.u_m_f_norm:.4f} rad/s")
+        tab.add_row("|h_r| -> |h_comb|", f"{cap.h_r_norm:.3f} -> {cap.h_comb_norm:.2e} N m s")
+        tab.add_row("contact mismatch", f"{cap.contact_linear_mismatch * 1e3:.1f} mm/s, "
+                    f"{np.rad2deg(cap.contact_angular_mismatch):.2f} deg/s")
+    for name in ("step1", "step2"):
+        st = getattr(s.steps, name)
+        if st.status:
+            cost = f"{st.cost:.4g}" if st.cost is not None else "-"
+            tab.add_row(name, f"{st.status}, {st.iterations} it, J = {cost}, {st.solve_time:.2f} s")
+    v = s.verification
+    for label, e in (("sim, open loop", v.open_loop if v else None), ("sim, tracking", v.closed_loop if v else None)):
+        if e is None:
+            continue
+        text = (f"EE {e.ee_position_error * 1e3:.1f} mm, {e.ee_velocity_error * 1e3:.1f} mm/s off the fixture; "
+                f"|h_comb| {e.h_comb_norm_sim:.3f} N m s")
+        if e.peak_control_fraction is not None:
+            text += f"; peak control {e.peak_control_fraction * 100:.0f} % of limits"
+        tab.add_row(label, text)
+    if s.verified is not None:
+        tab.add_row("verified", "yes" if s.verified else "no (the tracking check misses the fixture, h_comb or saturates)")
     con.print(tab)
     con.print(f"written to {out}/")

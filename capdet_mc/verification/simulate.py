@@ -109,7 +109,7 @@ class Reference:
 
 def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, ref: Reference, t_end: float,
                       n0_max: float, tau_max: Array, natural_frequency: float = 1.0, rate_hz: float = 10.0,
-                      rtol: float = 1e-8) -> tuple[Array, Array, float]:
+                      rtol: float = 1e-8) -> tuple[Array, Array, float, float]:
     """Forward simulation of eq. 1 with the planned force and a sampled computed-torque tracking law.
 
     Every ``1 / rate_hz`` seconds (a digital controller, zero-order hold in between):
@@ -117,7 +117,8 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     theta_ref - theta]) mapped through the exact CoM-frame dynamics to ``[n0; tau_m]`` and saturated at
     the limits; the force is Step 1's, open loop. It shows whether the plan can be *followed* on the real
     dynamics within the actuator limits. Returns (t [k], x [k x dim], largest commanded control as a
-    fraction of its limit, before saturation).
+    fraction of its limit, before saturation, and the share of control samples at which a command was
+    saturated).
 
     Each control interval (0.1 s of smooth dynamics at 10 Hz) is integrated by scipy's RK45 under error
     control at ``rtol``: one 6-stage step usually meets it, where DOP853 spends 12 (same results to
@@ -127,6 +128,7 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     n = model.n
     kp, kd = natural_frequency**2, 2.0 * natural_frequency
     peak = 0.0
+    saturated = 0
     samples = np.arange(0.0, t_end, 1.0 / rate_hz)
     knots = np.unique(np.concatenate([samples, controls.f_knots[(controls.f_knots > 0) & (controls.f_knots < t_end)],
                                       [t_end]]))
@@ -150,7 +152,9 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
             tau = Hb @ (a_r + kd * de + kp * e) + cb + K @ controls.force(a)
             n0, tm = tau[:3], tau[3:]
             nn = float(np.linalg.norm(n0))
-            peak = max(peak, nn / n0_max, float(np.max(np.abs(tm) / tau_max)))
+            frac = max(nn / n0_max, float(np.max(np.abs(tm) / tau_max)))
+            peak = max(peak, frac)
+            saturated += frac > 1.0
             if nn > n0_max:
                 n0 = n0 * (n0_max / nn)
             tm = np.clip(tm, -tau_max, tau_max)
@@ -166,4 +170,4 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
         x[3:7] /= np.linalg.norm(x[3:7])
         ts.append(b)
         xs.append(x.copy())
-    return np.asarray(ts), np.asarray(xs), peak
+    return np.asarray(ts), np.asarray(xs), peak, saturated / max(len(samples), 1)

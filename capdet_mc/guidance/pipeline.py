@@ -1,0 +1,283 @@
+"""The guidance of one maneuver, end to end: scenario -> terminal state -> Step 1 -> pre-set -> Step 2 -> plan.
+
+:func:`plan_maneuver` never raises for an ordinary outcome: :attr:`Plan.status` is ``feasible``,
+``infeasible`` (``failed_step`` says where, ``message`` carries the solver's certificate status) or
+``not_converged`` (an iteration cap); whatever was computed before a failure is kept in the plan.
+
+Times: the capture window starts at window time 0 (where the target's initial state is given); the
+maneuver starts at ``t_start`` (0 for ``nowait``) and the plan's ``t`` is maneuver time, 0 at the start,
+``t_f`` at capture.
+
+The plan's rows (:class:`PlanRows`) are the tabulated motion: every Step 2 node and every Step 1 knot
+before t_ps, whose controls are held until the next row, then the pre-set period's samples (controls
+continuous, linear between rows, ``n0 = 0``). The last row is the planned capture state.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from ..config import ChaserConfig, LimitsConfig, Scenario
+from ..model import conventions as cv
+from ..model.chaser import ChaserModel, ChaserState, wrap_to_range
+from ..model.dynamics import chaser_state, prescribed_rhs, zoh, zoh_index
+from ..model.target import TargetModel, TargetMotion
+from .preset import PresetMotion, PresetProfile, integrate_preset, preset_duration
+from .reconfiguration import ReconfigurationProblem, ReconfigurationResult, solve_reconfiguration
+from .terminal import TerminalGeometry, TerminalState, grid_joint_rate, select_terminal
+from .translation import TranslationProblem, TranslationResult, solve_translation
+
+Array = NDArray[np.float64]
+
+
+@lru_cache(maxsize=8)
+def _chaser_cached(limits_json: str, chaser_json: str) -> tuple[ChaserModel, float]:
+    ch = ChaserModel.from_config(ChaserConfig.model_validate_json(chaser_json), LimitsConfig.model_validate_json(limits_json))
+    return ch, ch.max_reach()
+
+
+def build_chaser(sc: Scenario) -> tuple[ChaserModel, float]:
+    """(chaser model, R_KO) for a scenario, cached per process (models are immutable).
+
+    Raises ConfigError for a bad URDF or limits (one line)."""
+    ch, rko = _chaser_cached(sc.limits.model_dump_json(), sc.chaser.model_dump_json())
+    return ch, (sc.chaser.keep_out_radius or rko)
+
+
+def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: object) -> ChaserState:
+    """At rest, CoM at initial_distance along initial_direction, base +z pointing at the target (Table 1)."""
+    d = np.asarray(sc.chaser.initial_direction, float)
+    r_c = sc.chaser.initial_distance * d
+    align, _ = Rotation.align_vectors((-d)[None, :], np.array([[0.0, 0.0, 1.0]]))
+    q0 = align.as_quat()
+    theta = np.asarray(sc.chaser.initial_joints, float)
+    c_b = chaser.com_from_base_body(data, theta)
+    return ChaserState(r_c - align.as_matrix() @ c_b, q0, theta, np.zeros(6 + chaser.n))
+
+
+def zoh_means(knots: Array, values: Array, edges: Array) -> Array:
+    """Time averages over [edges[i], edges[i+1]] of a zero-order-hold signal (values[k] on [knots[k], knots[k+1])),
+    [len(edges)-1 x d]: differences of its exact running integral (piecewise linear)."""
+    k = zoh_index(knots, edges, len(values))
+    cum = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values[:-1] * np.diff(knots)[: len(values) - 1, None], axis=0)])
+    integral = cum[k] + values[k] * (edges - knots[k])[:, None]
+    return np.diff(integral, axis=0) / np.diff(edges)[:, None]
+
+
+def com_at(step1: TranslationResult, mass: float, t: Array) -> tuple[Array, Array]:
+    """Exact Step-1 CoM position and velocity between nodes (zero-order-hold force), inertial [k x 3] each."""
+    assert step1.t is not None and step1.r_c is not None and step1.v_c is not None and step1.f0 is not None
+    k = zoh_index(step1.t, t, len(step1.f0))
+    tau = (t - step1.t[k])[:, None]
+    acc = step1.f0[k] / mass
+    return step1.r_c[k] + step1.v_c[k] * tau + 0.5 * acc * tau**2, step1.v_c[k] + acc * tau
+
+
+def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
+                 q_init: Array, w_init: Array, q0_chaser: Array) -> tuple[float, TargetMotion, TerminalState]:
+    """Sec. 4.4: nowait starts at once; wait scans one tumbling period (capped) for the smallest |u_m^f|.
+
+    Returns (t_start (s, window time), the target's motion over the window and maneuver, the terminal state)."""
+    m = sc.maneuver
+    rate = float(np.linalg.norm(w_init))
+    window = 0.0
+    if m.strategy == "wait" and rate > 0:
+        window = min(2 * np.pi / rate, m.capture_window_max)
+    motion = TargetMotion.propagate(target, q_init, w_init, window + m.t_f)
+    t_start = 0.0
+    if window > 0:  # rank start times by |u_m^f| on the phi grid (the earliest of near-ties), refine at the best
+        best = np.inf
+        for ts in np.linspace(0.0, window, sc.guidance.wait_samples):
+            q_r, w_r = motion.state(ts + m.t_f)
+            score = grid_joint_rate(chaser, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
+                                    sc.guidance.phi_samples, q0_chaser)
+            if score < best - 1e-12:
+                best, t_start = score, float(ts)
+    q_r, w_r = motion.state(t_start + m.t_f)
+    term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
+                           sc.guidance.phi_samples, q0_chaser)
+    return t_start, motion, term
+
+
+def step1_problem(sc: Scenario, chaser: ChaserModel, data: object, r_ko: float, target: TargetModel, motion: TargetMotion,
+                  t_start: float, s_init: ChaserState, term: TerminalState, profile: PresetProfile) -> TranslationProblem:
+    """Problem 1's data: N1 uniform nodes over [0, t_f], keep-out radius R_KO before t_ps and the reach of the
+    pre-set configuration from t_ps on (eq. 51), the target's attitude at each node, rest start and eq. 21/23 end."""
+    t1 = np.linspace(0.0, sc.maneuver.t_f, sc.guidance.step1.nodes)
+    q_r1, _ = motion.state(t_start + t1)
+    r_c0 = chaser.positions(data, s_init)[0]
+    return TranslationProblem(chaser.mass, t1, np.concatenate([r_c0, np.zeros(3)]), np.concatenate([term.r_c, term.v_c]),
+                              sc.limits.force_max, keepout_radius(chaser, data, r_ko, profile, t1), cv.quat_to_matrix(q_r1),
+                              target)
+
+
+def keepout_radius(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, t: Array) -> Array:
+    """Radius of the chaser's keep-out sphere in force at times t (eq. 51), m [k]: R_KO before t_ps and
+    R_KO^PS(t), the reach of the pre-set configuration, from t_ps on."""
+    radius = np.full(len(t), r_ko)
+    after = t >= profile.t_ps
+    radius[after] = [chaser.reach(data, th) for th in profile.theta(t[after])]
+    return radius
+
+
+@dataclass
+class PlanRows:
+    """The plan as a table (see the module docstring). t [R] (maneuver time, s); states [R] (paper convention);
+    f0, n0 [R x 3] (inertial, N and N m); tau_m [R x n] (N m); q_r [R x 4], w_r [R x 3] (target attitude xyzw and
+    inertial rate); ko [R] (keep-out radius in force, m); n_held: the first n_held rows hold their controls until
+    the next row (Step 2's part), the rest are pre-set samples."""
+
+    t: Array
+    states: list[ChaserState]
+    f0: Array
+    n0: Array
+    tau_m: Array
+    q_r: Array
+    w_r: Array
+    ko: Array
+    n_held: int
+
+
+@dataclass
+class Plan:
+    """Outcome of the guidance of one maneuver (see the module docstring). Fields after ``message`` are filled
+    as far as the pipeline got; ``rows`` only for a feasible plan. Timings in s."""
+
+    status: str = "error"
+    failed_step: str | None = None
+    message: str = ""
+    t_start: float | None = None
+    s_init: ChaserState | None = None
+    motion: TargetMotion | None = None
+    geometry: TerminalGeometry | None = None
+    terminal: TerminalState | None = None
+    t_ps: float | None = None
+    profile: PresetProfile | None = None
+    step1: TranslationResult | None = None
+    preset: PresetMotion | None = None
+    step2: ReconfigurationResult | None = None
+    rows: PlanRows | None = None
+    preset_com_drift: float | None = None
+    timing: dict[str, float] = field(default_factory=dict)
+
+
+def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: Array,
+                  w_init: Array) -> Plan:
+    """The guidance of Sec. 3-4 for one maneuver; the target's state (q_init, w_init) is at window time 0."""
+    m, g = sc.maneuver, sc.guidance
+    plan = Plan()
+    data = chaser.new_data()
+    timing = plan.timing
+    tic = time.perf_counter()
+    s_init = initial_chaser_state(sc, chaser, data)
+    plan.s_init = s_init
+    theta_f = wrap_to_range(np.asarray(sc.chaser.grasp_joints, float), chaser, s_init.theta)
+    geom = TerminalGeometry.build(chaser, data, theta_f)
+    t_start, motion, term = choose_start(sc, chaser, data, target, geom, q_init, w_init, s_init.q0)
+    plan.t_start, plan.motion, plan.geometry, plan.terminal = t_start, motion, geom, term
+    dt_ps = preset_duration(chaser, theta_f, term.u_m, m.max_preset)
+    timing["terminal"] = time.perf_counter() - tic
+    if dt_ps <= 1e-9 or dt_ps >= m.t_f:
+        plan.status, plan.failed_step = "infeasible", "terminal"
+        plan.message = "grasp configuration outside the joint limits" if dt_ps <= 1e-9 else "t_f too short"
+        return plan
+    t_ps = m.t_f - dt_ps
+    plan.t_ps = t_ps
+    profile = PresetProfile(t_ps, m.t_f, theta_f, term.u_m)
+    plan.profile = profile
+
+    # ---------------- Step 1
+    tic = time.perf_counter()
+    prob1 = step1_problem(sc, chaser, data, r_ko, target, motion, t_start, s_init, term, profile)
+    t1 = prob1.t
+    step1 = solve_translation(prob1, g.step1, g.backend, g.polyhedron_facets)
+    plan.step1 = step1
+    timing["step1"] = time.perf_counter() - tic
+    if step1.status != "optimal":
+        plan.status = "infeasible" if step1.status == "infeasible" else step1.status
+        plan.failed_step, plan.message = "step1", step1.message
+        return plan
+    assert step1.f0 is not None
+
+    # ---------------- pre-set period (backwards from capture under Step 1's force)
+    tic = time.perf_counter()
+    dt2 = t_ps / (g.step2.nodes - 1)
+    n_ps = max(2, int(np.ceil(dt_ps / dt2)) + 1)
+    t_ps_samples = np.linspace(t_ps, m.t_f, n_ps)
+    f1 = step1.f0
+
+    def force(t: float) -> Array:
+        return zoh(t1, f1, t)
+
+    pre = integrate_preset(chaser, term, profile, force, t1, t_ps_samples)
+    plan.preset = pre
+    x_ps = pre.x[0]
+    s_ps = chaser_state(x_ps, chaser.n)
+    assert s_ps.u is not None
+    dx, _ = prescribed_rhs(chaser, data, x_ps, force(t_ps + 1e-9), np.zeros(3), profile.accel(t_ps))
+    wdot_ps = s_ps.R0 @ dx[7 + chaser.n + 3 : 7 + chaser.n + 6]
+    a_ps = np.concatenate([wdot_ps, profile.accel(t_ps)])
+    timing["preset"] = time.perf_counter() - tic
+
+    # ---------------- Step 2
+    tic = time.perf_counter()
+    t2 = np.linspace(0.0, t_ps, g.step2.nodes)
+    f2 = np.vstack([zoh_means(t1, f1, t2), zoh(t1, f1, np.array([t_ps]))])
+    prob2 = ReconfigurationProblem(
+        t=t2, f0=f2, q_init=s_init.q0, theta_init=s_init.theta, q_ps=s_ps.q0, w_ps=s_ps.u[3:6],
+        theta_ps=profile.theta(t_ps), a_ps=a_ps, joint_min=chaser.joint_min, joint_max=chaser.joint_max,
+        continuous=chaser.continuous, tau_max=chaser.joint_torque_max, n0_max=sc.limits.base_torque_max,
+        f_knots=t1, f_values=f1)
+    D_ps = chaser.dynamics(data, ChaserState(np.zeros(3), s_ps.q0, s_ps.theta))
+    w_hat = s_ps.u[3:6] / max(np.linalg.norm(s_ps.u[3:6]), 1e-12)
+    spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis
+    step2 = solve_reconfiguration(chaser, prob2, g.step2, g.backend, g.polyhedron_facets, spin_inertia)
+    plan.step2 = step2
+    timing["step2"] = time.perf_counter() - tic
+    if step2.status != "optimal":
+        plan.status = "infeasible" if step2.status == "infeasible" else step2.status
+        plan.failed_step, plan.message = "step2", step2.message
+        return plan
+    plan.status, plan.failed_step, plan.message = "feasible", None, ""
+    plan.rows = _plan_rows(chaser, data, r_ko, profile, step1, t2, step2, pre, motion, t_start)
+    rc_pre = np.array([chaser.com_motion(data, s)[0] for s in plan.rows.states[plan.rows.n_held:]])
+    rc_step1, _ = com_at(step1, chaser.mass, plan.rows.t[plan.rows.n_held:])
+    plan.preset_com_drift = float(np.max(np.linalg.norm(rc_pre - rc_step1, axis=1))) if len(rc_pre) else 0.0
+    return plan
+
+
+def _plan_rows(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, step1: TranslationResult,
+               t2: Array, step2: ReconfigurationResult, pre: PresetMotion, motion: TargetMotion, t_start: float) -> PlanRows:
+    """The feasible plan's rows: Step 2 rows (nodes + Step 1 knots, controls held to the next row), then the
+    pre-set samples (continuous controls)."""
+    tr = step2.trajectory
+    assert tr is not None and step2.controls is not None and step1.t is not None and step1.f0 is not None
+    t_rows2, k_rows2, tau_rows2 = step2.controls
+    rows_t = np.concatenate([t_rows2, pre.t[1:]])
+    rc_all, vc_all = com_at(step1, chaser.mass, rows_t)
+    states: list[ChaserState] = []
+    for i, (tt, k) in enumerate(zip(t_rows2, k_rows2, strict=True)):
+        tau = tt - t2[k]
+        a_k = tr.a[k]
+        w_k = tr.w0[k] + a_k[:3] * tau
+        um = tr.u_m[k] + a_k[3:] * tau
+        th = tr.theta[k] + tr.u_m[k] * tau + 0.5 * a_k[3:] * tau**2
+        q0 = cv.quat_mul(cv.quat_exp(0.25 * (tr.w0[k] + w_k) * tau), tr.q0[k] / np.linalg.norm(tr.q0[k]))
+        ubar = np.concatenate([w_k, um])
+        # base-origin velocity relative to the CoM from p = 0 in C: minus the CoM velocity of u = [0; u_bar]
+        c_rel, v_c_of_ubar = chaser.com_motion(data, ChaserState(np.zeros(3), q0, th, np.concatenate([np.zeros(3), ubar])))
+        states.append(ChaserState(rc_all[i] - c_rel, q0, th, np.concatenate([vc_all[i] - v_c_of_ubar, ubar])))
+    n_held = len(t_rows2)
+    pre_states = [pre.state(i, chaser.n) for i in range(1, len(pre.t))]
+    states.extend(pre_states)
+    n0 = np.vstack([tau_rows2[:, :3], np.zeros((len(pre_states), 3))])
+    tau_m = np.vstack([tau_rows2[:, 3:], pre.tau_m[1:]])
+    q_r, w_r = motion.state(t_start + rows_t)
+    ko = keepout_radius(chaser, data, r_ko, profile, rows_t)
+    return PlanRows(rows_t, states, zoh(step1.t, step1.f0, rows_t), n0, tau_m, q_r, w_r, ko, n_held)

@@ -1,0 +1,131 @@
+"""One maneuver: the guidance (:mod:`capdet_mc.guidance.pipeline`), its verification
+(:mod:`capdet_mc.verification.checks`) and the typed summary (:mod:`capdet_mc.maneuver.summary`).
+
+:func:`solve_maneuver` never raises for an ordinary outcome: the summary's ``status`` is ``feasible``,
+``infeasible`` (``failed_step`` says where), ``not_converged`` (an iteration cap) or ``error`` (the exception
+text; an unexpected failure is a visible status, never a crash).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.spatial.transform import Rotation
+
+from .. import __version__
+from ..config import Scenario
+from ..guidance.conic import SCPResult
+from ..guidance.pipeline import Plan, build_chaser, plan_maneuver
+from ..model.chaser import ChaserModel
+from ..model.target import TargetModel, initial_state
+from ..verification.checks import verdict, verify_plan
+from .outputs import trajectory_table
+from .summary import (
+    BoxSummary,
+    CaptureSummary,
+    LimitsSummary,
+    PresetSummary,
+    Step1Summary,
+    Step2Summary,
+    StepSummary,
+    Summary,
+    TargetSummary,
+    VerificationSummary,
+)
+
+
+@dataclass
+class ManeuverResult:
+    """summary: the typed summary.json; trajectory: the plan's table (None unless feasible); chaser_urdf: the model."""
+
+    summary: Summary
+    trajectory: pd.DataFrame | None
+    chaser_urdf: Path
+
+
+def _step(res: SCPResult | None, cls: type[StepSummary], **extra: object) -> StepSummary:
+    if res is None:
+        return cls()
+    return cls(status=res.status, iterations=res.iterations, cost=res.cost, cost_history=[float(c) for c in res.cost_history],
+               solve_time=res.solve_time, solver_time=res.solver_time, message=res.message, **extra)
+
+
+def _base_summary(sc: Scenario, chaser: ChaserModel, target: TargetModel, q_init: np.ndarray, w_init: np.ndarray) -> Summary:
+    m = sc.maneuver
+    cont = [bool(c) for c in chaser.continuous]
+    return Summary(
+        scenario=sc.name, maneuver=m.kind, strategy=m.strategy, terminal_velocity=m.terminal_velocity,
+        backend=sc.guidance.backend, seed=m.seed, sample=m.sample, rate_deg_s=sc.target.rate_deg_s, t_f=m.t_f,
+        n1=sc.guidance.step1.nodes, n2=sc.guidance.step2.nodes, end_effector_link=chaser.ee_link,
+        joint_names=list(chaser.joint_names), chaser_mass=chaser.mass,
+        target=TargetSummary(
+            mass=target.mass, inertia_body=target.inertia_body.tolist(), position=[0.0, 0.0, 0.0],
+            grapple_point_body=target.grapple_point_body.tolist(), grapple_axis_body=target.grapple_axis_body.tolist(),
+            shape={"boxes": [BoxSummary(center=b.center.tolist(), half_extents=b.half_extents.tolist(),
+                                        orientation=Rotation.from_matrix(b.rotation).as_quat().tolist()) for b in target.boxes]},
+            initial_attitude=np.asarray(q_init).tolist(), initial_angular_velocity=np.asarray(w_init).tolist()),
+        limits=LimitsSummary(
+            force_max=sc.limits.force_max, base_torque_max=sc.limits.base_torque_max,
+            joint_torque_max=chaser.joint_torque_max.tolist(),
+            joint_min=[None if c else float(v) for c, v in zip(cont, chaser.joint_min, strict=True)],
+            joint_max=[None if c else float(v) for c, v in zip(cont, chaser.joint_max, strict=True)],
+            continuous=cont),
+        host=platform.node(), code_version=__version__)
+
+
+def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> None:
+    """Copy the guidance's outcome into the summary."""
+    summary.status = plan.status  # type: ignore[assignment]
+    summary.failed_step, summary.message = plan.failed_step, plan.message
+    summary.t_start, summary.t_ps = plan.t_start, plan.t_ps
+    term, geom = plan.terminal, plan.geometry
+    if term is not None and geom is not None:
+        mu_axis = float(np.linalg.eigvalsh(geom.A_b[3:, 3:6]).max())  # largest locked moment of inertia at capture
+        summary.capture = CaptureSummary(
+            h_comb=term.h_comb.tolist(), h_comb_norm=float(np.linalg.norm(term.h_comb)), h_r=term.h_r.tolist(),
+            h_r_norm=float(np.linalg.norm(term.h_r)), h_r_normalized=float(np.linalg.norm(term.h_r) / mu_axis),
+            u_m_f=term.u_m.tolist(), u_m_f_norm=float(np.linalg.norm(term.u_m)),
+            contact_linear_mismatch=term.contact_linear_mismatch, contact_angular_mismatch=term.contact_angular_mismatch,
+            phi=term.phi, r_c_f=term.r_c.tolist(), v_c_f=term.v_c.tolist(), w0_f=term.u[3:6].tolist(),
+            q0_f=term.q0.tolist(), grasp_reach=term.reach, keep_out_radius=r_ko)
+    s1, s2 = plan.step1, plan.step2
+    summary.steps.step1 = _step(s1, Step1Summary, min_keepout_margin=s1.min_keepout_margin if s1 else None)  # type: ignore[assignment]
+    if s2 is not None:
+        summary.steps.step2 = _step(s2, Step2Summary, dynamics_residual=s2.dynamics_residual,  # type: ignore[assignment]
+                                    quaternion_norm_error=s2.quaternion_norm_error,
+                                    trust_region_widenings=s2.trust_region_widenings, rho_omega_final_deg_s=s2.rho_omega_final)
+    if plan.rows is not None and plan.profile is not None and plan.preset_com_drift is not None:
+        summary.steps.preset = PresetSummary(duration=plan.profile.duration, com_drift_from_step1=plan.preset_com_drift)
+    summary.timing.update(plan.timing)
+
+
+def solve_maneuver(sc: Scenario) -> ManeuverResult:
+    """Solve one maneuver, verify a feasible plan as ``sc.verify`` asks; never raises for ordinary outcomes."""
+    t_all = time.perf_counter()
+    chaser, r_ko = build_chaser(sc)
+    target = TargetModel.from_config(sc.target)
+    q_init, w_init = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
+    summary = _base_summary(sc, chaser, target, q_init, w_init)
+    traj = None
+    try:
+        plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init)
+        _fill(summary, plan, chaser, r_ko)
+        if plan.rows is not None:
+            traj = trajectory_table(chaser, plan.rows)
+            if sc.verify.forward_simulation:
+                tic = time.perf_counter()
+                ver = verify_plan(sc, chaser, target, plan)
+                summary.verification = VerificationSummary(open_loop=ver.open_loop, closed_loop=ver.closed_loop)
+                summary.verified = verdict(sc, ver.closed_loop)
+                summary.timing["verify"] = time.perf_counter() - tic
+    except Exception as e:  # an unexpected failure is a visible 'error' status, never a crash
+        summary.status = "error"
+        summary.message = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-600:]
+    summary.timing["total"] = time.perf_counter() - t_all
+    return ManeuverResult(summary, traj, chaser.urdf_path)

@@ -1,0 +1,170 @@
+"""The one typed summary of a maneuver (``summary.json``) and the one schema version of capdet-mc's outputs.
+
+:class:`Summary` is written by :func:`capdet_mc.maneuver.solve.solve_maneuver` and read back by every
+consumer (campaign rows, ``capdet-mc show``, tests) with :meth:`Summary.model_validate_json`. Units are SI,
+vectors inertial, quaternions xyzw (see :mod:`capdet_mc.model.conventions`).
+
+:data:`SCHEMA_VERSION` versions both ``summary.json`` and the campaign's Parquet rows. History:
+
+* 1: first release.
+* 2: ``verification`` is ``{open_loop, closed_loop}`` (the open-loop errors were at its top level);
+  ``verified`` verdict; ``limits.joint_min/joint_max`` are ``null`` for a continuous joint and
+  ``limits.continuous`` says which; the ``t_ps`` row of the trajectory carries R_KO^PS (eq. 51);
+  tracking reports ``saturated_fraction`` and ``h_comb_error``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict
+
+from ..verification.checks import TerminalErrors
+
+SCHEMA_VERSION = 2
+
+Status = Literal["feasible", "infeasible", "not_converged", "error"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class StepSummary(_Model):
+    """One SCP step: status ('optimal' | 'infeasible' | 'not_converged' | 'error', None when not reached),
+    iterations, final cost (None unless optimal), cost per solved subproblem, whole-step and in-solver times (s)."""
+
+    status: str | None = None
+    iterations: int = 0
+    cost: float | None = None
+    cost_history: list[float] = []
+    solve_time: float = 0.0
+    solver_time: float = 0.0
+    message: str = ""
+
+
+class Step1Summary(StepSummary):
+    """Step 1 (Problem 1) plus the smallest exact keep-out margin over the nodes it constrains, m."""
+
+    min_keepout_margin: float | None = None
+
+
+class Step2Summary(StepSummary):
+    """Step 2 (Problem 2) plus: dynamics_residual (N m, largest exact-minus-linearised torque at the nodes),
+    quaternion_norm_error (largest | |q0| - 1 |), trust_region_widenings, rho_omega_final_deg_s."""
+
+    dynamics_residual: float | None = None
+    quaternion_norm_error: float | None = None
+    trust_region_widenings: int = 0
+    rho_omega_final_deg_s: float | None = None
+
+
+class PresetSummary(_Model):
+    """The pre-set period: duration t_f - t_ps (s) and its CoM's largest distance from Step 1's path (m)."""
+
+    duration: float
+    com_drift_from_step1: float
+
+
+class Steps(_Model):
+    step1: Step1Summary = Step1Summary()
+    step2: Step2Summary = Step2Summary()
+    preset: PresetSummary | None = None
+
+
+class BoxSummary(_Model):
+    """One box of the target's shape, body frame: center (m), half extents (m), orientation (xyzw)."""
+
+    center: list[float]
+    half_extents: list[float]
+    orientation: list[float]
+
+
+class TargetSummary(_Model):
+    """The target as solved: mass (kg), body inertia (kg m^2), CoM position (origin), grapple point and approach
+    axis (body frame), box shape, and its state at window time 0 (attitude xyzw, inertial rate rad/s)."""
+
+    mass: float
+    inertia_body: list[list[float]]
+    position: list[float]
+    grapple_point_body: list[float]
+    grapple_axis_body: list[float]
+    shape: dict[str, list[BoxSummary]]
+    initial_attitude: list[float]
+    initial_angular_velocity: list[float]
+
+
+class LimitsSummary(_Model):
+    """The limits the guidance enforced: |f0| (N), |n0| (N m), joint torques (N m), joint angles (rad; None for a
+    continuous joint, which has no angle limit), and which joints are continuous."""
+
+    force_max: float
+    base_torque_max: float
+    joint_torque_max: list[float]
+    joint_min: list[float | None]
+    joint_max: list[float | None]
+    continuous: list[bool]
+
+
+class CaptureSummary(_Model):
+    """The planned capture (Sec. 3.1): h_comb (eq. 14) and h_r (N m s), |h_r| / the chaser's largest locked
+    moment of inertia (rad/s, Fig. 7B), u_m^f (rad/s), contact mismatches (m/s, rad/s), phi (rad), CoM position
+    and velocity, base rate and attitude at capture, grasp reach R_KO^PS(t_f) and R_KO (m)."""
+
+    h_comb: list[float]
+    h_comb_norm: float
+    h_r: list[float]
+    h_r_norm: float
+    h_r_normalized: float
+    u_m_f: list[float]
+    u_m_f_norm: float
+    contact_linear_mismatch: float
+    contact_angular_mismatch: float
+    phi: float
+    r_c_f: list[float]
+    v_c_f: list[float]
+    w0_f: list[float]
+    q0_f: list[float]
+    grasp_reach: float
+    keep_out_radius: float
+
+
+class VerificationSummary(_Model):
+    """Forward simulations on the full dynamics (see :mod:`capdet_mc.verification.checks`)."""
+
+    open_loop: TerminalErrors | None = None
+    closed_loop: TerminalErrors | None = None
+
+
+class Summary(_Model):
+    """summary.json: status and every input needed to re-derive the capture (see README, 'Output of solve')."""
+
+    schema_version: int = SCHEMA_VERSION
+    status: Status = "error"
+    failed_step: str | None = None
+    message: str = ""
+    scenario: str
+    maneuver: str
+    strategy: str
+    terminal_velocity: str
+    backend: str
+    seed: int
+    sample: int
+    rate_deg_s: float
+    t_start: float | None = None
+    t_f: float
+    t_ps: float | None = None
+    n1: int
+    n2: int
+    end_effector_link: str
+    joint_names: list[str]
+    chaser_mass: float
+    target: TargetSummary
+    limits: LimitsSummary
+    steps: Steps = Steps()
+    capture: CaptureSummary | None = None
+    verification: VerificationSummary | None = None
+    verified: bool | None = None
+    timing: dict[str, float] = {}
+    host: str
+    code_version: str
