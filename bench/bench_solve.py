@@ -4,6 +4,7 @@ Prints, measured in one run on the same maneuvers (N1 = N2 = 101 unless --nodes)
   1. median wall time per maneuver with the default backend (clarabel),
   2. ipopt / clarabel time ratio (target >= 5x),
   3. total guidance time / time inside the conic solver for clarabel (target <= 1.5x),
+  4. wait by search against nowait on the same targets: median and 90th percentile of the time ratio,
 and the forward-simulation (verification) time separately. Single process; pin it to one core with
 `taskset -c 0` for the issue's "one core" figure.
 """
@@ -18,13 +19,15 @@ from capdet_mc.config import load_scenario, with_overrides
 from capdet_mc.maneuver.solve import solve_maneuver
 
 
-def run(backend: str, samples: int, nodes: int, rate: float, verify: bool = False) -> list[dict]:
+def run(backend: str, samples: int, nodes: int, rate: float, verify: bool = False, strategy: str = "nowait",
+        seed: int = 0, t_fs: tuple[float, ...] = (90.0,)) -> list[dict]:
     out = []
     base = load_scenario()
     for i in range(samples):
         sc = with_overrides(base, {"guidance.backend": backend, "maneuver.sample": i, "target.rate_deg_s": rate,
                                    "guidance.step1.nodes": nodes, "guidance.step2.nodes": nodes,
-                                   "verify.forward_simulation": verify})
+                                   "verify.forward_simulation": verify, "maneuver.strategy": strategy,
+                                   "maneuver.seed": seed, "maneuver.t_f": t_fs[i % len(t_fs)]})
         t0 = time.perf_counter()
         r = solve_maneuver(sc)
         wall = time.perf_counter() - t0
@@ -40,6 +43,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=7)
     ap.add_argument("--nodes", type=int, default=101)
     ap.add_argument("--rate", type=float, default=3.0)
+    ap.add_argument("--wait-samples", type=int, default=8, help="paired nowait/wait maneuvers per rate (0: skip)")
     args = ap.parse_args()
     solve_maneuver(with_overrides(load_scenario(), {"verify.forward_simulation": False}))  # warm caches
     cl = run("clarabel", args.samples, args.nodes, args.rate)
@@ -56,6 +60,21 @@ def main() -> None:
     print(f"2. ipopt / clarabel: {med_ip / med_cl:.2f}x (target >= 5x)")
     print(f"3. clarabel total / inside the conic solver: {ratio_solver:.2f}x (target <= 1.5x)")
     print(f"   verification (open + closed-loop simulation): median {statistics.median(r['verify'] for r in ver):.2f} s")
+    # the wait search against nowait on the same targets (issue figures: median <= 2x, 90th percentile <= 5x)
+    n_wait = args.wait_samples
+    if n_wait:
+        kw = {"seed": 2019, "t_fs": (80.0, 90.0, 100.0)}
+        ratios, feas_now, feas_wait = [], 0, 0
+        for rate in (5.0, 7.0, 9.0):
+            now = run("clarabel", n_wait, args.nodes, rate, **kw)
+            wait = run("clarabel", n_wait, args.nodes, rate, strategy="wait", **kw)
+            ratios += [w["wall"] / n["wall"] for n, w in zip(now, wait, strict=True)]
+            feas_now += sum(r["status"] == "feasible" for r in now)
+            feas_wait += sum(r["status"] == "feasible" for r in wait)
+        q = statistics.quantiles(ratios, n=10)
+        print(f"4. wait by search / nowait wall time, {len(ratios)} paired maneuvers at 5, 7, 9 deg/s (seed 2019, "
+              f"t_f 80-100 s): median {statistics.median(ratios):.2f}x (target <= 2x), 90th percentile {q[-1]:.2f}x "
+              f"(target <= 5x); feasible nowait {feas_now}, wait {feas_wait}")
 
 
 if __name__ == "__main__":

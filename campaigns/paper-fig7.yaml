@@ -25,6 +25,8 @@ sweep:
   maneuver.t_f: {start: 80, stop: 100, step: 2}          # 80, 82, ..., 100 s
   target.rate_deg_s: {start: 0, stop: 10, step: 1}       # 0, 1, ..., 10 deg/s
   maneuver.strategy: [nowait, wait]                       # start now / wait in the capture window
+  # wait = maneuver.wait_criterion: search (the default): ranked start times tried until one solves
+  # (capdet_mc/guidance/wait.py); the paper's |u_m^f| rule is wait_criterion: u_m_f (campaigns/wait-criteria.yaml)
 samples: 100            # random initial attitude + spin direction per (t_f, rate, strategy) cell
 root_seed: 2019         # sample i: SeedSequence(2019, spawn_key=(i,)), the same in every cell
 time_limit: 600         # s per maneuver, then 'timeout'

@@ -148,6 +148,9 @@ class ManeuverConfig(_Strict):
     t_f: float = Field(90.0, gt=0, description="maneuver duration, s")
     kind: Literal["capture_detumble", "capture_only"] = "capture_detumble"
     strategy: Literal["nowait", "wait"] = "nowait"
+    wait_criterion: Literal["search", "u_m_f"] = Field(
+        "search", description="wait: 'search' tries ranked start times until one solves (guidance.wait); "
+        "'u_m_f' starts where the phi-grid |u_m^f| is smallest (the paper's rule, Sec. 4.4)")
     terminal_velocity: Literal["paper", "exact_linear"] = "paper"
     max_preset: float = Field(10.0, gt=0, description="largest pre-set period t_f - t_ps, s")
     capture_window_max: float = Field(300.0, gt=0, description="wait strategy: window cap, s")
@@ -189,12 +192,24 @@ class Step2Config(_Strict):
         return hi
 
 
+class WaitConfig(_Strict):
+    """Knobs of the wait strategy (Sec. 4.4): the grid of candidate start times over the capture window and the
+    search's budget (see capdet_mc.guidance.wait)."""
+
+    samples: int = Field(61, ge=2, description="candidate start times, evenly spaced over the capture window")
+    max_attempts: int = Field(6, gt=0, description="search: most candidates solved (each costs Step 1, the screen, "
+                              "and Step 2 when Step 1 succeeds)")
+    select: Literal["first", "min_cost"] = Field(
+        "first", description="search: the first feasible start time in rank order, or the cheapest J1 among the "
+        "feasible ones found within the budget")
+
+
 class GuidanceConfig(_Strict):
     backend: Literal["clarabel", "osqp", "ipopt"] = "clarabel"
     step1: Step1Config = Step1Config()
     step2: Step2Config = Step2Config()
     phi_samples: int = Field(72, ge=4, description="grid of the capture angle phi about the approach axis")
-    wait_samples: int = Field(61, ge=2, description="start times tried over the capture window")
+    wait: WaitConfig = WaitConfig()
     polyhedron_facets: int = Field(32, ge=8, description="osqp: facets of the inscribed norm polyhedra")
 
 

@@ -34,7 +34,7 @@ name: tiny
 overrides:
   guidance.step1.nodes: 21
   guidance.step2.nodes: 21
-  guidance.wait_samples: 4
+  guidance.wait.samples: 4
   verify.forward_simulation: false
 sweep:
   maneuver.t_f: [80, 90]

@@ -231,3 +231,21 @@ def test_submit_dry_run_writes_the_array_and_report_scripts(tmp_path: Path) -> N
     assert f"report {out.resolve()}" in report
     assert "--dependency=afterok:<array job id>" in r.stdout
     assert not (out / "_campaign.json").exists()  # a dry run claims nothing
+
+
+def test_a_case_axis_sets_several_fields_together(tmp_path):
+    """Three behaviours that a cartesian product of strategy x criterion cannot express without duplicates."""
+    camp = campaign_from_dict({"name": "cases", "samples": 1, "sweep": {
+        "target.rate_deg_s": [5, 7],
+        "behaviour": [{"maneuver.strategy": "nowait"},
+                      {"maneuver": {"strategy": "wait", "wait_criterion": "u_m_f"}},
+                      {"maneuver.strategy": "wait", "maneuver.wait_criterion": "search"}]}}, str(tmp_path / "c.yaml"))
+    jobs = list(camp.jobs())
+    assert camp.n_jobs == 6 and len({j.key for j in jobs}) == 6
+    got = {(j.key, camp.scenario(j).maneuver.strategy, camp.scenario(j).maneuver.wait_criterion) for j in jobs}
+    assert ("rate_deg_s=7|behaviour=wait/u_m_f|sample=0", "wait", "u_m_f") in got
+    assert ("rate_deg_s=5|behaviour=nowait|sample=0", "nowait", "search") in got
+    with pytest.raises(ConfigError, match="sweep.behaviour"):
+        campaign_from_dict({"name": "bad", "sweep": {"behaviour": [{"maneuver.strategy": "sometimes"}]}}, "b.yaml")
+    with pytest.raises(ConfigError, match="all mappings"):
+        campaign_from_dict({"name": "bad", "sweep": {"behaviour": [{"maneuver.strategy": "wait"}, 3]}}, "b.yaml")

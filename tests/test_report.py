@@ -54,7 +54,7 @@ overrides:
   guidance.step1.nodes: 21
   guidance.step2.nodes: 21
   guidance.phi_samples: 12
-  guidance.wait_samples: 7
+  guidance.wait.samples: 7
   verify.forward_simulation: false
 root_seed: 7
 time_limit: 120

@@ -28,7 +28,7 @@ def run_cli(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProc
 def solve_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("solve")
     scenario = tmp / "scenario.yaml"  # the paper scenario on a coarser capture-angle grid (faster)
-    scenario.write_text("guidance:\n  phi_samples: 12\n  wait_samples: 7\n")
+    scenario.write_text("guidance:\n  phi_samples: 12\n  wait: {samples: 7}\n")
     tried = []
     for rate, tf, strategy in CANDIDATES:
         out = tmp / f"r{rate}_t{tf}_{strategy}"

@@ -15,10 +15,12 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   (attitude, xyzw) and ``target_w_{x,y,z}`` (inertial angular velocity, rad/s);
 * outcome: ``status`` (one of :data:`STATUSES`), ``failed_step``, ``step{1,2}_status``,
   ``step{1,2}_cost``, ``step{1,2}_iterations``, ``step{1,2}_cost_history`` (list<double>),
-  ``t_start``, ``t_ps``, ``phi``;
+  ``t_start``, ``t_ps``, ``phi``; the wait strategy's ``wait_criterion`` (null for nowait), ``wait_attempts``
+  (candidate start times solved), ``wait_window`` (s) and ``wait_json`` (every candidate: start time, its
+  ranking proxy |v_c^f|, screen and outcome);
 * capture quantities: ``u_m_f_norm``, ``contact_linear_mismatch``, ``contact_angular_mismatch``,
   ``h_r_norm``, ``h_r_normalized`` (|h_r| / chaser's largest principal moment, rad/s, Fig. 7B),
-  ``h_comb_norm``;
+  ``h_comb_norm``, ``v_c_f_norm`` (|v_c^f| of eq. 23, m/s);
 * forward-simulation check (open loop, planned controls): ``sim_ee_position_error`` (m),
   ``sim_ee_velocity_error`` (m/s), ``sim_ee_angular_velocity_error`` (rad/s), ``sim_h_comb_norm``,
   ``sim_com_position_error``, ``sim_com_velocity_error``, ``sim_base_attitude_error`` (rad),
@@ -44,10 +46,12 @@ is the job's result (:func:`capdet_mc.campaign.store.read_results` keeps only th
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from datetime import UTC, datetime
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 from ..maneuver.summary import SCHEMA_VERSION as SUMMARY_SCHEMA_VERSION
@@ -79,6 +83,7 @@ SCHEMA = pa.schema(
         pa.field("t_f", _F),
         pa.field("rate_deg_s", _F),
         pa.field("strategy", _S),
+        pa.field("wait_criterion", _S),
         pa.field("maneuver", _S),
         pa.field("backend", _S),
         pa.field("terminal_velocity", _S),
@@ -99,6 +104,9 @@ SCHEMA = pa.schema(
         pa.field("t_start", _F),
         pa.field("t_ps", _F),
         pa.field("phi", _F),
+        pa.field("wait_attempts", _I),
+        pa.field("wait_window", _F),
+        pa.field("wait_json", _S),
         pa.field("step1_status", _S),
         pa.field("step2_status", _S),
         pa.field("step1_cost", _F),
@@ -114,6 +122,7 @@ SCHEMA = pa.schema(
         pa.field("h_r_norm", _F),
         pa.field("h_r_normalized", _F),
         pa.field("h_comb_norm", _F),
+        pa.field("v_c_f_norm", _F),
         # forward-simulation verification
         pa.field("sim_ee_position_error", _F),
         pa.field("sim_ee_velocity_error", _F),
@@ -226,6 +235,7 @@ def base_row(
         t_f=float(scenario.maneuver.t_f),
         rate_deg_s=float(scenario.target.rate_deg_s),
         strategy=str(scenario.maneuver.strategy),
+        wait_criterion=str(scenario.maneuver.wait_criterion) if scenario.maneuver.strategy == "wait" else None,
         maneuver=str(scenario.maneuver.kind),
         backend=str(scenario.guidance.backend),
         terminal_velocity=str(scenario.maneuver.terminal_velocity),
@@ -269,6 +279,7 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
         for col in ("u_m_f_norm", "contact_linear_mismatch", "contact_angular_mismatch", "h_r_norm", "h_r_normalized",
                     "h_comb_norm", "phi"):
             row[col] = getattr(cap, col)
+        row["v_c_f_norm"] = float(np.linalg.norm(cap.v_c_f))
         row["capture_json"] = cap.model_dump_json()
     ver = summary.verification
     if ver is not None:
@@ -282,6 +293,10 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
                     row[col] = getattr(block, k)
         row["verification_json"] = ver.model_dump_json()
     row["verified"] = summary.verified
+    if summary.wait is not None:
+        row["wait_attempts"] = len(summary.wait.candidates)
+        row["wait_window"] = summary.wait.window
+        row["wait_json"] = json.dumps(dataclasses.asdict(summary.wait), separators=(",", ":"))
     for col in ("terminal", "preset", "verify", "total"):
         row[f"{col}_time"] = summary.timing.get(col)
     return row

@@ -11,6 +11,9 @@ A campaign YAML::
       maneuver.t_f: [80, 90]
       target.rate_deg_s: {start: 0, stop: 10, step: 5}     # inclusive range (or num: instead of step)
       maneuver.strategy: [nowait, wait]
+      behaviour:                     # a "case" axis: each value a mapping of dotted fields set together
+        - {maneuver.strategy: nowait}
+        - {maneuver.strategy: wait, maneuver.wait_criterion: u_m_f}
     samples: 3                       # random target states per cell (sample 0 .. samples-1)
     root_seed: 2019                  # sample i's target state is SeedSequence(root_seed, spawn_key=(i,))
     output: null                     # default results/<name>, relative to the working directory
@@ -26,7 +29,8 @@ comparisons), and a job's result depends only on the campaign content and its ke
 
 Job keys read like ``t_f=80|rate_deg_s=5|strategy=wait|sample=7``: ``name=value`` per axis in the
 file's order (the last component of the dotted path, or the whole path where two axes would
-share it), then the sample. They are a pure function of the axis values and the sample.
+share it), then the sample. They are a pure function of the axis values and the sample. A case
+axis's value reads as its values joined by ``/`` (``behaviour=wait/u_m_f``).
 """
 
 from __future__ import annotations
@@ -156,8 +160,22 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def cell_overrides(cell: dict[str, Any]) -> dict[str, Any]:
+    """Dotted scenario path -> value of a cell: a case axis's mapping contributes each of its fields."""
+    out: dict[str, Any] = {}
+    for path, v in cell.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v))
+        else:
+            out[path] = v
+    return out
+
+
 def format_value(v: Any) -> str:
-    """Canonical text of an axis value in a key: 80.0 -> '80', 2.5 -> '2.5', True -> 'true'."""
+    """Canonical text of an axis value in a key: 80.0 -> '80', 2.5 -> '2.5', True -> 'true'; a case (mapping)
+    -> its values joined by '/'."""
+    if isinstance(v, dict):
+        return "/".join(format_value(x) for x in _flatten(v).values())
     if isinstance(v, bool):
         return "true" if v else "false"
     if v is None:
@@ -301,7 +319,8 @@ class Campaign:
     def cell_scenario(self, cell_index: int) -> Scenario:
         sc = self._cell_scenarios.get(cell_index)
         if sc is None:
-            sc = with_overrides(self.base, self.cells[cell_index], f"{self.source}: cell {self.cell_labels[cell_index]}")
+            sc = with_overrides(self.base, cell_overrides(self.cells[cell_index]),
+                                f"{self.source}: cell {self.cell_labels[cell_index]}")
             self._cell_scenarios[cell_index] = sc
         return sc
 
@@ -411,11 +430,13 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
         for t in texts:
             if _BAD_KEY_CHARS & set(t):
                 raise ConfigError(f"{source}: field 'sweep.{path}': value {t!r} may not contain | = , or newlines")
+        cases = [isinstance(v, dict) for v in vals]
+        if any(cases) and not all(cases):
+            raise ConfigError(f"{source}: field 'sweep.{path}': values must be all scalars/lists or all mappings (cases)")
         for v in vals:
-            if isinstance(v, dict):
-                raise ConfigError(f"{source}: field 'sweep.{path}': values must be scalars or lists, not mappings")
             try:
-                with_overrides(base, {path: v}, f"{source}: field 'sweep.{path}' value {format_value(v)} gives")
+                with_overrides(base, cell_overrides({path: v}),
+                               f"{source}: field 'sweep.{path}' value {format_value(v)} gives")
             except ConfigError as e:
                 raise ConfigError(str(e)) from None
         axes.append(Axis(path, short, vals))

@@ -11,22 +11,35 @@ import typer
 from .errors import guarded
 
 if TYPE_CHECKING:
+    from ..config import Scenario
     from ..maneuver.summary import Summary
 
 
-def _overrides(rate: float | None, t_f: float | None, seed: int | None, sample: int | None, strategy: str | None,
-               maneuver: str | None, terminal_velocity: str | None, backend: str | None,
-               nodes: int | None, no_verify: bool) -> dict[str, Any]:
-    o: dict[str, Any] = {}
-    for key, val in (("target.rate_deg_s", rate), ("maneuver.t_f", t_f), ("maneuver.seed", seed),
-                     ("maneuver.sample", sample), ("maneuver.strategy", strategy), ("maneuver.kind", maneuver),
-                     ("maneuver.terminal_velocity", terminal_velocity), ("guidance.backend", backend),
-                     ("guidance.step1.nodes", nodes), ("guidance.step2.nodes", nodes)):
-        if val is not None:
-            o[key] = val
+#: option -> the scenario field it overrides
+OPTIONS = {"--rate-deg-s": "target.rate_deg_s", "--t-f": "maneuver.t_f", "--seed": "maneuver.seed",
+           "--sample": "maneuver.sample", "--strategy": "maneuver.strategy",
+           "--wait-criterion": "maneuver.wait_criterion", "--wait-attempts": "guidance.wait.max_attempts",
+           "--maneuver": "maneuver.kind", "--terminal-velocity": "maneuver.terminal_velocity",
+           "--backend": "guidance.backend", "--nodes": "guidance.step1.nodes"}
+
+
+def apply_options(sc: Scenario, values: dict[str, Any], no_verify: bool) -> Scenario:
+    """The scenario with the given options (None = not given); a bad value is one ConfigError line naming the option."""
+    from ..config import ConfigError, with_overrides
+
+    for opt, val in values.items():
+        if val is None:
+            continue
+        over = {OPTIONS[opt]: val}
+        if opt == "--nodes":
+            over["guidance.step2.nodes"] = val
+        try:
+            sc = with_overrides(sc, over, source="command line")
+        except ConfigError as e:
+            raise ConfigError(f"{opt} {val}: {str(e).split(': ', 1)[-1]}") from None
     if no_verify:
-        o["verify.forward_simulation"] = False
-    return o
+        sc = with_overrides(sc, {"verify.forward_simulation": False}, source="command line")
+    return sc
 
 
 def register(app: typer.Typer) -> None:
@@ -42,6 +55,8 @@ def register(app: typer.Typer) -> None:
         seed: int | None = typer.Option(None, "--seed", help="root seed of the random target state"),
         sample: int | None = typer.Option(None, "--sample", help="sample index under the seed (campaign sample)"),
         strategy: str | None = typer.Option(None, "--strategy", help="nowait | wait"),
+        wait_criterion: str | None = typer.Option(None, "--wait-criterion", help="wait: search (default) | u_m_f"),
+        wait_attempts: int | None = typer.Option(None, "--wait-attempts", help="wait search: most start times solved"),
         maneuver: str | None = typer.Option(None, "--maneuver", help="capture_detumble | capture_only"),
         terminal_velocity: str | None = typer.Option(None, "--terminal-velocity", help="paper | exact_linear"),
         backend: str | None = typer.Option(None, "--backend", help="clarabel | osqp | ipopt"),
@@ -49,14 +64,14 @@ def register(app: typer.Typer) -> None:
         no_verify: bool = typer.Option(False, "--no-verify", help="skip the forward simulation"),
     ) -> None:
         """Solve one capture-and-detumble maneuver and write files from which it can be re-derived."""
-        from ..config import load_scenario, with_overrides
+        from ..config import load_scenario
         from ..maneuver.outputs import write_outputs
         from ..maneuver.solve import solve_maneuver
 
-        sc = load_scenario(scenario)
-        o = _overrides(rate_deg_s, t_f, seed, sample, strategy, maneuver, terminal_velocity, backend, nodes, no_verify)
-        if o:
-            sc = with_overrides(sc, o, source="command line")
+        sc = apply_options(load_scenario(scenario), {
+            "--rate-deg-s": rate_deg_s, "--t-f": t_f, "--seed": seed, "--sample": sample, "--strategy": strategy,
+            "--wait-criterion": wait_criterion, "--wait-attempts": wait_attempts, "--maneuver": maneuver,
+            "--terminal-velocity": terminal_velocity, "--backend": backend, "--nodes": nodes}, no_verify)
         from ..guidance.pipeline import build_chaser
 
         build_chaser(sc)  # bad URDF / limits -> ConfigError before any work

@@ -79,21 +79,26 @@ def com_at(step1: TranslationResult, mass: float, t: Array) -> tuple[Array, Arra
     return step1.r_c[k] + step1.v_c[k] * tau + 0.5 * acc * tau**2, step1.v_c[k] + acc * tau
 
 
+def capture_window(sc: Scenario, rate: float) -> float:
+    """Length of the capture window (s): one tumbling period 2 pi / |w_r|, capped at ``capture_window_max``
+    (Sec. 5.1); 0 for a target that does not tumble."""
+    return min(2 * np.pi / rate, sc.maneuver.capture_window_max) if rate > 0 else 0.0
+
+
 def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
                  q_init: Array, w_init: Array, q0_chaser: Array) -> tuple[float, TargetMotion, TerminalState]:
-    """Sec. 4.4: nowait starts at once; wait scans one tumbling period (capped) for the smallest |u_m^f|.
+    """Sec. 4.4: nowait starts at once; wait by ``u_m_f`` (the paper's rule) scans the capture window (one tumbling
+    period, capped) for the smallest |u_m^f| on the phi grid. (Wait by ``search``: :mod:`capdet_mc.guidance.wait`.)
 
     Returns (t_start (s, window time), the target's motion over the window and maneuver, the terminal state)."""
     m = sc.maneuver
     rate = float(np.linalg.norm(w_init))
-    window = 0.0
-    if m.strategy == "wait" and rate > 0:
-        window = min(2 * np.pi / rate, m.capture_window_max)
+    window = capture_window(sc, rate) if m.strategy == "wait" else 0.0
     motion = TargetMotion.propagate(target, q_init, w_init, window + m.t_f)
     t_start = 0.0
     if window > 0:  # rank start times by |u_m^f| on the phi grid (the earliest of near-ties), refine at the best
         best = np.inf
-        for ts in np.linspace(0.0, window, sc.guidance.wait_samples):
+        for ts in np.linspace(0.0, window, sc.guidance.wait.samples):
             q_r, w_r = motion.state(ts + m.t_f)
             score = grid_joint_rate(chaser, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
                                     sc.guidance.phi_samples, q0_chaser)
@@ -168,8 +173,11 @@ class Plan:
 
 
 def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: Array,
-                  w_init: Array) -> Plan:
-    """The guidance of Sec. 3-4 for one maneuver; the target's state (q_init, w_init) is at window time 0."""
+                  w_init: Array, start: tuple[float, TargetMotion] | None = None) -> Plan:
+    """The guidance of Sec. 3-4 for one maneuver; the target's state (q_init, w_init) is at window time 0.
+
+    ``start = (t_start, motion)`` fixes the start time (window time, s) and the target's motion over the window
+    (the wait search, :mod:`capdet_mc.guidance.wait`, tries several); otherwise :func:`choose_start` decides."""
     m, g = sc.maneuver, sc.guidance
     plan = Plan()
     data = chaser.new_data()
@@ -179,7 +187,12 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     plan.s_init = s_init
     theta_f = wrap_to_range(np.asarray(sc.chaser.grasp_joints, float), chaser, s_init.theta)
     geom = TerminalGeometry.build(chaser, data, theta_f)
-    t_start, motion, term = choose_start(sc, chaser, data, target, geom, q_init, w_init, s_init.q0)
+    if start is None:
+        t_start, motion, term = choose_start(sc, chaser, data, target, geom, q_init, w_init, s_init.q0)
+    else:
+        t_start, motion = start
+        q_r, w_r = motion.state(t_start + m.t_f)
+        term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity, g.phi_samples, s_init.q0)
     plan.t_start, plan.motion, plan.geometry, plan.terminal = t_start, motion, geom, term
     dt_ps = preset_duration(chaser, theta_f, term.u_m, m.max_preset)
     timing["terminal"] = time.perf_counter() - tic

@@ -203,6 +203,16 @@ def _target_at_capture(target: TargetModel, geom: TerminalGeometry, q_r: Array,
     return r_g, axis, cv.cross(w_r, r_g), R_r @ target.inertia_body @ R_r.T @ w_r, r_g + geom.reach * axis
 
 
+def capture_com_velocity(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array,
+                         kind: str) -> Array:
+    """The chaser CoM's velocity at capture the terminal conditions impose, inertial [3], m/s: eq. 23 for
+    capture_detumble, the target's rigid motion ``w_r x r_c`` for capture_only. It does not depend on phi."""
+    _, _, v_g, h_r, r_c = _target_at_capture(target, geom, q_r, w_r)
+    if kind == "capture_only":
+        return cv.cross(w_r, r_c)
+    return _capture_inputs(chaser.mass, target.mass, r_c, v_g, w_r, h_r)[0]
+
+
 def terminal_state(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
                    q_r: Array, w_r: Array, kind: str, formulation: str, phi: float) -> TerminalState:
     """The terminal state for target attitude q_r (xyzw) and angular velocity w_r (inertial) at t_f."""

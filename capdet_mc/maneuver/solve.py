@@ -21,7 +21,8 @@ from scipy.spatial.transform import Rotation
 from .. import __version__
 from ..config import Scenario
 from ..guidance.conic import SCPResult
-from ..guidance.pipeline import Plan, build_chaser, plan_maneuver
+from ..guidance.pipeline import Plan, build_chaser, capture_window, plan_maneuver
+from ..guidance.wait import Candidate, WaitOutcome, search_start
 from ..model.chaser import ChaserModel
 from ..model.target import TargetModel, initial_state
 from ..verification.checks import verdict, verify_plan
@@ -105,6 +106,28 @@ def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> Non
     summary.timing.update(plan.timing)
 
 
+def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: np.ndarray,
+          w_init: np.ndarray) -> tuple[Plan, WaitOutcome | None]:
+    """The guidance, and for the wait strategy what it tried (Sec. 4.4)."""
+    m = sc.maneuver
+    if m.strategy == "wait" and m.wait_criterion == "search":
+        tic = time.perf_counter()
+        plan, outcome = search_start(sc, chaser, r_ko, target, q_init, w_init)
+        plan.timing["wait"] = time.perf_counter() - tic
+        return plan, outcome
+    tic = time.perf_counter()
+    plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init)
+    if m.strategy == "nowait":
+        return plan, None
+    assert plan.terminal is not None and plan.t_start is not None
+    window = capture_window(sc, float(np.linalg.norm(w_init)))
+    s1 = plan.step1
+    tried = Candidate(plan.t_start, float(np.linalg.norm(plan.terminal.v_c)), plan.status, plan.failed_step,
+                      s1.status if s1 else None, s1.cost if s1 else None, time.perf_counter() - tic, plan.message)
+    return plan, WaitOutcome("u_m_f", sc.guidance.wait.select, window, [tried],
+                             plan.t_start if plan.status == "feasible" else None)
+
+
 def solve_maneuver(sc: Scenario) -> ManeuverResult:
     """Solve one maneuver, verify a feasible plan as ``sc.verify`` asks; never raises for ordinary outcomes."""
     t_all = time.perf_counter()
@@ -114,7 +137,7 @@ def solve_maneuver(sc: Scenario) -> ManeuverResult:
     summary = _base_summary(sc, chaser, target, q_init, w_init)
     traj = None
     try:
-        plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init)
+        plan, summary.wait = _plan(sc, chaser, r_ko, target, q_init, w_init)
         _fill(summary, plan, chaser, r_ko)
         if plan.rows is not None:
             traj = trajectory_table(chaser, plan.rows)

@@ -10,7 +10,8 @@ vectors inertial, quaternions xyzw (see :mod:`capdet_mc.model.conventions`).
 * 2: ``verification`` is ``{open_loop, closed_loop}`` (the open-loop errors were at its top level);
   ``verified`` verdict; ``limits.joint_min/joint_max`` are ``null`` for a continuous joint and
   ``limits.continuous`` says which; the ``t_ps`` row of the trajectory carries R_KO^PS (eq. 51);
-  tracking reports ``saturated_fraction`` and ``h_comb_error``.
+  tracking reports ``saturated_fraction`` and ``h_comb_error``; ``wait`` (criterion, candidates tried, chosen
+  start time) for the wait strategy.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict
 
+from ..guidance.wait import WaitOutcome
 from ..verification.checks import TerminalErrors
 
 SCHEMA_VERSION = 2
@@ -165,6 +167,7 @@ class Summary(_Model):
     capture: CaptureSummary | None = None
     verification: VerificationSummary | None = None
     verified: bool | None = None
+    wait: WaitOutcome | None = None
     timing: dict[str, float] = {}
     host: str
     code_version: str
