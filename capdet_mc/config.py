@@ -36,9 +36,21 @@ class ChaserConfig(_Strict):
     initial_direction: Vec3 = Field((1.0, 0.0, 0.0), description="unit vector target CoM -> chaser CoM")
     initial_joints: list[float] = [math.pi, math.pi / 2, math.pi / 2]
     grasp_joints: list[float] = [-math.pi, math.pi / 4, -math.pi / 4]
+    initial_attitude: tuple[float, float, float, float] | None = Field(
+        None, description="base attitude at the start (x, y, z, w); None = manipulator side facing the target (Table 1)")
+    initial_com_velocity: Vec3 = Field((0.0, 0.0, 0.0), description="CoM velocity at the start, inertial, m/s")
+    initial_base_rate: Vec3 = Field((0.0, 0.0, 0.0), description="base angular velocity at the start, inertial, rad/s")
+    initial_joint_rates: list[float] | None = Field(None, description="joint rates at the start, rad/s; None = at rest")
     keep_out_radius: float | None = Field(
         None, gt=0, description="R_KO, m; None = largest reach over the joint ranges"
     )
+
+    @field_validator("initial_attitude")
+    @classmethod
+    def _unit_quat(cls, v: tuple[float, float, float, float] | None) -> tuple[float, float, float, float] | None:
+        if v is not None and abs(float(np.linalg.norm(v)) - 1.0) > 1e-6:
+            raise ValueError("must be a unit quaternion (x, y, z, w)")
+        return v
 
     @field_validator("initial_direction")
     @classmethod
@@ -156,6 +168,20 @@ class ManeuverConfig(_Strict):
     capture_window_max: float = Field(300.0, gt=0, description="wait strategy: window cap, s")
     seed: int = Field(0, ge=0, description="root seed of the random target state")
     sample: int = Field(0, ge=0, description="sample index under the root seed")
+    elapsed: float = Field(
+        0.0, ge=0, description="maneuver time already elapsed, s: the chaser's initial state (chaser.initial_*) is at "
+        "this time and the capture stays at t_f (re-planning a maneuver under way, Sec. 6.2); the target's state is "
+        "given at the maneuver's start")
+
+    @field_validator("elapsed")
+    @classmethod
+    def _before_capture(cls, v: float, info: ValidationInfo) -> float:
+        t_f = info.data.get("t_f")
+        if t_f is not None and v >= t_f:
+            raise ValueError("must be < t_f")
+        if v > 0 and info.data.get("strategy") == "wait":
+            raise ValueError("a maneuver under way has started: strategy must be nowait")
+        return v
 
 
 class Step1Config(_Strict):

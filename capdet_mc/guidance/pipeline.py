@@ -51,14 +51,23 @@ def build_chaser(sc: Scenario) -> tuple[ChaserModel, float]:
 
 
 def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: object) -> ChaserState:
-    """At rest, CoM at initial_distance along initial_direction, base +z pointing at the target (Table 1)."""
-    d = np.asarray(sc.chaser.initial_direction, float)
-    r_c = sc.chaser.initial_distance * d
-    align, _ = Rotation.align_vectors((-d)[None, :], np.array([[0.0, 0.0, 1.0]]))
-    q0 = align.as_quat()
-    theta = np.asarray(sc.chaser.initial_joints, float)
-    c_b = chaser.com_from_base_body(data, theta)
-    return ChaserState(r_c - align.as_matrix() @ c_b, q0, theta, np.zeros(6 + chaser.n))
+    """The chaser's state at maneuver time ``maneuver.elapsed`` (0: the start) from ``sc.chaser``: CoM at
+    initial_distance along initial_direction, base attitude initial_attitude (default: base +z pointing at the
+    target, Table 1), joints initial_joints; velocities initial_com_velocity (CoM), initial_base_rate and
+    initial_joint_rates (default at rest, Table 1). Paper convention (base-link origin and its velocity)."""
+    c = sc.chaser
+    d = np.asarray(c.initial_direction, float)
+    r_c = c.initial_distance * d
+    if c.initial_attitude is None:
+        q0 = Rotation.align_vectors((-d)[None, :], np.array([[0.0, 0.0, 1.0]]))[0].as_quat()
+    else:
+        q0 = np.asarray(c.initial_attitude, float)
+    theta = np.asarray(c.initial_joints, float)
+    um = np.zeros(chaser.n) if c.initial_joint_rates is None else np.asarray(c.initial_joint_rates, float)
+    ubar = np.concatenate([np.asarray(c.initial_base_rate, float), um])
+    # base-origin velocity from the CoM's: r_c_dot = r0_dot + (CoM velocity of u = [0; u_bar])
+    c_rel, v_of_ubar = chaser.com_motion(data, ChaserState(np.zeros(3), q0, theta, np.concatenate([np.zeros(3), ubar])))
+    return ChaserState(r_c - c_rel, q0, theta, np.concatenate([np.asarray(c.initial_com_velocity, float) - v_of_ubar, ubar]))
 
 
 def zoh_means(knots: Array, values: Array, edges: Array) -> Array:

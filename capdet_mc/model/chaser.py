@@ -191,6 +191,8 @@ class ChaserModel:
         for fname in ("initial_joints", "grasp_joints"):
             if len(getattr(chaser, fname)) != m.n:
                 raise ConfigError(f"chaser.{fname}: expected {m.n} joint angles, got {len(getattr(chaser, fname))}")
+        if chaser.initial_joint_rates is not None and len(chaser.initial_joint_rates) != m.n:
+            raise ConfigError(f"chaser.initial_joint_rates: expected {m.n} joint rates, got {len(chaser.initial_joint_rates)}")
         return m
 
     # ------------------------------------------------------------------ quantities
