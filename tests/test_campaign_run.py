@@ -29,6 +29,9 @@ from capdet_mc.campaign.spec import load_campaign
 from capdet_mc.cli.campaign import make_app
 from capdet_mc.model.target import initial_state
 
+#: every test here runs real campaigns (pool workers, solver processes, a killed campaign process)
+pytestmark = pytest.mark.slow
+
 TINY = """\
 name: tiny
 overrides:

@@ -170,6 +170,7 @@ def _valid_png(p: Path) -> None:
 
 
 # --------------------------------------------------------------------------- outputs
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_report_writes_index_and_valid_figures(report: Path) -> None:
     md = (report / "report.md").read_text()
     html = (report / "report.html").read_text()
@@ -208,6 +209,7 @@ def test_wilson_reference_values() -> None:
 
 
 # --------------------------------------------------------------------------- numbers
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_fig7a_feasibility_equals_pandas(report: Path, rows: pd.DataFrame) -> None:
     t = table(report, "fig7a_feasibility_vs_rate")
     assert len(t) == 4
@@ -225,6 +227,7 @@ def test_fig7a_feasibility_equals_pandas(report: Path, rows: pd.DataFrame) -> No
         assert (r["ci95_lo_pct"], r["ci95_hi_pct"]) == pytest.approx((100 * lo, 100 * hi))
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_heatmap_equals_pandas(report: Path, rows: pd.DataFrame) -> None:
     t = table(report, "feasibility_heatmap")
     assert len(t) == 8
@@ -236,6 +239,7 @@ def test_heatmap_equals_pandas(report: Path, rows: pd.DataFrame) -> None:
         assert r["feasible_pct"] == pytest.approx(100 * k / n)
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_status_per_cell_equals_pandas(report: Path, rows: pd.DataFrame, campaign: Path) -> None:
     t = table(report, "status_by_cell")
     samples = json.loads((campaign / "_campaign.json").read_text())["samples"]
@@ -251,6 +255,7 @@ def test_status_per_cell_equals_pandas(report: Path, rows: pd.DataFrame, campaig
     assert total["done"] == len(rows) and total["feasible"] == int((rows["status"] == "feasible").sum())
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_fig8_fig9_means_equal_pandas(report: Path, rows: pd.DataFrame) -> None:
     feas = rows[rows["status"] == "feasible"]
     assert len(feas) > 0, "the tiny campaign should hold at least one feasible maneuver"
@@ -266,6 +271,7 @@ def test_fig8_fig9_means_equal_pandas(report: Path, rows: pd.DataFrame) -> None:
                 assert r.iloc[0]["n"] == e["size"]
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_fig10_relative_cost_change_equals_pandas(report: Path, rows: pd.DataFrame) -> None:
     feas = rows[rows["status"] == "feasible"]
     for step in (1, 2):
@@ -287,6 +293,7 @@ def test_fig10_relative_cost_change_equals_pandas(report: Path, rows: pd.DataFra
     assert "step 1 0.01 %" in md and "step 2 2 %" in md  # Table 1 thresholds, from _campaign.json
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_fig7b_bins_recount(report: Path, rows: pd.DataFrame) -> None:
     t = table(report, "fig7b_feasibility_vs_hr")
     x = rows["h_r_normalized"] * 180 / math.pi
@@ -298,6 +305,7 @@ def test_fig7b_bins_recount(report: Path, rows: pd.DataFrame) -> None:
         assert r["feasible"] == int((g["status"] == "feasible").sum())
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_timing_and_mismatch_quantiles(report: Path, rows: pd.DataFrame) -> None:
     t = table(report, "solve_time")
     for step in (1, 2):
@@ -313,6 +321,7 @@ def test_timing_and_mismatch_quantiles(report: Path, rows: pd.DataFrame) -> None
             assert r["n"] == g[col].notna().sum()
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_plans_the_tracking_check_misses_are_counted(campaign: Path, tmp_path: Path) -> None:
     """Feasible plans whose closed-loop check ends > 1 cm from the fixture are shown per cell, never hidden.
     The tiny campaign ran without simulation, so its part files get tracking errors written in (same schema)."""
@@ -349,6 +358,7 @@ def test_plans_the_tracking_check_misses_are_counted(campaign: Path, tmp_path: P
 
 
 # --------------------------------------------------------------------------- partial and degenerate campaigns
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_partial_campaign_counts_missing_per_cell(partial: Path, tmp_path: Path) -> None:
     folder = tmp_path / "partial"
     shutil.copytree(partial, folder)
@@ -378,6 +388,7 @@ def test_partial_campaign_counts_missing_per_cell(partial: Path, tmp_path: Path)
         assert c["missing"] == 4 - int(have7.get((c["strategy"], c["rate_deg_s"]), 0))
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_single_strategy_single_tf_campaign_reports(single: Path, tmp_path: Path) -> None:
     out = tmp_path / "rep"
     r = run_cli("report", single, "--out", out)
@@ -406,6 +417,7 @@ def test_single_strategy_single_tf_campaign_reports(single: Path, tmp_path: Path
     assert set(mm["terminal_velocity"]) == {"paper", "exact_linear"}
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_runner_failures_are_visible_never_infeasible(single: Path, tmp_path: Path) -> None:
     out = tmp_path / "rep"
     assert run_cli("report", single, "--out", out).returncode == 0

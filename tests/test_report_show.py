@@ -90,7 +90,8 @@ def test_show_writes_valid_figures_and_animation(shown: Path) -> None:
 
 def test_momenta_recomputed_from_the_files(solve_dir: Path) -> None:
     """h_r, the chaser CoM (Pinocchio on chaser.urdf) and h_comb (eq. 14) agree with the solver's files."""
-    from capdet_mc.report.show import ChaserKinematics, histories, load_solve
+    from capdet_mc.report.kinematics import ChaserKinematics, histories
+    from capdet_mc.report.maneuver import load_solve
 
     sol = load_solve(solve_dir)
     s = sol.summary

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 import typer
 
 from ..config import ConfigError
 
 
-def fail(message: str, code: int = 2) -> None:
+def fail(message: str, code: int = 2) -> NoReturn:
     """Print one error line and exit (code 2 = bad input)."""
     typer.echo(f"capdet-mc: error: {message}", err=True)
     raise typer.Exit(code)

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import typer
 
-from .errors import guarded
+from .errors import fail, guarded
 
 
 def register(app: typer.Typer) -> None:
-
+    """Add ``report`` and ``show`` to the capdet-mc command line."""
 
     @app.command("report")
     @guarded
@@ -24,11 +24,11 @@ def register(app: typer.Typer) -> None:
 
         camp = load_campaign(results_dir)
         dest = out if out is not None else Path(results_dir) / "report"
-        rep = build_report(camp, dest)
-        for f in rep.failures:
-            typer.echo(f"capdet-mc: warning: {f.splitlines()[0]}", err=True)
-        miss = camp.n_missing
-        state = "expected count unknown" if miss is None else (f"{miss} missing" if miss else "complete")
+        try:
+            rep = build_report(camp, dest)
+        except Exception as e:  # noqa: BLE001 - a section that raises is a bug: one line, exit code 1
+            fail(f"{results_dir}: the report failed: {type(e).__name__}: {e}".replace("\n", " "), code=1)
+        state = f"{camp.n_missing} missing" if camp.n_missing else "complete"
         typer.echo(f"{camp.name}: {len(camp.df)} jobs ({state}); {len(rep.figures)} figures")
         typer.echo(f"wrote {rep.index_md} and {rep.index_html}")
 
@@ -43,7 +43,8 @@ def register(app: typer.Typer) -> None:
         seconds: float = typer.Option(10.0, "--seconds", min=1.0, max=120.0, help="animation length, s"),
     ) -> None:
         """Pictures of one maneuver: 3-D path around the tumbling target, time histories, momenta, animation."""
-        from ..report.show import load_solve, show
+        from ..report.maneuver import load_solve
+        from ..report.show import show
 
         sol = load_solve(solve_dir)
         dest = out if out is not None else Path(solve_dir) / "show"

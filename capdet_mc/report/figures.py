@@ -8,7 +8,7 @@ strategy, t_f or rate still draws (one bar, one line, one heatmap row).
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -18,22 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-STYLE = {
-    "figure.dpi": 100,
-    "savefig.dpi": 120,
-    "savefig.bbox": "tight",
-    "font.size": 10,
-    "axes.titlesize": 11,
-    "axes.labelsize": 10,
-    "legend.fontsize": 8.5,
-    "legend.framealpha": 0.85,
-    "axes.grid": True,
-    "grid.alpha": 0.3,
-    "axes.spines.top": False,
-    "axes.spines.right": False,
-    "lines.linewidth": 1.6,
-    "lines.markersize": 4.5,
-}
+STYLE = Path(__file__).with_name("capdet.mplstyle")
 STRATEGY_COLORS = {"nowait": "#1f77b4", "wait": "#ff7f0e"}
 SERIES_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"]
 CATEGORY_COLORS = {
@@ -47,14 +32,14 @@ CATEGORY_COLORS = {
     "crashed": "#17becf",
     "missing": "#ffffff",
 }
+RATE_LABEL = "initial tumbling rate $|\\omega_r(0)|$ [deg/s]"
 STEP_LABEL = {1: "Step 1: system-wide translation", 2: "Step 2: internal re-configuration"}
 COST_UNITS = {1: r"$J_1$ [N$^2$ s]", 2: r"$J_2$ [(N m)$^2$ s]"}
 
 
-@contextlib.contextmanager
-def style() -> Iterator[None]:
-    with plt.rc_context(STYLE):
-        yield
+def style() -> contextlib.AbstractContextManager[None]:
+    """The figures' style (``capdet.mplstyle``), for a ``with`` block."""
+    return plt.style.context(STYLE)
 
 
 def color_of(value: object, order: Sequence[object]) -> str:
@@ -77,7 +62,7 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def _fmt(v: object) -> str:
+def fmt(v: object) -> str:
     if isinstance(v, float) and float(v).is_integer():
         return f"{v:g}"
     return str(v)
@@ -105,9 +90,7 @@ def grouped_feasibility(
     crowded = n_bars > 12
     width_in = max(6.4 if panel is None else 4.6, min(14.0, 0.42 * n_bars + 2.5))
     with style():
-        fig, axes = plt.subplots(
-            1, len(panels), figsize=(min(18.0, width_in * len(panels)), 4.2), squeeze=False, sharey=True
-        )
+        fig, axes = plt.subplots(1, len(panels), figsize=(min(18.0, width_in * len(panels)), 4.2), squeeze=False, sharey=True)
         for ax, pv in zip(axes[0], panels, strict=True):
             t = table if pv is None else table[table[panel] == pv]
             svals = list(dict.fromkeys(t[series]))
@@ -122,37 +105,11 @@ def grouped_feasibility(
                 lo = np.clip(p - d["ci95_lo_pct"].to_numpy(float), 0, None)
                 hi = np.clip(d["ci95_hi_pct"].to_numpy(float) - p, 0, None)
                 ok = np.isfinite(p)
-                ax.bar(
-                    xx[ok],
-                    p[ok],
-                    width=w,
-                    color=color_of(s, order),
-                    alpha=0.85,
-                    label=f"{series} = {s}",
-                    edgecolor="white",
-                )
-                ax.errorbar(
-                    xx[ok],
-                    p[ok],
-                    yerr=[lo[ok], hi[ok]],
-                    fmt="o",
-                    color="black",
-                    markersize=2.5,
-                    elinewidth=0.9,
-                    capsize=2.5,
-                )
+                ax.bar(xx[ok], p[ok], width=w, color=color_of(s, order), alpha=0.85, label=f"{series} = {s}", edgecolor="white")
+                ax.errorbar(xx[ok], p[ok], yerr=[lo[ok], hi[ok]], fmt="o", color="black", markersize=2.5, elinewidth=0.9, capsize=2.5)
                 nn = d["decided"].to_numpy(int)
                 for xv, top, k in zip(xx[ok], (p + hi)[ok], nn[ok], strict=True):
-                    ax.text(
-                        xv,
-                        top + 1.5,
-                        f"{k}",
-                        ha="center",
-                        va="bottom",
-                        fontsize=6.5,
-                        color="0.3",
-                        rotation=90 if crowded else 0,
-                    )
+                    ax.text(xv, top + 1.5, f"{k}", ha="center", va="bottom", fontsize=6.5, color="0.3", rotation=90 if crowded else 0)
                 for xv in xx[~ok]:
                     ax.text(xv, 2, "n/a", ha="center", va="bottom", fontsize=7, rotation=90, color="0.4")
             ax.set_ylim(0, 118 if crowded else 112)
@@ -173,13 +130,9 @@ def heatmap(table: pd.DataFrame, path: Path, *, panel: str, title: str) -> Path:
     rates = np.sort(table["rate_deg_s"].unique())
     with style():
         fig, axes = plt.subplots(
-            1,
-            len(panels),
-            figsize=(max(5.0, 0.55 * len(rates) + 2.2) * len(panels), max(2.6, 0.42 * len(tfs) + 1.6)),
-            squeeze=False,
+            1, len(panels), figsize=(max(5.0, 0.55 * len(rates) + 2.2) * len(panels), max(2.6, 0.42 * len(tfs) + 1.6)), squeeze=False
         )
-        cmap = plt.get_cmap("RdYlGn").copy()
-        cmap.set_bad("0.85")
+        cmap = plt.get_cmap("RdYlGn").with_extremes(bad="0.85")
         im = None
         for ax, pv in zip(axes[0], panels, strict=True):
             t = table[table[panel] == pv]
@@ -192,20 +145,13 @@ def heatmap(table: pd.DataFrame, path: Path, *, panel: str, title: str) -> Path:
             for i in range(len(tfs)):
                 for j in range(len(rates)):
                     v = grid[i, j]
-                    ax.text(
-                        j,
-                        i,
-                        "n/a" if not np.isfinite(v) else f"{v:.0f}",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="black" if not np.isfinite(v) or 25 < v < 85 else "white",
-                    )
+                    color = "black" if not np.isfinite(v) or 25 < v < 85 else "white"
+                    ax.text(j, i, "n/a" if not np.isfinite(v) else f"{v:.0f}", ha="center", va="center", fontsize=7, color=color)
             ax.set_xticks(range(len(rates)))
-            ax.set_xticklabels([_fmt(float(r)) for r in rates])
+            ax.set_xticklabels([fmt(float(r)) for r in rates])
             ax.set_yticks(range(len(tfs)))
-            ax.set_yticklabels([_fmt(float(v)) for v in tfs])
-            ax.set_xlabel("initial tumbling rate $|\\omega_r(0)|$ [deg/s]")
+            ax.set_yticklabels([fmt(float(v)) for v in tfs])
+            ax.set_xlabel(RATE_LABEL)
             ax.set_ylabel("maneuver time $t_f$ [s]")
             ax.set_title(f"{title}\n{panel} = {pv}")
             ax.grid(False)
@@ -238,9 +184,7 @@ def lines_per_tf(
     tfs = sorted({float(v) for t in tables.values() for v in t["t_f"]})
     colors = _tf_colors(tfs)
     with style():
-        fig, axes = plt.subplots(
-            len(pvals), len(steps), figsize=(5.2 * len(steps), 3.4 * len(pvals) + 0.6), squeeze=False, sharex=True
-        )
+        fig, axes = plt.subplots(len(pvals), len(steps), figsize=(5.2 * len(steps), 3.4 * len(pvals) + 0.6), squeeze=False, sharex=True)
         for i, pv in enumerate(pvals):
             for j, k in enumerate(steps):
                 ax = axes[i][j]
@@ -252,9 +196,7 @@ def lines_per_tf(
                         continue
                     ax.plot(d["rate_deg_s"], d[value], marker="o", color=colors[tf], label=f"$t_f$ = {tf:g} s")
                 if t.empty:
-                    ax.text(
-                        0.5, 0.5, "no converged case", transform=ax.transAxes, ha="center", va="center", color="0.4"
-                    )
+                    ax.text(0.5, 0.5, "no converged case", transform=ax.transAxes, ha="center", va="center", color="0.4")
                 ax.set_title(f"{STEP_LABEL[k]}\n{panel} = {pv}", fontsize=10)
                 ax.set_ylabel(ylabels[k])
                 if rates is not None and len(rates):
@@ -263,9 +205,9 @@ def lines_per_tf(
                     ax.set_xlim(rr[0] - pad, rr[-1] + pad)
                     if len(rr) <= 15:
                         ax.set_xticks(rr)
-                        ax.set_xticklabels([_fmt(r) for r in rr])
+                        ax.set_xticklabels([fmt(r) for r in rr])
                 if i == len(pvals) - 1:
-                    ax.set_xlabel("initial tumbling rate $|\\omega_r(0)|$ [deg/s]")
+                    ax.set_xlabel(RATE_LABEL)
         handles, labels = [], []
         for ax in axes.ravel():
             h, lab = ax.get_legend_handles_labels()
@@ -292,17 +234,9 @@ def convergence(tables: dict[int, pd.DataFrame], thresholds: dict[int, float], p
             for s in svals:
                 d = t[t[series] == s].sort_values("iteration")
                 c = color_of(s, svals)
-                ax.fill_between(
-                    d["iteration"],
-                    d["q25"].clip(lower=1e-16),
-                    d["q75"].clip(lower=1e-16),
-                    color=c,
-                    alpha=0.2,
-                    label=f"{series} = {s}: interquartile range",
-                )
-                ax.plot(
-                    d["iteration"], d["median"].clip(lower=1e-16), marker="o", color=c, label=f"{series} = {s}: median"
-                )
+                lo, hi = d["q25"].clip(lower=1e-16), d["q75"].clip(lower=1e-16)
+                ax.fill_between(d["iteration"], lo, hi, color=c, alpha=0.2, label=f"{series} = {s}: interquartile range")
+                ax.plot(d["iteration"], d["median"].clip(lower=1e-16), marker="o", color=c, label=f"{series} = {s}: median")
             eps = thresholds[k]
             ax.axhline(eps, color="black", linestyle="--", linewidth=1.2, label=f"threshold {100 * eps:g} %")
             ax.set_yscale("log")
@@ -310,9 +244,7 @@ def convergence(tables: dict[int, pd.DataFrame], thresholds: dict[int, float], p
             ax.set_ylabel(r"$|J_k - J_{k-1}| \,/\, |J_{k-1}|$ [-]")
             ax.set_title(STEP_LABEL[k])
             if not svals:
-                ax.text(
-                    0.5, 0.5, "no converged case with 2+ iterations", transform=ax.transAxes, ha="center", color="0.4"
-                )
+                ax.text(0.5, 0.5, "no converged case with 2+ iterations", transform=ax.transAxes, ha="center", color="0.4")
             ax.xaxis.get_major_locator().set_params(integer=True)
             ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, fontsize=8)
         fig.suptitle("Convergence rate over the converged (feasible) cases (Fig. 10)", fontsize=12)
@@ -338,20 +270,12 @@ def status_stacked(counts: pd.DataFrame, path: Path, *, x: str, panel: str | Non
                 v = pd.to_numeric(t[c], errors="coerce").fillna(0).to_numpy(float)
                 if v.sum() == 0 and c != "feasible":
                     continue
-                ax.bar(
-                    xs,
-                    v,
-                    bottom=bottom,
-                    color=CATEGORY_COLORS.get(c, "0.5"),
-                    edgecolor="0.3",
-                    linewidth=0.4,
-                    hatch="///" if c == "missing" else None,
-                    label=c,
-                )
+                hatch = "///" if c == "missing" else None
+                ax.bar(xs, v, bottom=bottom, color=CATEGORY_COLORS.get(c, "0.5"), edgecolor="0.3", linewidth=0.4, hatch=hatch, label=c)
                 bottom += v
             ax.set_xticks(xs)
-            ax.set_xticklabels([_fmt(float(v)) if isinstance(v, int | float | np.floating) else str(v) for v in t[x]])
-            ax.set_xlabel("initial tumbling rate $|\\omega_r(0)|$ [deg/s]" if x == "rate_deg_s" else x)
+            ax.set_xticklabels([fmt(float(v)) if isinstance(v, int | float | np.floating) else str(v) for v in t[x]])
+            ax.set_xlabel(RATE_LABEL if x == "rate_deg_s" else x)
             ax.set_title("Outcome of every job" + ("" if pv is None else f"\n{panel} = {pv}"))
         axes[0][0].set_ylabel("jobs [count]")
         h, lab = axes[0][-1].get_legend_handles_labels()
@@ -385,7 +309,7 @@ def median_iqr_lines(
                 lab = ", ".join(f"{s} = {v}" for s, v in zip(series, combo, strict=True))
                 ax.fill_between(d["rate_deg_s"], d["q25"] * scale, d["q75"] * scale, color=c, alpha=0.15)
                 ax.plot(d["rate_deg_s"], d["median"] * scale, marker="o", color=c, linestyle=ls, label=lab)
-            ax.set_xlabel("initial tumbling rate $|\\omega_r(0)|$ [deg/s]")
+            ax.set_xlabel(RATE_LABEL)
             ax.set_ylabel(ylabel)
             if len(t):
                 ax.legend(loc="upper left")
@@ -411,15 +335,7 @@ def log_hist(values: dict[str, np.ndarray], path: Path, *, xlabel: str, title: s
         for name in names:
             v = values[name]
             v = np.clip(v[np.isfinite(v)], floor, None)
-            ax.hist(
-                v,
-                bins=bins,
-                alpha=0.6,
-                color=color_of(name, names),
-                label=f"{name} (n = {v.size})",
-                edgecolor="white",
-                linewidth=0.3,
-            )
+            ax.hist(v, bins=bins, alpha=0.6, color=color_of(name, names), label=f"{name} (n = {v.size})", edgecolor="white", linewidth=0.3)
         ax.set_xscale("log")
         ax.set_xlabel(xlabel + (f"\n(values below {floor:g} drawn at {floor:g})" if (allv <= floor).any() else ""))
         ax.set_ylabel("maneuvers [count]")
@@ -432,15 +348,12 @@ def solve_time_boxes(df: pd.DataFrame, path: Path, *, steps: Sequence[int], grou
     """Box plots (log scale) of the solve time of each step, one box per ``group`` value."""
     groups = sorted(dict.fromkeys(df[group].dropna())) if group in df else ["all"]
     with style():
-        fig, axes = plt.subplots(
-            1, len(steps), figsize=(max(5.0, 1.2 * len(groups) + 3.0) * len(steps) * 0.8, 3.9), squeeze=False
-        )
+        fig, axes = plt.subplots(1, len(steps), figsize=(max(5.0, 1.2 * len(groups) + 3.0) * len(steps) * 0.8, 3.9), squeeze=False)
         for ax, k in zip(axes[0], steps, strict=True):
             data, labels, used = [], [], []
             for g in groups:
                 v = pd.to_numeric(
-                    df.loc[df[group] == g, f"step{k}_solve_time"] if group in df else df[f"step{k}_solve_time"],
-                    errors="coerce",
+                    df.loc[df[group] == g, f"step{k}_solve_time"] if group in df else df[f"step{k}_solve_time"], errors="coerce"
                 ).to_numpy(float)
                 v = v[np.isfinite(v) & (v > 0)]
                 if v.size:
@@ -449,12 +362,7 @@ def solve_time_boxes(df: pd.DataFrame, path: Path, *, steps: Sequence[int], grou
                     labels.append(f"{g}\n(n = {v.size})")
             if data:
                 bp = ax.boxplot(
-                    data,
-                    tick_labels=labels,
-                    whis=(5, 95),
-                    showfliers=True,
-                    patch_artist=True,
-                    flierprops={"markersize": 2.5, "alpha": 0.5},
+                    data, tick_labels=labels, whis=(5, 95), showfliers=True, patch_artist=True, flierprops={"markersize": 2.5, "alpha": 0.5}
                 )
                 for patch, g in zip(bp["boxes"], used, strict=True):
                     patch.set_facecolor(color_of(g, groups))

@@ -1,6 +1,6 @@
 """Statistics behind every figure of the report, recomputed from the campaign dataset.
 
-Every function takes the canonical frame of :mod:`capdet_mc.report.data` (one row per job) and
+Every function takes the frame of :mod:`capdet_mc.report.data` (one row per job) and
 returns a plain :class:`pandas.DataFrame`: the table printed under the figure it feeds.
 
 Outcome categories (:data:`CATEGORIES`): a job is *feasible*, *infeasible* at step 1 or step 2
@@ -20,6 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
+from scipy.stats import binomtest
 
 CATEGORIES: tuple[str, ...] = (
     "feasible",
@@ -33,19 +34,15 @@ CATEGORIES: tuple[str, ...] = (
 )
 DECIDED = ("feasible", "infeasible_step1", "infeasible_step2", "infeasible_step?", "not_converged")
 RUN_FAILURES = ("timeout", "error", "crashed")
-Z95 = 1.959963984540054
 
 
 # --------------------------------------------------------------------------- intervals
-def wilson(k: float, n: float, z: float = Z95) -> tuple[float, float, float]:
-    """(p, lo, hi) of k successes in n trials, Wilson score interval; NaNs when n == 0."""
+def wilson(k: int, n: int) -> tuple[float, float, float]:
+    """(p, lo, hi) of k successes in n trials with the Wilson 95 % score interval (scipy); NaNs when n == 0."""
     if n <= 0:
         return (math.nan, math.nan, math.nan)
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (p, min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half)))
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
+    return (k / n, float(ci.low), float(ci.high))
 
 
 # --------------------------------------------------------------------------- categories
@@ -123,7 +120,7 @@ def feasibility(df: pd.DataFrame, by: Sequence[str], expected: pd.DataFrame | No
     out["not_converged"] = c["not_converged"].astype(int)
     out["run_failed"] = c[list(RUN_FAILURES)].sum(axis=1).astype(int)
     out["missing"] = c["missing"]
-    ps = [wilson(float(k), float(n)) for k, n in zip(feas, decided, strict=True)]
+    ps = [wilson(k, n) for k, n in zip(feas, decided, strict=True)]
     out["feasible_pct"] = [100 * p[0] for p in ps]
     out["ci95_lo_pct"] = [100 * p[1] for p in ps]
     out["ci95_hi_pct"] = [100 * p[2] for p in ps]
