@@ -151,20 +151,20 @@ def test_hang_raise_crash_become_rows_while_the_rest_finish(camp_file: Path, ref
     faults = {
         "t_f=80|strategy=nowait|sample=1": ("hang", "timeout"),
         "t_f=90|strategy=nowait|sample=0": ("raise", "error"),
-        "t_f=90|strategy=wait|sample=1": ("crash", "crashed"),  # kills the pool worker
+        "t_f=90|strategy=wait|sample=1": ("crash", "crashed"),  # SIGKILL of the solver process (as the OOM killer)
         "t_f=80|strategy=wait|sample=0": ("segv", "crashed"),  # kills the solver process
     }
     spec = ",".join(f"{kind}:{key}" for key, (kind, _) in faults.items())
     camp = load_campaign(camp_file)
     res = run_campaign(camp, workers=2, out_dir=out, progress="none", faults=spec, time_limit=12)
-    assert res.finished == 8 and res.pool_restarts >= 1
+    assert res.finished == 8 and res.counts["crashed"] == 2
     got = _table(out)
     for key, (_, status) in faults.items():
         assert got[key]["status"] == status, got[key]
     assert "time limit of 12 s" in got["t_f=80|strategy=nowait|sample=1"]["message"]
     assert "injected fault" in got["t_f=90|strategy=nowait|sample=0"]["message"]
     assert "SIGSEGV" in got["t_f=80|strategy=wait|sample=0"]["message"]
-    assert "pool worker died" in got["t_f=90|strategy=wait|sample=1"]["message"]
+    assert "SIGKILL" in got["t_f=90|strategy=wait|sample=1"]["message"]
     rest = [k for k in reference if k not in faults]
     assert_same_results({k: got[k] for k in rest}, {k: reference[k] for k in rest})
 

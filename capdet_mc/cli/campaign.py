@@ -34,7 +34,7 @@ def cmd_run(
     workers: Annotated[int | None, typer.Option("--workers", "-j", help="pool processes (default: the cores)")] = None,
     shard: Annotated[str | None, typer.Option("--shard", help="run only shard I of N, e.g. 0/4")] = None,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="re-run timeout/error/crashed jobs")] = False,
-    backend: Annotated[str, typer.Option("--backend", help="loky (local processes) or dask")] = "loky",
+    backend: Annotated[str, typer.Option("--backend", help="local (solver processes on this machine) or dask")] = "local",
     scheduler: Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler address")] = None,
     out: OutOpt = None,
     progress: Annotated[str, typer.Option("--progress", help="auto | rich | plain | none")] = "auto",
