@@ -11,7 +11,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import minimize
 
-from capdet_mc.guidance.conic import Builder, Structure, Subproblem, inscribed_directions
+from capdet_mc.guidance.conic import Builder, Structure, inscribed_directions, make_subproblem
 
 BACKENDS = ["clarabel", "osqp", "ipopt"]
 
@@ -66,7 +66,7 @@ CASES = [  # (c, a, beta, x3): ball and half-space both active, only the ball, o
 def test_socp_agrees_with_slsqp(backend, case):
     c, a, beta, x3 = CASES[case]
     st, vals, b, q, const = projection_problem(c, a, beta, x3)
-    sub = Subproblem(st, backend)
+    sub = make_subproblem(st, backend)
     out = sub.solve(vals, b, q)
     ref = slsqp_projection(c, a, beta, x3)
     assert out.status == "optimal"
@@ -104,7 +104,7 @@ def test_qp_with_analytic_answer(backend):
     A_pat, perm = B.pattern()
     st = Structure(3, sp.triu(sp.eye(3)).tocsc(), A_pat, perm, 1, 3, [])
     vals = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
-    out = Subproblem(st, backend).solve(vals, np.array([1.0, 0.0, 0.0, 0.0]), -c)
+    out = make_subproblem(st, backend).solve(vals, np.array([1.0, 0.0, 0.0, 0.0]), -c)
     assert out.status == "optimal"
     np.testing.assert_allclose(out.z, [0.75, 0.25, 0.0], atol=1e-6)
 
@@ -124,7 +124,7 @@ def test_linear_objective_on_the_ball(backend):
         A_pat, perm = B.pattern()
         # a tiny quadratic term keeps every backend's problem strictly convex (OSQP needs P or bounds)
         st = Structure(3, sp.triu(1e-9 * sp.eye(3)).tocsc(), A_pat, perm, 0, 0, [4])
-        sub = Subproblem(st, backend)
+        sub = make_subproblem(st, backend)
         out = sub.solve(-np.ones(3), np.array([1.0, 0, 0, 0]), e)
         assert out.status == "optimal"
         val = e @ out.z
@@ -140,12 +140,12 @@ def test_linear_objective_on_the_ball(backend):
 def test_infeasible_problem_is_detected_by_clarabel():
     """x_3 = 2 and |x| <= 1 cannot both hold."""
     st, vals, b, q, _ = projection_problem(np.zeros(3), np.array([1.0, 0, 0]), 5.0, 2.0)
-    out = Subproblem(st, "clarabel").solve(vals, b, q)
+    out = make_subproblem(st, "clarabel").solve(vals, b, q)
     assert out.status == "infeasible"
     assert out.z is None and out.cost == np.inf
     assert "Infeasible" in out.detail
     for backend in ("osqp", "ipopt"):  # the others must at least not claim a solution
-        assert Subproblem(st, backend).solve(vals, b, q).status != "optimal"
+        assert make_subproblem(st, backend).solve(vals, b, q).status != "optimal"
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -155,13 +155,13 @@ def test_update_equals_a_fresh_subproblem(backend):
     c2, a2, beta2, x32 = np.array([-1.5, 2.0, 0.3]), np.array([0.5, -1.0, 0.2]), 0.3, -0.1
     st, vals1, b1, q1, _ = projection_problem(c1, a1, beta1, x31)
     _, vals2, b2, q2, _ = projection_problem(c2, a2, beta2, x32)
-    sub = Subproblem(st, backend)
+    sub = make_subproblem(st, backend)
     first = sub.solve(vals1, b1, q1)
     second_b = sub.solve(vals1, b2, q1)  # b only
     second = sub.solve(vals2, b2, q2)  # everything
     tol = 1e-6 if backend == "osqp" else 1e-8
-    fresh_b = Subproblem(st, backend).solve(vals1, b2, q1)
-    fresh = Subproblem(st, backend).solve(vals2, b2, q2)
+    fresh_b = make_subproblem(st, backend).solve(vals1, b2, q1)
+    fresh = make_subproblem(st, backend).solve(vals2, b2, q2)
     assert first.status == second.status == second_b.status == fresh.status == fresh_b.status == "optimal"
     np.testing.assert_allclose(second_b.z, fresh_b.z, atol=tol)
     np.testing.assert_allclose(second.z, fresh.z, atol=tol)
@@ -207,7 +207,7 @@ def test_osqp_solutions_never_violate_the_true_cone():
         c = rng.normal(size=3) * 3
         radius = rng.uniform(0.5, 2.0)
         st, vals, b, q, _ = projection_problem(c, np.array([1.0, 0, 0]), 10.0, rng.uniform(-0.3, 0.3) * radius, radius)
-        out = Subproblem(st, "osqp").solve(vals, b, q)
+        out = make_subproblem(st, "osqp").solve(vals, b, q)
         assert out.status == "optimal"
         assert np.linalg.norm(out.z) <= radius + 1e-6
 
@@ -220,7 +220,7 @@ def test_clarabel_fast_path_that_falls_short_is_repeated_with_clarabels_defaults
     c, a, beta, x3 = CASES[0]
     st, vals, b, q, const = projection_problem(c, a, beta, x3)
     monkeypatch.setitem(conic.CLARABEL_SETTINGS, "max_iter", 2)
-    sub = Subproblem(st, "clarabel")
+    sub = make_subproblem(st, "clarabel")
     out = sub.solve(vals, b, q)
     assert out.status == "optimal" and out.detail == "Solved"
     np.testing.assert_allclose(out.z, slsqp_projection(c, a, beta, x3), atol=1e-6)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.sparse as sp
@@ -192,96 +193,116 @@ def inscribed_directions(count: int) -> tuple[Array, float]:
     return d, float(cosg)
 
 
-class Subproblem:
-    """A convex subproblem on one backend; build once, then solve with new numbers."""
+class Subproblem(Protocol):
+    """A convex subproblem of one :class:`Structure` on one backend: built once, then solved with new numbers."""
 
-    def __init__(self, st: Structure, backend: str, facets: int = 32) -> None:
+    st: Structure
+
+    def solve(self, A_values: Array, b: Array, q: Array, P_data: Array | None = None) -> SolveOutcome:
+        """Solve with new numbers: A's values (entry order), b, q and optionally P's CSC data (same pattern)."""
+        ...
+
+    def cost(self, z: Array, q: Array) -> float:
+        """Objective 1/2 z^T P z + q^T z."""
+        ...
+
+
+def make_subproblem(st: Structure, backend: str, facets: int = 32) -> Subproblem:
+    """The subproblem of ``st`` on ``backend`` (clarabel | osqp | ipopt); ``facets``: OSQP's cone polyhedra."""
+    if backend == "clarabel":
+        return ClarabelSubproblem(st)
+    if backend == "osqp":
+        return OsqpSubproblem(st, facets)
+    if backend == "ipopt":
+        return IpoptSubproblem(st)
+    raise ValueError(f"unknown backend {backend}")
+
+
+class _Numbers:
+    """What every backend shares: P's current values (upper-triangular CSC, updated by ``P_data``) and the cost."""
+
+    def __init__(self, st: Structure) -> None:
         self.st = st
-        self.backend = backend
-        self.facets = facets
-        self._solver: object | None = None
-        self._last_z: Array | None = None
         self._P = st.P
         self._P_new = False
         self._P_sym: sp.csc_matrix | None = None
 
-    # ------------------------------------------------------------------ public
     def solve(self, A_values: Array, b: Array, q: Array, P_data: Array | None = None) -> SolveOutcome:
-        """Solve with new numbers: A's values (entry order), b, q and optionally P's CSC data (same pattern)."""
         if P_data is not None:
             self._P = self.st.P.copy()
             self._P.data = np.asarray(P_data, float)
             self._P_new = True
             self._P_sym = None
-        if self.backend == "clarabel":
-            return self._clarabel(A_values, b, q)
-        if self.backend == "osqp":
-            return self._osqp(A_values, b, q)
-        if self.backend == "ipopt":
-            return self._ipopt(A_values, b, q)
-        raise ValueError(f"unknown backend {self.backend}")
+        out = self._solve(np.asarray(A_values, float)[self.st.A_perm], b, q)
+        self._P_new = False
+        return out
+
+    def _solve(self, a_csc: Array, b: Array, q: Array) -> SolveOutcome:
+        """Solve with A's values in CSC order."""
+        raise NotImplementedError
 
     def cost(self, z: Array, q: Array) -> float:
         """Objective 1/2 z^T P z + q^T z with P stored upper-triangular."""
-        return float(0.5 * z @ (self._Pfull() @ z) + q @ z)
-
-    def _Pfull(self) -> sp.csc_matrix:
         if self._P_sym is None:
             P = self._P
             self._P_sym = (P + P.T - sp.diags(P.diagonal())).tocsc()
-        return self._P_sym
+        return float(0.5 * z @ (self._P_sym @ z) + q @ z)
 
-    # ------------------------------------------------------------------ clarabel
-    def _clarabel(self, A_values: Array, b: Array, q: Array) -> SolveOutcome:
+
+class ClarabelSubproblem(_Numbers):
+    """Clarabel: exact cones; the solver is set up at the first solve, then its data updated in place."""
+
+    def __init__(self, st: Structure) -> None:
+        super().__init__(st)
+        self._solver: Any = None
+
+    def _solve(self, a_csc: Array, b: Array, q: Array) -> SolveOutcome:
         import clarabel
 
         st = self.st
-        a_data = np.asarray(A_values, float)[st.A_perm]  # A's CSC values
         t0 = time.perf_counter()
         if self._solver is None:
             A = st.A_pattern.copy()
-            A.data = a_data
-            settings = _clarabel_settings(CLARABEL_SETTINGS)
-            cones = []
-            if st.n_zero:
-                cones.append(clarabel.ZeroConeT(st.n_zero))
-            if st.n_nonneg:
-                cones.append(clarabel.NonnegativeConeT(st.n_nonneg))
-            cones.extend(clarabel.SecondOrderConeT(k) for k in st.soc)
-            self._solver = clarabel.DefaultSolver(self._P, q, A, b, cones, settings)
+            A.data = a_csc
+            cones = [clarabel.ZeroConeT(st.n_zero)] if st.n_zero else []
+            cones += [clarabel.NonnegativeConeT(st.n_nonneg)] if st.n_nonneg else []
+            cones += [clarabel.SecondOrderConeT(k) for k in st.soc]
+            self._solver = clarabel.DefaultSolver(self._P, q, A, b, cones, _clarabel_settings(CLARABEL_SETTINGS))
         elif self._P_new:
-            self._solver.update(P=self._P.data, q=q, A=a_data, b=b)  # type: ignore[attr-defined]
+            self._solver.update(P=self._P.data, q=q, A=a_csc, b=b)
         else:
-            self._solver.update(q=q, A=a_data, b=b)  # type: ignore[attr-defined]
-        self._P_new = False
+            self._solver.update(q=q, A=a_csc, b=b)
         solver = self._solver
-        sol = solver.solve()  # type: ignore[attr-defined]
+        sol = solver.solve()
         status = str(sol.status)
         if status != "Solved" and "Infeasible" not in status:
             # the fast path fell short: the same problem again with Clarabel's own defaults (iterative
             # refinement on, its tolerances and iteration cap), then back to the fast path
-            solver.update(settings=_clarabel_settings(CLARABEL_FALLBACK))  # type: ignore[attr-defined]
-            sol = solver.solve()  # type: ignore[attr-defined]
+            solver.update(settings=_clarabel_settings(CLARABEL_FALLBACK))
+            sol = solver.solve()
             status = str(sol.status)
-            solver.update(settings=_clarabel_settings(CLARABEL_SETTINGS))  # type: ignore[attr-defined]
+            solver.update(settings=_clarabel_settings(CLARABEL_SETTINGS))
         dt = time.perf_counter() - t0
         if status in ("Solved", "AlmostSolved"):
             z = np.asarray(sol.x)
             return SolveOutcome("optimal", z, self.cost(z, q), dt, status)
-        if "Infeasible" in status:
-            return SolveOutcome("infeasible", None, np.inf, dt, status)
-        return SolveOutcome("failed", None, np.inf, dt, status)
+        return SolveOutcome("infeasible" if "Infeasible" in status else "failed", None, np.inf, dt, status)
 
-    # ------------------------------------------------------------------ osqp
-    def _osqp_setup(self) -> None:
+
+class OsqpSubproblem(_Numbers):
+    """OSQP: each second-order cone replaced by an inscribed polyhedron of ``facets`` faces (module docstring)."""
+
+    def __init__(self, st: Structure, facets: int = 32) -> None:
         """Map the cone rows to OSQP rows ``l <= S s <= u`` with ``s = b - A z``.
 
         Zero rows: s = 0; non-negative rows: s >= 0; each SOC (t, y): ``cos(gamma) t - d_i . y >= 0``.
         OSQP's matrix is ``S A``; its pattern is fixed, and its values are a fixed sparse linear map
         of A's values (``SA.data = Map @ A.data``), built once here.
         """
-        st = self.st
-        d, cosg = inscribed_directions(self.facets)
+        super().__init__(st)
+        self.facets = facets
+        self._solver: Any = None
+        d, cosg = inscribed_directions(facets)
         rows: list[int] = []
         cols: list[int] = []
         vals: list[float] = []
@@ -331,13 +352,9 @@ class Subproblem:
         self._lo = np.zeros(r)
         self._hi = np.asarray(hi)
 
-    def _osqp(self, A_values: Array, b: Array, q: Array) -> SolveOutcome:
+    def _solve(self, a_csc: Array, b: Array, q: Array) -> SolveOutcome:
         import osqp
 
-        st = self.st
-        if self._solver is None:
-            self._osqp_setup()
-        a_csc = np.asarray(A_values, float)[st.A_perm]
         SA = self._SApat.copy()
         SA.data = self._map @ a_csc
         Sb = self._S @ b
@@ -350,11 +367,10 @@ class Subproblem:
                          max_iter=50000, polishing=True, warm_starting=True, adaptive_rho=True)
             self._solver = solver
         elif self._P_new:
-            self._solver.update(Px=self._P.data, q=q, l=l_, u=u_, Ax=SA.data)  # type: ignore[attr-defined]
+            self._solver.update(Px=self._P.data, q=q, l=l_, u=u_, Ax=SA.data)
         else:
-            self._solver.update(q=q, l=l_, u=u_, Ax=SA.data)  # type: ignore[attr-defined]
-        self._P_new = False
-        res = self._solver.solve(raise_error=False)  # type: ignore[attr-defined]
+            self._solver.update(q=q, l=l_, u=u_, Ax=SA.data)
+        res = self._solver.solve(raise_error=False)
         dt = time.perf_counter() - t0
         status = str(res.info.status)
         if status in ("solved", "solved inaccurate"):
@@ -364,47 +380,53 @@ class Subproblem:
             return SolveOutcome("infeasible", None, np.inf, dt, status)
         return SolveOutcome("failed", None, np.inf, dt, status)
 
-    # ------------------------------------------------------------------ ipopt
-    def _ipopt(self, A_values: Array, b: Array, q: Array) -> SolveOutcome:
+
+class IpoptSubproblem(_Numbers):
+    """IPOPT through CasADi: cones as smooth quadratic constraints; the NLP is built once, numbers are parameters."""
+
+    def __init__(self, st: Structure) -> None:
         import casadi as ca
 
+        super().__init__(st)
+        self._last_z: Array | None = None
+        nnz = st.A_pattern.nnz
+        z = ca.SX.sym("z", st.n)
+        pa = ca.SX.sym("a", nnz)
+        pb = ca.SX.sym("b", st.m)
+        pq = ca.SX.sym("q", st.n)
+        Acsc = st.A_pattern
+        sps = ca.Sparsity(st.m, st.n, Acsc.indptr.tolist(), Acsc.indices.tolist())
+        A_sx = ca.SX(sps, pa)
+        Pu = st.P
+        pP = ca.SX.sym("P", Pu.nnz)
+        P_sx = ca.triu2symm(ca.SX(ca.Sparsity(st.n, st.n, Pu.indptr.tolist(), Pu.indices.tolist()), pP))
+        f = 0.5 * ca.dot(z, ca.mtimes(P_sx, z)) + ca.dot(pq, z)
+        s = pb - ca.mtimes(A_sx, z)
+        g = [s[: st.n_zero + st.n_nonneg]]
+        lbg = [0.0] * (st.n_zero + st.n_nonneg)
+        ubg = [0.0] * st.n_zero + [np.inf] * st.n_nonneg
+        off = st.n_zero + st.n_nonneg
+        for k in st.soc:
+            t = s[off]
+            y = s[off + 1 : off + k]
+            g += [t, t * t - ca.dot(y, y)]
+            lbg += [0.0, 0.0]
+            ubg += [np.inf, np.inf]
+            off += k
+        nlp = {"x": z, "p": ca.vertcat(pa, pb, pq, pP), "f": f, "g": ca.vertcat(*g)}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-9,
+                "ipopt.max_iter": 3000, "ipopt.sb": "yes"}
+        self._solver = ca.nlpsol("subproblem", "ipopt", nlp, opts)
+        self._lbg, self._ubg = np.asarray(lbg), np.asarray(ubg)
+
+    def _solve(self, a_csc: Array, b: Array, q: Array) -> SolveOutcome:
         st = self.st
-        if self._solver is None:
-            nnz = st.A_pattern.nnz
-            z = ca.SX.sym("z", st.n)
-            pa = ca.SX.sym("a", nnz)
-            pb = ca.SX.sym("b", st.m)
-            pq = ca.SX.sym("q", st.n)
-            Acsc = st.A_pattern
-            sps = ca.Sparsity(st.m, st.n, Acsc.indptr.tolist(), Acsc.indices.tolist())
-            A_sx = ca.SX(sps, pa)
-            Pu = st.P
-            pP = ca.SX.sym("P", Pu.nnz)
-            P_sx = ca.triu2symm(ca.SX(ca.Sparsity(st.n, st.n, Pu.indptr.tolist(), Pu.indices.tolist()), pP))
-            f = 0.5 * ca.dot(z, ca.mtimes(P_sx, z)) + ca.dot(pq, z)
-            s = pb - ca.mtimes(A_sx, z)
-            g = [s[: st.n_zero + st.n_nonneg]]
-            lbg = [0.0] * (st.n_zero + st.n_nonneg)
-            ubg = [0.0] * st.n_zero + [np.inf] * st.n_nonneg
-            off = st.n_zero + st.n_nonneg
-            for k in st.soc:
-                t = s[off]
-                y = s[off + 1 : off + k]
-                g += [t, t * t - ca.dot(y, y)]
-                lbg += [0.0, 0.0]
-                ubg += [np.inf, np.inf]
-                off += k
-            nlp = {"x": z, "p": ca.vertcat(pa, pb, pq, pP), "f": f, "g": ca.vertcat(*g)}
-            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-9,
-                    "ipopt.max_iter": 3000, "ipopt.sb": "yes"}
-            self._solver = ca.nlpsol("subproblem", "ipopt", nlp, opts)
-            self._lbg, self._ubg = np.asarray(lbg), np.asarray(ubg)
-        p = np.concatenate([np.asarray(A_values, float)[st.A_perm], b, q, self._P.data])
+        p = np.concatenate([a_csc, b, q, self._P.data])
         x0 = self._last_z if self._last_z is not None else np.zeros(st.n)
         t0 = time.perf_counter()
-        res = self._solver(x0=x0, p=p, lbg=self._lbg, ubg=self._ubg)  # type: ignore[operator]
+        res = self._solver(x0=x0, p=p, lbg=self._lbg, ubg=self._ubg)
         dt = time.perf_counter() - t0
-        stats = self._solver.stats()  # type: ignore[attr-defined]
+        stats = self._solver.stats()
         status = str(stats.get("return_status", ""))
         if stats.get("success", False):
             z = np.asarray(res["x"]).ravel()

@@ -54,7 +54,7 @@ from ..config import Step2Config
 from ..model import conventions as cv
 from ..model.chaser import ChaserModel
 from ..model.comframe import reduced_dynamics, reduced_terms, reduced_terms_batch  # noqa: F401 (re-exported)
-from .conic import Builder, SCPResult, Structure, Subproblem
+from .conic import Builder, SCPResult, Structure, make_subproblem
 
 Array = NDArray[np.float64]
 
@@ -340,7 +340,7 @@ class _Problem2:
         self.values = np.concatenate(vals)
         self.b = b
         self.q = np.zeros(L.size)
-        self.sub = Subproblem(Structure(L.size, P, A_pat, perm, n_zero, n_nonneg, [4] * N), backend, facets)
+        self.sub = make_subproblem(Structure(L.size, P, A_pat, perm, n_zero, n_nonneg, [4] * N), backend, facets)
 
     def update(self, model: ChaserModel, data: object, ref: Trajectory2) -> None:
         """Re-linearise about the reference trajectory (eq. 74, 75) and move the trust regions."""

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from ..config import Step1Config
 from ..model.keepout import Hull, signed_distances, union_signed_distance
 from ..model.target import TargetModel
-from .conic import Builder, SCPResult, Structure, Subproblem
+from .conic import Builder, SCPResult, Structure, make_subproblem
 
 Array = NDArray[np.float64]
 
@@ -135,7 +135,7 @@ class _Stage:
         self.b = np.concatenate(b)
         self.q = np.zeros(nz)
         st = Structure(nz, P, A_pat, perm, n_zero, n_nonneg, [4] * (N - 1))
-        self.sub = Subproblem(st, backend, facets)
+        self.sub = make_subproblem(st, backend, facets)
 
     def set_keepout(self, d: Array, g: Array, r_ref: Array, radius: Array) -> None:
         """Linearised keep-out (eq. 52): d + g.(r - r_ref) >= R  <=>  -g.r + s = d - g.r_ref - R."""
