@@ -29,7 +29,7 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check capdet_mc tests bench
 
-## solve benchmark on one core, single-threaded (the issue's measurement conditions)
+## solve benchmark on one core, single-threaded (the conditions of the speed targets in README)
 ONE_CORE := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 RAYON_NUM_THREADS=1 $(shell command -v taskset >/dev/null && echo taskset -c 0)
 
 bench: $(STAMP)

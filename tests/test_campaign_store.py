@@ -87,7 +87,7 @@ def _rows(camp, out: Path, attempt: int = 1, status: str | None = None) -> list[
     return rows
 
 
-def test_rows_have_the_schema_and_the_issue_columns(camp, tmp_path: Path) -> None:
+def test_rows_have_the_schema_and_every_documented_column(camp, tmp_path: Path) -> None:
     rows = _rows(camp, tmp_path)
     t = sch.rows_to_table(rows)
     assert t.schema.equals(sch.SCHEMA)

@@ -11,7 +11,8 @@ from typing import Any, TextIO
 from . import schema as sch
 
 
-def _fmt_duration(s: float) -> str:
+def hms(s: float) -> str:
+    """Seconds as h:mm:ss ('?' when not finite)."""
     if s != s or s == float("inf"):
         return "?"
     s = int(round(s))
@@ -58,7 +59,7 @@ class ProgressReporter:
         pct = 100.0 * self.done / self.total if self.total else 100.0
         return (
             f"{self.title}: {self.done}/{self.total} ({pct:.1f}%) {rate:.2f} jobs/s "
-            f"elapsed {_fmt_duration(el)} ETA {_fmt_duration(eta)} {self._counts_text()}"
+            f"elapsed {hms(el)} ETA {hms(eta)} {self._counts_text()}"
         ).rstrip()
 
     def start(self) -> None:

@@ -44,15 +44,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from ..config import (
-    ConfigError,
-    Scenario,
-    default_scenario_path,
-    format_validation_error,
-    load_scenario,
-    read_yaml,
-    with_overrides,
-)
+from ..config import ConfigError, Scenario, default_scenario_path, format_validation_error, load_scenario, read_yaml, with_overrides
 
 RESERVED_AXES = {"maneuver.seed", "maneuver.sample"}
 #: Campaign keys that change how jobs run, not what they compute: not part of the fingerprint.
@@ -91,9 +83,7 @@ class RangeAxis(_Strict):
             n = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
             vals = [self.start + k * self.step for k in range(n)]
         vals = [float(f"{v:.12g}") for v in vals]
-        if ints and all(v == int(v) for v in vals):
-            return [int(v) for v in vals]
-        return vals
+        return [int(v) for v in vals] if ints and all(v == int(v) for v in vals) else vals
 
 
 class FlushConfig(_Strict):
@@ -156,18 +146,18 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _whole(f: float) -> int | float:
+    """A float that is an integer as that int (80.0 -> 80), any other float as it is."""
+    return int(f) if math.isfinite(f) and f == int(f) and abs(f) < 1e15 else f
+
+
 def format_value(v: Any) -> str:
     """Canonical text of an axis value in a key: 80.0 -> '80', 2.5 -> '2.5', True -> 'true'."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if v is None:
-        return "null"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isfinite(v) and v == int(v) and abs(v) < 1e15:
-            return str(int(v))
-        return format(v, ".12g")
+    if isinstance(v, bool) or v is None:
+        return {True: "true", False: "false", None: "null"}[v]
+    if isinstance(v, int | float):
+        w = _whole(float(v))
+        return str(w) if isinstance(w, int) else format(w, ".12g")
     if isinstance(v, list | tuple):
         return "[" + " ".join(format_value(x) for x in v) + "]"
     return str(v)
@@ -178,8 +168,7 @@ def _canonical(v: Any) -> Any:
     if isinstance(v, bool) or v is None or isinstance(v, str):
         return v
     if isinstance(v, int | float):
-        f = float(v)
-        return int(f) if math.isfinite(f) and f == int(f) and abs(f) < 1e15 else f
+        return _whole(float(v))
     if isinstance(v, list | tuple):
         return [_canonical(x) for x in v]
     if isinstance(v, dict):
@@ -188,10 +177,7 @@ def _canonical(v: Any) -> Any:
 
 
 def _sha256_file(path: str | None) -> str | None:
-    if path is None:
-        return None
-    p = Path(path)
-    return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path is not None and Path(path).is_file() else None
 
 
 @dataclass(frozen=True)
@@ -217,15 +203,8 @@ class Axis:
 class Campaign:
     """A validated campaign: base scenario, axes, samples; expands to jobs (lazily)."""
 
-    def __init__(
-        self,
-        cfg: CampaignFile,
-        source: str,
-        base: Scenario,
-        axes: list[Axis],
-        raw: dict[str, Any] | None = None,
-        base_raw: Any = None,
-    ) -> None:
+    def __init__(self, cfg: CampaignFile, source: str, base: Scenario, axes: list[Axis], raw: dict[str, Any] | None = None,
+                 base_raw: Any = None) -> None:
         self.cfg = cfg
         self.source = source
         self.base = base
@@ -274,36 +253,26 @@ class Campaign:
         on nothing but the keys.
         """
         labels = self.cell_labels
-        n_cells = len(labels)
-        member: set[int] | None = None
-        if shard is not None and shard[1] > 1:
-            member = self._shard_members(*shard)
-        for s in range(self.cfg.samples):
-            for c in range(n_cells):
-                idx = s * n_cells + c
-                if member is not None and idx not in member:
-                    continue
+        member = self._shard_members(*shard) if shard is not None and shard[1] > 1 else None
+        for idx in range(self.n_jobs):
+            s, c = divmod(idx, len(labels))
+            if member is None or idx in member:
                 yield Job(idx, self.job_key(labels[c], s), labels[c], c, self.cells[c], s)
 
     def _shard_members(self, i_shard: int, n_shard: int) -> set[int]:
         labels = self.cell_labels
-        n_cells = len(labels)
-        ranked = sorted(
-            range(self.n_jobs),
-            key=lambda idx: hashlib.sha256(self.job_key(labels[idx % n_cells], idx // n_cells).encode()).digest(),
-        )
-        return set(ranked[i_shard::n_shard])
+        digest = lambda idx: hashlib.sha256(self.job_key(labels[idx % len(labels)], idx // len(labels)).encode()).digest()  # noqa: E731
+        return set(sorted(range(self.n_jobs), key=digest)[i_shard::n_shard])
 
     def all_keys(self) -> list[str]:
         return [j.key for j in self.jobs()]
 
     # ---- scenarios
     def cell_scenario(self, cell_index: int) -> Scenario:
-        sc = self._cell_scenarios.get(cell_index)
-        if sc is None:
-            sc = with_overrides(self.base, self.cells[cell_index], f"{self.source}: cell {self.cell_labels[cell_index]}")
-            self._cell_scenarios[cell_index] = sc
-        return sc
+        if cell_index not in self._cell_scenarios:
+            where = f"{self.source}: cell {self.cell_labels[cell_index]}"
+            self._cell_scenarios[cell_index] = with_overrides(self.base, self.cells[cell_index], where)
+        return self._cell_scenarios[cell_index]
 
     def scenario(self, job: Job) -> Scenario:
         """The job's fully resolved scenario (cell values, maneuver.seed = root_seed, maneuver.sample)."""
@@ -339,11 +308,8 @@ class Campaign:
         return hashlib.sha256(text.encode()).hexdigest()
 
     def output_dir(self, override: str | Path | None = None) -> Path:
-        if override is not None:
-            return Path(override)
-        if self.cfg.output:
-            return Path(self.cfg.output)
-        return Path("results") / self.name
+        """``override``, else the campaign's ``output``, else results/<name>."""
+        return Path(override if override is not None else self.cfg.output or Path("results") / self.name)
 
 
 # --------------------------------------------------------------------------- loading
@@ -378,22 +344,14 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
     except ValidationError as e:
         raise ConfigError(format_validation_error(source, e)) from None
 
-    if cfg.base_scenario is not None:
-        p = Path(cfg.base_scenario)
-        if not p.is_absolute():
-            p = (base_dir or Path.cwd()) / p
-        if not p.is_file():
-            raise ConfigError(f"{source}: field 'base_scenario': no such file {p}")
-        base = load_scenario(p)
-        base_raw = read_yaml(p)
-    else:
-        base = load_scenario(None)
-        base_raw = read_yaml(default_scenario_path())
+    p = default_scenario_path() if cfg.base_scenario is None else (base_dir or Path.cwd()) / cfg.base_scenario  # an absolute one stays
+    if not p.is_file():
+        raise ConfigError(f"{source}: field 'base_scenario': no such file {p}")
+    base, base_raw = load_scenario(p), read_yaml(p)
     if cfg.overrides:
         flat = _flatten(cfg.overrides)
-        for k in flat:
-            if k in RESERVED_AXES:
-                raise ConfigError(f"{source}: field 'overrides.{k}': reserved (set by root_seed and samples)")
+        for k in RESERVED_AXES & set(flat):
+            raise ConfigError(f"{source}: field 'overrides.{k}': reserved (set by root_seed and samples)")
         base = with_overrides(base, flat, f"{source}: overrides")
 
     # axes
@@ -405,19 +363,15 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
             short = path
         vals = _axis_values(path, spec, base, source)
         texts = [format_value(v) for v in vals]
-        if len(set(texts)) != len(texts):
-            dup = next(t for t in texts if texts.count(t) > 1)
-            raise ConfigError(f"{source}: field 'sweep.{path}': value {dup} appears twice")
-        for t in texts:
+        for i, t in enumerate(texts):
+            if t in texts[:i]:
+                raise ConfigError(f"{source}: field 'sweep.{path}': value {t} appears twice")
             if _BAD_KEY_CHARS & set(t):
                 raise ConfigError(f"{source}: field 'sweep.{path}': value {t!r} may not contain | = , or newlines")
         for v in vals:
             if isinstance(v, dict):
                 raise ConfigError(f"{source}: field 'sweep.{path}': values must be scalars or lists, not mappings")
-            try:
-                with_overrides(base, {path: v}, f"{source}: field 'sweep.{path}' value {format_value(v)} gives")
-            except ConfigError as e:
-                raise ConfigError(str(e)) from None
+            with_overrides(base, {path: v}, f"{source}: field 'sweep.{path}' value {format_value(v)} gives")
         axes.append(Axis(path, short, vals))
 
     camp = Campaign(cfg, source, base, axes, raw=data, base_raw=base_raw)
@@ -430,8 +384,7 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
 def load_campaign(path: str | Path) -> Campaign:
     """Load and validate a campaign YAML; every problem is one ConfigError line."""
     p = Path(path)
-    data = read_yaml(p)
-    return campaign_from_dict(data, str(p), base_dir=p.resolve().parent)
+    return campaign_from_dict(read_yaml(p), str(p), base_dir=p.resolve().parent)
 
 
 def parse_shard(text: str | None) -> tuple[int, int] | None:

@@ -65,8 +65,7 @@ def write_part(out_dir: Path, table: pa.Table, seq: int) -> Path:
     """Write ``table`` as a new part file atomically; returns its final path."""
     ts = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
     name = f"part-{ts}-{_host_tag()}-{os.getpid()}-{seq:06d}.parquet"
-    final = atomic_write(out_dir / name, lambda fh: pq.write_table(table, fh, compression="zstd"))
-    return final
+    return atomic_write(out_dir / name, lambda fh: pq.write_table(table, fh, compression="zstd"))
 
 
 def _pid_alive(pid: int) -> bool:
@@ -74,8 +73,8 @@ def _pid_alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:
-        return True
+    except PermissionError:  # alive, someone else's
+        pass
     return True
 
 
@@ -96,11 +95,8 @@ def cleanup_temps(out_dir: Path) -> list[Path]:
         except FileNotFoundError:
             continue
         if dead or stale:
-            try:
-                p.unlink()
-                removed.append(p)
-            except FileNotFoundError:
-                pass
+            p.unlink(missing_ok=True)
+            removed.append(p)
     return removed
 
 
@@ -135,11 +131,7 @@ def quarantine_bad_parts(out_dir: Path) -> list[tuple[Path, str]]:
 
 def _read_part(path: Path, columns: list[str] | None) -> pa.Table:
     pf = pq.ParquetFile(path)
-    cols = columns
-    if cols is not None:
-        have = set(pf.schema_arrow.names)
-        cols = [c for c in cols if c in have]
-    return pf.read(columns=cols)
+    return pf.read(columns=None if columns is None else [c for c in columns if c in pf.schema_arrow.names])
 
 
 def read_results(
@@ -198,13 +190,8 @@ def read_results(
 
 def _conform(t: pa.Table, schema: pa.Schema) -> pa.Table:
     """Columns of ``schema`` in its order (missing ones null), cast to its types."""
-    cols = []
-    for f in schema:
-        if f.name in t.column_names:
-            cols.append(t.column(f.name).cast(f.type))
-        else:
-            cols.append(pa.nulls(t.num_rows, f.type))
-    return pa.table(cols, schema=schema.remove_metadata() if schema.metadata else schema)
+    cols = [t.column(f.name).cast(f.type) if f.name in t.column_names else pa.nulls(t.num_rows, f.type) for f in schema]
+    return pa.table(cols, schema=schema.remove_metadata())
 
 
 def _latest_per_key(t: pa.Table) -> pa.Table:
@@ -307,20 +294,12 @@ class PartWriter:
     one process that owns the writer writes: workers return rows to it.
     """
 
-    def __init__(
-        self,
-        out_dir: Path,
-        flush_seconds: float = 10.0,
-        flush_jobs: int = 100,
-        on_commit: Callable[[Path, int], None] | None = None,
-        compact_every: int = 32,
-    ) -> None:
+    def __init__(self, out_dir: Path, flush_seconds: float = 10.0, flush_jobs: int = 100, compact_every: int = 32) -> None:
         self.out_dir = out_dir
         self.compact_every = compact_every
         self._small: list[Path] = []
         self.flush_seconds = flush_seconds
         self.flush_jobs = flush_jobs
-        self.on_commit = on_commit
         self._rows: list[dict[str, Any]] = []
         self._writing = 0
         self._first_pending = 0.0
@@ -378,8 +357,6 @@ class PartWriter:
             self._small.append(path)
             if self.compact_every and len(self._small) >= self.compact_every:
                 self._compact()
-        if self.on_commit is not None:
-            self.on_commit(path, len(rows))
         return path
 
     def _compact(self) -> None:
@@ -397,10 +374,7 @@ class PartWriter:
         self._seq += 1
         merged = write_part(self.out_dir, table.cast(sch.SCHEMA), self._seq)
         for p in small:
-            try:
-                p.unlink()
-            except FileNotFoundError:
-                pass
+            p.unlink(missing_ok=True)
         self.parts = [p for p in self.parts if p not in set(small)] + [merged]
         fsync_dir(self.out_dir)
 

@@ -8,6 +8,7 @@ when every job of the (shard of the) campaign has a committed row, whatever thei
 from __future__ import annotations
 
 import math
+import statistics
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -16,6 +17,7 @@ import typer
 
 from ..campaign import schema as sch
 from ..campaign import store
+from ..campaign.progress import hms
 from ..campaign.spec import Campaign, load_campaign, parse_shard
 from ..config import ConfigError
 from .errors import guarded
@@ -74,19 +76,6 @@ def cmd_run(
 
 
 # --------------------------------------------------------------------------- plan
-def _median(xs: list[float]) -> float | None:
-    xs = sorted(x for x in xs if x is not None and math.isfinite(x))
-    if not xs:
-        return None
-    n = len(xs)
-    return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
-
-
-def _hms(s: float) -> str:
-    s = int(round(s))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-
-
 def cmd_plan(
     campaign: CampaignArg,
     workers: Annotated[int | None, typer.Option("--workers", "-j", help="local pool size for the estimate")] = None,
@@ -124,19 +113,19 @@ def cmd_plan(
             keys = set(camp.all_keys())
             got = [kk for kk in t.column("key").to_pylist() if kk in keys]
             committed = len(got)
-            med = _median(t.column("wall_time").to_pylist())
-            if med is not None:
-                t_job, source = med, f"median of {t.num_rows} measured jobs"
+            measured = [x for x in t.column("wall_time").to_pylist() if x is not None and math.isfinite(x)]
+            if measured:
+                t_job, source = statistics.median(measured), f"median of {t.num_rows} measured jobs"
     remaining = camp.n_jobs - committed
     typer.echo(f"output: {out_dir} ({committed} committed, {remaining} to run)")
     cpu = remaining * t_job
-    typer.echo(f"estimate: {t_job:.2f} s per job ({source}) -> {_hms(cpu)} CPU")
-    typer.echo(f"  local, {w} worker(s): ~{_hms(cpu / w)}")
+    typer.echo(f"estimate: {t_job:.2f} s per job ({source}) -> {hms(cpu)} CPU")
+    typer.echo(f"  local, {w} worker(s): ~{hms(cpu / w)}")
     par = min(k, cfg.slurm.parallelism or k)
     slots = par * cfg.slurm.cpus_per_task
     typer.echo(
-        f"  SLURM, {k} shard(s), {par} at once x {cfg.slurm.cpus_per_task} cpu(s): ~{_hms(cpu / max(slots, 1))}"
-        f" (longest shard ~{_hms(max(per_shard) * t_job / cfg.slurm.cpus_per_task)})"
+        f"  SLURM, {k} shard(s), {par} at once x {cfg.slurm.cpus_per_task} cpu(s): ~{hms(cpu / max(slots, 1))}"
+        f" (longest shard ~{hms(max(per_shard) * t_job / cfg.slurm.cpus_per_task)})"
     )
     typer.echo("(plan writes nothing)")
 

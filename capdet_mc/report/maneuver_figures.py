@@ -176,22 +176,17 @@ def fig_controls(sol: Solve, path: Path) -> Path:
     colors = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2"]
     with style():
         fig, axes = plt.subplots(3, 2, figsize=(12, 9.5), sharex=True)
-        ax = axes[0][0]
-        f = sol.cols("f0")
-        for k, c in enumerate("xyz"):
-            ax.plot(t, f[:, k], lw=1.0, color=colors[k], label=f"$f_{{0,{c}}}$")
-        ax.plot(t, np.linalg.norm(f, axis=1), color="black", lw=1.6, label=r"$|f_0|$")
-        _limit_lines(ax, None, lim.get("force_max"))
-        ax.set_ylabel("force at base CoM [N]")
-        ax.set_title("Force (Step 1)")
-        ax = axes[0][1]
-        nn = sol.cols("n0")
-        for k, c in enumerate("xyz"):
-            ax.plot(t, nn[:, k], lw=1.0, color=colors[k], label=f"$n_{{0,{c}}}$")
-        ax.plot(t, np.linalg.norm(nn, axis=1), color="black", lw=1.6, label=r"$|n_0|$")
-        _limit_lines(ax, None, lim.get("base_torque_max"))
-        ax.set_ylabel("base torque [N m]")
-        ax.set_title("Base torque (Step 2; zero in the pre-set period)")
+        for ax, (name, limit, ylabel, title) in zip(axes[0], (
+            ("f", "force_max", "force at base CoM [N]", "Force (Step 1)"),
+            ("n", "base_torque_max", "base torque [N m]", "Base torque (Step 2; zero in the pre-set period)"),
+        ), strict=True):
+            v = sol.cols(f"{name}0")
+            for k, c in enumerate("xyz"):
+                ax.plot(t, v[:, k], lw=1.0, color=colors[k], label=f"${name}_{{0,{c}}}$")
+            ax.plot(t, np.linalg.norm(v, axis=1), color="black", lw=1.6, label=f"$|{name}_0|$")
+            _limit_lines(ax, None, lim.get(limit))
+            ax.set_ylabel(ylabel)
+            ax.set_title(title)
         ax = axes[1][0]
         for i in range(n):
             ax.plot(t, sol.traj[f"tau_{i + 1}"], color=colors[i % 7], label=f"$\\tau_{i + 1}$")
