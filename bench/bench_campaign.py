@@ -11,7 +11,7 @@
 2. Memory: ``--memory-jobs`` jobs with 2 workers and solver processes never recycled, so a leak
    across jobs would show. By default on the paper campaign's guidance with 21 nodes (the same
    code paths, cheaper: ``--memory-nodes 101`` for the real thing). Reports peak RSS per solver
-   process and per pool worker (sampled from /proc), and the RSS growth of each solver process
+   process and of the campaign process (sampled from /proc), and the RSS growth of each solver process
    from its 10th job to its last (goal: peak < 1 GB, flat).
 
 Writes results/bench/bench_campaign.json (override with --out). Nothing is asserted.
@@ -88,8 +88,8 @@ class ProcSampler:
     def _loop(self) -> None:
         me = os.getpid()
         while not self._stop.wait(self.dt):
-            for pid, cmd in self._descendants(me).items():
-                kind = "solver" if "capdet_mc.campaign.jobproc" in cmd else ("worker" if "loky" in cmd else "")
+            for pid, cmd in {me: "campaign", **self._descendants(me)}.items():
+                kind = "solver" if "capdet_mc.campaign.jobproc" in cmd else ("campaign" if pid == me else "")
                 if not kind:
                     continue
                 r = self._rss(pid)
@@ -197,13 +197,13 @@ def memory(jobs: int, nodes: int, tmp: Path) -> dict:
         "jobs_per_s": res.finished / wall,
         "solver_peak_rss_mb": max(ps.peaks("solver") or [float("nan")]),
         "solver_peak_rss_mb_reported": float(t.solver_peak_rss_mb.max()) if len(t) else float("nan"),
-        "worker_peak_rss_mb": max(ps.peaks("worker") or [float("nan")]),
+        "campaign_peak_rss_mb": max(ps.peaks("campaign") or [float("nan")]),
         "per_solver_process": growth,
         "median_rss_mb": float(statistics.median(t.solver_rss_mb)) if len(t) else float("nan"),
     }
     print(
         f"  {res.finished} jobs (N={nodes}): solver peak {out['solver_peak_rss_mb']:.0f} MB, "
-        f"worker peak {out['worker_peak_rss_mb']:.0f} MB, growth per process "
+        f"campaign process peak {out['campaign_peak_rss_mb']:.0f} MB, growth per process "
         + ", ".join(f"{g['growth_mb']:+.1f} MB over {g['jobs']} jobs" for g in growth),
         flush=True,
     )
