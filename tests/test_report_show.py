@@ -90,10 +90,11 @@ def test_show_writes_valid_figures_and_animation(shown: Path) -> None:
 
 def test_momenta_recomputed_from_the_files(solve_dir: Path) -> None:
     """h_r, the chaser CoM (Pinocchio on chaser.urdf) and h_comb (eq. 14) agree with the solver's files."""
-    from capdet_mc.report.show import ChaserKinematics, histories, load_solve
+    from capdet_mc.report.kinematics import ChaserKinematics, histories
+    from capdet_mc.report.maneuver import load_solve
 
     sol = load_solve(solve_dir)
-    s = sol.summary
+    s = sol.summary.model_dump()
     kin = ChaserKinematics(sol.urdf, s["end_effector_link"])
     H = histories(sol, kin)
     cap = s["capture"]
@@ -101,7 +102,7 @@ def test_momenta_recomputed_from_the_files(solve_dir: Path) -> None:
     h_r = np.linalg.norm(H.h_r, axis=1)
     assert np.allclose(h_r, cap["h_r_norm"], rtol=1e-6)  # torque-free target: |h_r| conserved
     assert np.allclose(H.h_r[-1], cap["h_r"], rtol=1e-6, atol=1e-9)
-    assert kin.mass == pytest.approx(s.get("chaser_mass", kin.mass))
+    assert kin.mass == pytest.approx(s["chaser_mass"])
     # at capture a capture-and-detumble maneuver leaves (almost) no combined momentum
     assert np.linalg.norm(H.h_comb[-1]) <= 1e-6 * cap["h_r_norm"] + 1e-9
     assert np.allclose(H.h_comb[-1], cap["h_comb"], atol=1e-6 * cap["h_r_norm"] + 1e-9)
