@@ -230,11 +230,32 @@ class WaitConfig(_Strict):
         "feasible ones found within the budget")
 
 
+class PhiAlignConfig(_Strict):
+    """Choose the capture attitude's angle phi about the approach axis (Sec. 4.3) to bring a base-frame axis closest
+    to an inertial direction, instead of the paper's smallest |u_m^f| (a planar arm's joint axis along a test
+    table's normal: the smallest |u_m^f| of a planar arm stands its plane vertical)."""
+
+    base_axis: Vec3 = Field(description="base-frame axis, unit")
+    inertial_axis: Vec3 = Field(description="inertial direction, unit")
+
+    @field_validator("base_axis", "inertial_axis")
+    @classmethod
+    def _unit3(cls, v: Vec3) -> Vec3:
+        n = float(np.linalg.norm(v))
+        if n < 1e-9:
+            raise ValueError("must be a non-zero 3-vector")
+        return tuple(float(x) / n for x in v)  # type: ignore[return-value]
+
+    def vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.base_axis, float), np.asarray(self.inertial_axis, float)
+
+
 class GuidanceConfig(_Strict):
     backend: Literal["clarabel", "osqp", "ipopt"] = "clarabel"
     step1: Step1Config = Step1Config()
     step2: Step2Config = Step2Config()
     phi_samples: int = Field(72, ge=4, description="grid of the capture angle phi about the approach axis")
+    phi_align: PhiAlignConfig | None = Field(None, description="phi by alignment instead of the smallest |u_m^f|")
     wait: WaitConfig = WaitConfig()
     polyhedron_facets: int = Field(32, ge=8, description="osqp: facets of the inscribed norm polyhedra")
 

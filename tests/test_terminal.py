@@ -252,3 +252,20 @@ def test_rate_zero_gives_a_chaser_at_rest(chaser, target, geom, kind, formulatio
     assert ts.contact_linear_mismatch <= 1e-12 and ts.contact_angular_mismatch <= 1e-12
     np.testing.assert_allclose(ts.h_comb, 0.0, atol=1e-12)
     np.testing.assert_allclose(k["r_e"], Rotation.from_quat(q_r).as_matrix() @ target.grapple_point_body, atol=1e-9)
+
+
+@pytest.mark.parametrize("i", range(4))
+def test_aligned_phi_brings_the_base_axis_closest_to_the_direction(chaser, target, geom, i):
+    """phi by alignment (guidance.phi_align) maximises (R0 b) . n over every phi (dense grid, brute force), and the
+    terminal state built with it keeps the capture conditions (end-effector at the fixture, eq. 25)."""
+    q_r, w_r = target_case(i, 4.0)
+    b = np.array([1.0, 0.0, 0.0])
+    n = Rotation.random(random_state=i).apply([0.0, 0.0, 1.0])
+    ts = select_terminal(chaser, chaser.new_data(), target, geom, q_r, w_r, "capture_detumble", "paper", PHI_SAMPLES,
+                         Q_INIT, align=(b, n))
+    best = Rotation.from_quat(ts.q0).apply(b) @ n
+    grid = [terminal_state(chaser, chaser.new_data(), target, geom, q_r, w_r, "capture_detumble", "paper", phi)
+            for phi in np.linspace(-np.pi, np.pi, 721)]
+    assert best >= max(Rotation.from_quat(g.q0).apply(b) @ n for g in grid) - 1e-9
+    k = pin_kinematics(chaser, ts)
+    np.testing.assert_allclose(k["r_e"], Rotation.from_quat(q_r).apply(target.grapple_point_body), atol=1e-9)

@@ -101,6 +101,7 @@ def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Target
 
     Returns (t_start (s, window time), the target's motion over the window and maneuver, the terminal state)."""
     m = sc.maneuver
+    align = sc.guidance.phi_align.vectors() if sc.guidance.phi_align else None
     rate = float(np.linalg.norm(w_init))
     window = capture_window(sc, rate) if m.strategy == "wait" else 0.0
     motion = TargetMotion.propagate(target, q_init, w_init, window + m.t_f)
@@ -110,12 +111,12 @@ def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Target
         for ts in np.linspace(0.0, window, sc.guidance.wait.samples):
             q_r, w_r = motion.state(ts + m.t_f)
             score = grid_joint_rate(chaser, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
-                                    sc.guidance.phi_samples, q0_chaser)
+                                    sc.guidance.phi_samples, q0_chaser, align)
             if score < best - 1e-12:
                 best, t_start = score, float(ts)
     q_r, w_r = motion.state(t_start + m.t_f)
     term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
-                           sc.guidance.phi_samples, q0_chaser)
+                           sc.guidance.phi_samples, q0_chaser, align)
     return t_start, motion, term
 
 
@@ -201,7 +202,8 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     else:
         t_start, motion = start
         q_r, w_r = motion.state(t_start + m.t_f)
-        term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity, g.phi_samples, s_init.q0)
+        term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity, g.phi_samples, s_init.q0,
+                               g.phi_align.vectors() if g.phi_align else None)
     plan.t_start, plan.motion, plan.geometry, plan.terminal = t_start, motion, geom, term
     dt_ps = preset_duration(chaser, theta_f, term.u_m, m.max_preset)
     timing["terminal"] = time.perf_counter() - tic

@@ -283,18 +283,40 @@ def _phi_scores(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry
     return grid, scan(grid), rate
 
 
+def aligned_phi(geom: TerminalGeometry, axis: Array, align: tuple[Array, Array]) -> float:
+    """The phi (rad) that brings the base-frame axis ``align[0]`` closest to the inertial direction ``align[1]``
+    (both unit [3]) for the approach axis ``axis`` (inertial, unit [3]).
+
+    Rotating the base by phi about ``a = axis`` turns ``v = R(phi = 0) b`` into ``v cos phi + (a x v) sin phi +
+    a (a.v)(1 - cos phi)``, whose component along n is largest at ``phi = atan2((a x v).n, v.n - (a.v)(a.n))``."""
+    b, n = np.asarray(align[0], float), np.asarray(align[1], float)
+    v = cv.quat_to_matrix(_attitude(geom, axis, 0.0)) @ b
+    return float(np.arctan2(float(np.cross(axis, v) @ n), float(v @ n - (axis @ v) * (axis @ n))))
+
+
 def grid_joint_rate(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array,
-                    kind: str, formulation: str, samples: int, q0_initial: Array) -> float:
-    """|u_m^f| (rad/s) at the best angle of the phi grid: the wait strategy's ranking of start times (Sec. 4.4)."""
+                    kind: str, formulation: str, samples: int, q0_initial: Array,
+                    align: tuple[Array, Array] | None = None) -> float:
+    """|u_m^f| (rad/s) at the best angle of the phi grid (at the aligned angle with ``align``, see
+    :func:`select_terminal`): the paper's ranking of start times (Sec. 4.4)."""
     if kind == "capture_only":
         return 0.0  # every body moves rigidly with the target
+    if align is not None:
+        axis = cv.quat_to_matrix(q_r) @ target.grapple_axis_body
+        scan = _joint_rate_scan(chaser, target, geom, q_r, w_r, formulation)
+        return float(scan(np.array([aligned_phi(geom, axis, align)]))[0])
     return float(_phi_scores(chaser, target, geom, q_r, w_r, kind, formulation, samples, q0_initial)[1].min())
 
 
 def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
                     q_r: Array, w_r: Array, kind: str, formulation: str, samples: int,
-                    q0_initial: Array) -> TerminalState:
-    """Terminal state with phi chosen on a grid of `samples` angles, then refined (Sec. 4.3)."""
+                    q0_initial: Array, align: tuple[Array, Array] | None = None) -> TerminalState:
+    """Terminal state with phi chosen on a grid of `samples` angles, then refined (Sec. 4.3); with ``align``
+    (base-frame axis, inertial direction) phi instead brings that base axis closest to that direction
+    (:func:`aligned_phi`: e.g. a planar arm's joint axis along a test table's normal)."""
+    if align is not None:
+        axis = cv.quat_to_matrix(q_r) @ target.grapple_axis_body
+        return terminal_state(chaser, data, target, geom, q_r, w_r, kind, formulation, aligned_phi(geom, axis, align))
     grid, vals, score = _phi_scores(chaser, target, geom, q_r, w_r, kind, formulation, samples, q0_initial)
     i = int(np.argmin(vals))
     step = 2 * np.pi / samples
