@@ -276,6 +276,30 @@ class VerifyConfig(_Strict):
         0.05, ge=0, le=1, description="verified: largest share of tracking control samples with a saturated command")
 
 
+class PostCaptureConfig(_Strict):
+    """The capture itself (Sec. 3.3), simulated after every feasible solve (:mod:`capdet_mc.verification.postcapture`).
+
+    At t_f the gripper closes: the end-effector frame and the grapple fixture frame are joined by a stiff, damped
+    6-DoF spring-damper, unstretched at the relative pose of the closing instant. The joints then decelerate to rest
+    over ``deceleration_s`` and are held; the base is free (f0 = 0, n0 = 0); the combined body drifts for ``drift_s``.
+    The contact defaults are our choice of a compliant gripper interface (1 cm under 100 N, 1 deg under 17 N m)
+    with damping that gives its fastest modes a damping ratio of ~0.6 on the paper chaser and target."""
+
+    enabled: bool = Field(True, description="simulate the grasp, the deceleration and the drift for a feasible solve")
+    deceleration_s: float = Field(5.0, gt=0, description="joints from u_m(t_f) to rest in this time, s (Table 3)")
+    profile: Literal["constant", "smooth"] = Field(
+        "constant", description="deceleration profile: constant (Sec. 3.3) or smooth (half cosine: zero acceleration at both ends)")
+    drift_s: float = Field(5.0, ge=0, description="free drift of the combined body after the deceleration, s")
+    stiffness: float = Field(1.0e4, gt=0, description="grasp contact, translational stiffness, N/m")
+    damping: float = Field(400.0, ge=0, description="grasp contact, translational damping, N s/m")
+    rotational_stiffness: float = Field(1.0e3, gt=0, description="grasp contact, rotational stiffness, N m/rad")
+    rotational_damping: float = Field(100.0, ge=0, description="grasp contact, rotational damping, N m s/rad")
+    sample_hz: float = Field(
+        100.0, gt=0, description="sampling of loads and histories, Hz (raised to 20 samples per period of the fastest contact mode)")
+    drift_sample_hz: float = Field(10.0, gt=0, description="sampling of the drift once the stop's transient is over, Hz")
+    rtol: float = Field(1e-8, gt=0, le=1e-4, description="relative tolerance of the integrator")
+
+
 class Scenario(_Strict):
     name: str = "paper"
     chaser: ChaserConfig = ChaserConfig()
@@ -284,6 +308,7 @@ class Scenario(_Strict):
     maneuver: ManeuverConfig = ManeuverConfig()
     guidance: GuidanceConfig = GuidanceConfig()
     verify: VerifyConfig = VerifyConfig()
+    post_capture: PostCaptureConfig = PostCaptureConfig()
 
 
 # --------------------------------------------------------------------------- loading

@@ -29,8 +29,17 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   :func:`capdet_mc.verification.checks.verdict`; null when tracking did not run);
   ``step2_trust_region_widenings``; ``capture_json`` / ``verification_json`` hold the solver's
   capture and verification blocks verbatim;
+* post-capture simulation (:mod:`capdet_mc.verification.postcapture`; null when it did not run):
+  ``pc_start`` ("tracking" | "plan"), ``pc_grasp_force_peak`` (N), ``pc_grasp_torque_peak`` (N m),
+  ``pc_grasp_force_decel`` / ``pc_grasp_torque_decel`` (the same once the closing transient has decayed),
+  ``pc_joint_torque_ratio`` (largest |tau_i| / limit_i during the deceleration, > 1 = limits exceeded),
+  ``pc_joint_torque_decel_ratio`` (the same once settled), ``pc_joint_torque_peak`` (list<double>, N m per joint),
+  ``pc_combined_rate_deg_s`` (the combined body's rate after the deceleration), ``pc_combined_rate_rel`` (that
+  rate over the target's initial rate ``rate_deg_s``), ``pc_relative_rate`` (rad/s, residual vibration between
+  the bodies then), ``pc_joint_angle_margin`` (rad), ``pc_momentum_error``, ``pc_contact_linear_mismatch``
+  (m/s) and ``pc_contact_angular_mismatch`` (rad/s) at closure, ``pc_json`` (the summary's block verbatim);
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
-  solver), ``terminal_time``, ``preset_time``, ``verify_time``, ``total_time`` (the solver's own total) and
+  solver), ``terminal_time``, ``preset_time``, ``verify_time``, ``post_capture_time``, ``total_time`` (the solver's own total) and
   ``wall_time`` (the job as measured by the campaign runner, including process overhead),
   ``solver_cpu_time`` (CPU seconds the solver process used for the job: ``wall_time`` much larger
   means the machine was oversubscribed);
@@ -101,11 +110,19 @@ SCHEMA = pa.schema(
         *_fields(_F, "cl_ee_position_error", "cl_ee_velocity_error", "cl_ee_angular_velocity_error", "cl_h_comb_norm",
             "cl_com_position_error", "cl_peak_control_fraction", "cl_saturated_fraction", "cl_h_comb_error"),
         pa.field("verified", pa.bool_()), pa.field("step2_trust_region_widenings", _I),
+        # post-capture simulation (grasp, deceleration, drift), when the solver ran it
+        pa.field("pc_start", _S),
+        *_fields(_F, "pc_grasp_force_peak", "pc_grasp_torque_peak", "pc_grasp_force_decel", "pc_grasp_torque_decel",
+                 "pc_joint_torque_ratio", "pc_joint_torque_decel_ratio"),
+        pa.field("pc_joint_torque_peak", pa.list_(_F)),
+        *_fields(_F, "pc_combined_rate_deg_s", "pc_combined_rate_rel", "pc_relative_rate", "pc_joint_angle_margin",
+                 "pc_momentum_error", "pc_contact_linear_mismatch", "pc_contact_angular_mismatch"),
+        pa.field("pc_json", _S),
         # the solver's capture and verification blocks verbatim (JSON), for anything not a column
         *_fields(_S, "capture_json", "verification_json"),
         # timings, s
         *_fields(_F, "step1_solve_time", "step2_solve_time", "step1_solver_time", "step2_solver_time", "terminal_time", "preset_time",
-            "verify_time", "total_time", "wall_time", "solver_cpu_time"),
+            "verify_time", "post_capture_time", "total_time", "wall_time", "solver_cpu_time"),
         # resources of the solver process that ran the job (benchmarks: memory must stay flat)
         *_fields(_F, "solver_rss_mb", "solver_peak_rss_mb"), pa.field("solver_process_jobs", _I), pa.field("solver_pid", _L),
         # provenance
@@ -128,6 +145,7 @@ NONDETERMINISTIC_COLUMNS = frozenset(
         "terminal_time",
         "preset_time",
         "verify_time",
+        "post_capture_time",
         "total_time",
         "wall_time",
         "solver_cpu_time",
@@ -241,7 +259,19 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
         for cand in wait["candidates"]:
             cand.pop("seconds")  # timings are not part of a row's deterministic content (see total_time)
         row["wait_json"] = json.dumps(wait, separators=(",", ":"))
-    for col in ("terminal", "preset", "verify", "total"):
+    pc = summary.post_capture
+    if pc is not None:
+        row["pc_start"] = pc.start
+        for col in ("grasp_force_peak", "grasp_torque_peak", "grasp_force_decel", "grasp_torque_decel", "combined_rate_deg_s",
+                    "relative_rate", "joint_angle_margin", "momentum_error", "contact_linear_mismatch",
+                    "contact_angular_mismatch"):
+            row[f"pc_{col}"] = getattr(pc, col)
+        row["pc_joint_torque_ratio"] = pc.joint_torque_limit_ratio
+        row["pc_joint_torque_decel_ratio"] = pc.joint_torque_decel_ratio
+        row["pc_joint_torque_peak"] = list(pc.joint_torque_peak)
+        row["pc_combined_rate_rel"] = pc.combined_rate_deg_s / summary.rate_deg_s if summary.rate_deg_s > 0 else None
+        row["pc_json"] = pc.model_dump_json()
+    for col in ("terminal", "preset", "verify", "post_capture", "total"):
         row[f"{col}_time"] = summary.timing.get(col)
     return row
 

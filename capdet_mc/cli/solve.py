@@ -23,7 +23,7 @@ OPTIONS = {"--rate-deg-s": "target.rate_deg_s", "--t-f": "maneuver.t_f", "--seed
            "--backend": "guidance.backend", "--nodes": "guidance.step1.nodes"}
 
 
-def apply_options(sc: Scenario, values: dict[str, Any], no_verify: bool) -> Scenario:
+def apply_options(sc: Scenario, values: dict[str, Any], no_verify: bool, no_post_capture: bool = False) -> Scenario:
     """The scenario with the given options (None = not given); a bad value is one ConfigError line naming the option."""
     from ..config import ConfigError, with_overrides
 
@@ -39,6 +39,8 @@ def apply_options(sc: Scenario, values: dict[str, Any], no_verify: bool) -> Scen
             raise ConfigError(f"{opt} {val}: {str(e).split(': ', 1)[-1]}") from None
     if no_verify:
         sc = with_overrides(sc, {"verify.forward_simulation": False}, source="command line")
+    if no_post_capture:
+        sc = with_overrides(sc, {"post_capture.enabled": False}, source="command line")
     return sc
 
 
@@ -62,6 +64,8 @@ def register(app: typer.Typer) -> None:
         backend: str | None = typer.Option(None, "--backend", help="clarabel | osqp | ipopt"),
         nodes: int | None = typer.Option(None, "--nodes", help="N1 = N2 (default 101)"),
         no_verify: bool = typer.Option(False, "--no-verify", help="skip the forward simulation"),
+        no_post_capture: bool = typer.Option(False, "--no-post-capture",
+                                             help="skip the simulation of the grasp, the deceleration and the drift"),
     ) -> None:
         """Solve one capture-and-detumble maneuver and write files from which it can be re-derived."""
         from ..config import load_scenario
@@ -71,7 +75,7 @@ def register(app: typer.Typer) -> None:
         sc = apply_options(load_scenario(scenario), {
             "--rate-deg-s": rate_deg_s, "--t-f": t_f, "--seed": seed, "--sample": sample, "--strategy": strategy,
             "--wait-criterion": wait_criterion, "--wait-attempts": wait_attempts, "--maneuver": maneuver,
-            "--terminal-velocity": terminal_velocity, "--backend": backend, "--nodes": nodes}, no_verify)
+            "--terminal-velocity": terminal_velocity, "--backend": backend, "--nodes": nodes}, no_verify, no_post_capture)
         from ..guidance.pipeline import build_chaser
 
         build_chaser(sc)  # bad URDF / limits -> ConfigError before any work
@@ -115,5 +119,10 @@ def _print_summary(s: Summary, out: Path) -> None:
         tab.add_row(label, text)
     if s.verified is not None:
         tab.add_row("verified", "yes" if s.verified else "no (the tracking check misses the fixture, h_comb or saturates)")
+    pc = s.post_capture
+    if pc is not None:
+        tab.add_row("post-capture", f"grasp peak {pc.grasp_force_peak:.1f} N, {pc.grasp_torque_peak:.2f} N m; joint torques "
+                    f"{pc.joint_torque_limit_ratio:.2f} x limit ({pc.joint_torque_decel_ratio:.2f} x once settled); combined "
+                    f"rate {pc.combined_rate_deg_s:.4f} deg/s after {pc.deceleration_s:g} s (start: {pc.start})")
     con.print(tab)
     con.print(f"written to {out}/")

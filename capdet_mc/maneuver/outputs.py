@@ -1,9 +1,13 @@
-"""The files of a solved maneuver: ``chaser.urdf``, ``trajectory.parquet``, ``summary.json``; written and read here.
+"""The files of a solved maneuver: ``chaser.urdf``, ``trajectory.parquet``, ``summary.json`` and (when the capture was
+simulated) ``post_capture.parquet``; written and read here.
 
 ``trajectory.parquet``: one row per instant from maneuver start (t = 0) to capture (t = t_f), SI, inertial,
 quaternions xyzw: ``t; r0_*`` (base-link origin); ``q0_*; v0_*; w0_*; theta_i; dtheta_i; rc_*; vc_*`` (chaser CoM);
 ``f0_*`` (force at the base CoM); ``n0_*`` (base torque); ``tau_i``; ``qr_*; wr_*`` (target); ``ko_radius``
 (the keep-out radius in force, eq. 51). Rows: see :class:`capdet_mc.guidance.pipeline.PlanRows`.
+
+``post_capture.parquet``: the post-capture simulation's time histories, columns in
+:meth:`capdet_mc.verification.postcapture.PostCaptureHistory.to_frame` (t is maneuver time, t_f at closure).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from .summary import SCHEMA_VERSION, Summary
 SUMMARY_FILE = "summary.json"
 TRAJECTORY_FILE = "trajectory.parquet"
 URDF_FILE = "chaser.urdf"
+POSTCAPTURE_FILE = "post_capture.parquet"
 
 
 def trajectory_table(chaser: ChaserModel, rows: PlanRows) -> pd.DataFrame:
@@ -59,7 +64,8 @@ def trajectory_table(chaser: ChaserModel, rows: PlanRows) -> pd.DataFrame:
 
 
 def write_outputs(result: Any, out_dir: str | Path) -> Path:
-    """Write chaser.urdf, trajectory.parquet (removed when there is none) and summary.json, each atomically.
+    """Write chaser.urdf, trajectory.parquet and post_capture.parquet (each removed when there is none) and
+    summary.json, each atomically.
 
     ``result``: a :class:`capdet_mc.maneuver.solve.ManeuverResult`."""
     out = Path(out_dir)
@@ -70,6 +76,12 @@ def write_outputs(result: Any, out_dir: str | Path) -> Path:
         atomic_write(out / TRAJECTORY_FILE, lambda fh: pq.write_table(table, fh))
     else:
         (out / TRAJECTORY_FILE).unlink(missing_ok=True)
+    pc = getattr(result, "post_capture", None)
+    if pc is not None:
+        pc_table = pa.Table.from_pandas(pc, preserve_index=False)
+        atomic_write(out / POSTCAPTURE_FILE, lambda fh: pq.write_table(pc_table, fh))
+    else:
+        (out / POSTCAPTURE_FILE).unlink(missing_ok=True)
     atomic_write_bytes(out / SUMMARY_FILE, (result.summary.model_dump_json(indent=2) + "\n").encode())
     return out
 

@@ -1,5 +1,6 @@
 """One maneuver: the guidance (:mod:`capdet_mc.guidance.pipeline`), its verification
-(:mod:`capdet_mc.verification.checks`) and the typed summary (:mod:`capdet_mc.maneuver.summary`).
+(:mod:`capdet_mc.verification.checks`), the capture itself (:mod:`capdet_mc.verification.postcapture`) and the
+typed summary (:mod:`capdet_mc.maneuver.summary`).
 
 :func:`solve_maneuver` never raises for an ordinary outcome: the summary's ``status`` is ``feasible``,
 ``infeasible`` (``failed_step`` says where), ``not_converged`` (an iteration cap) or ``error`` (the exception
@@ -26,11 +27,13 @@ from ..guidance.wait import Candidate, WaitOutcome, search_start
 from ..model.chaser import ChaserModel
 from ..model.target import TargetModel, initial_state
 from ..verification.checks import verdict, verify_plan
+from ..verification.postcapture import post_capture_for_plan
 from .outputs import trajectory_table
 from .summary import (
     BoxSummary,
     CaptureSummary,
     LimitsSummary,
+    PostCaptureSummary,
     PresetSummary,
     Step1Summary,
     Step2Summary,
@@ -43,11 +46,14 @@ from .summary import (
 
 @dataclass
 class ManeuverResult:
-    """summary: the typed summary.json; trajectory: the plan's table (None unless feasible); chaser_urdf: the model."""
+    """summary: the typed summary.json; trajectory: the plan's table (None unless feasible); chaser_urdf: the model;
+    post_capture: the post-capture simulation's time histories
+    (:meth:`capdet_mc.verification.postcapture.PostCaptureHistory.to_frame`; None when it did not run)."""
 
     summary: Summary
     trajectory: pd.DataFrame | None
     chaser_urdf: Path
+    post_capture: pd.DataFrame | None = None
 
 
 def _step(res: SCPResult | None, cls: type[StepSummary], **extra: object) -> StepSummary:
@@ -135,20 +141,28 @@ def solve_maneuver(sc: Scenario) -> ManeuverResult:
     target = TargetModel.from_config(sc.target)
     q_init, w_init = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
     summary = _base_summary(sc, chaser, target, q_init, w_init)
-    traj = None
+    traj = pc_hist = None
     try:
         plan, summary.wait = _plan(sc, chaser, r_ko, target, q_init, w_init)
         _fill(summary, plan, chaser, r_ko)
         if plan.rows is not None:
             traj = trajectory_table(chaser, plan.rows)
+            tracking_final = None
             if sc.verify.forward_simulation:
                 tic = time.perf_counter()
                 ver = verify_plan(sc, chaser, target, plan)
                 summary.verification = VerificationSummary(open_loop=ver.open_loop, closed_loop=ver.closed_loop)
                 summary.verified = verdict(sc, ver.closed_loop)
                 summary.timing["verify"] = time.perf_counter() - tic
+                tracking_final = ver.tracking_final
+            if sc.post_capture.enabled and plan.status == "feasible":
+                tic = time.perf_counter()
+                pc = post_capture_for_plan(sc, chaser, target, plan, tracking_final)
+                summary.post_capture = PostCaptureSummary.from_result(pc)
+                pc_hist = pc.history.to_frame()
+                summary.timing["post_capture"] = time.perf_counter() - tic
     except Exception as e:  # an unexpected failure is a visible 'error' status, never a crash
         summary.status = "error"
         summary.message = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-600:]
     summary.timing["total"] = time.perf_counter() - t_all
-    return ManeuverResult(summary, traj, chaser.urdf_path)
+    return ManeuverResult(summary, traj, chaser.urdf_path, pc_hist)

@@ -12,18 +12,22 @@ vectors inertial, quaternions xyzw (see :mod:`capdet_mc.model.conventions`).
   ``limits.continuous`` says which; the ``t_ps`` row of the trajectory carries R_KO^PS (eq. 51);
   tracking reports ``saturated_fraction`` and ``h_comb_error``; ``wait`` (criterion, candidates tried, chosen
   start time) for the wait strategy.
+* 3: ``post_capture`` (the grasp, the deceleration and the drift simulated after a feasible solve; null when the
+  solve is not feasible or ``post_capture.enabled`` is off).
 """
 
 from __future__ import annotations
 
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from ..guidance.wait import WaitOutcome
 from ..verification.checks import TerminalErrors
+from ..verification.postcapture import PostCaptureResult
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 Status = Literal["feasible", "infeasible", "not_converged", "error"]
 
@@ -138,6 +142,64 @@ class VerificationSummary(_Model):
     closed_loop: TerminalErrors | None = None
 
 
+class ContactModesSummary(_Model):
+    """The grasp contact's modes at closure: undamped frequencies (Hz), damping ratios, overdamped rates (1/s)."""
+
+    frequencies_hz: list[float]
+    damping_ratios: list[float]
+    overdamped_rates: list[float]
+
+
+class PostCaptureSummary(_Model):
+    """The capture itself, simulated (:mod:`capdet_mc.verification.postcapture`; field meanings in
+    :class:`capdet_mc.verification.postcapture.PostCaptureResult`). SI, inertial, times in s after closure; the time
+    histories are in ``post_capture.parquet``, its wall time in ``timing.post_capture``."""
+
+    model: str
+    start: Literal["tracking", "plan"]
+    deceleration_s: float
+    drift_s: float
+    profile: str
+    contact_linear_mismatch: float
+    contact_angular_mismatch: float
+    grasp_force_peak: float
+    grasp_force_peak_time: float
+    grasp_torque_peak: float
+    grasp_torque_peak_time: float
+    grasp_force_decel: float
+    grasp_torque_decel: float
+    joint_torque_peak: list[float]
+    joint_torque_peak_time: float
+    joint_torque_limit_ratio: float
+    joint_torque_decel: list[float]
+    joint_torque_decel_ratio: float
+    holding_torque_peak: list[float]
+    joint_angle_margin: float | None
+    combined_angular_velocity: list[float]
+    combined_rate_deg_s: float
+    target_angular_velocity: list[float]
+    base_angular_velocity: list[float]
+    relative_rate: float
+    relative_rate_end: float
+    combined_velocity: list[float]
+    momentum_error: float
+    contact_deflection_peak: float
+    contact_rotation_peak: float
+    transient_decay_s: float
+    contact_modes: ContactModesSummary
+    rhs_evaluations: int
+
+    @classmethod
+    def from_result(cls, r: PostCaptureResult) -> PostCaptureSummary:
+        """The summary of a result (arrays to lists, the history left out)."""
+        fields = {k: getattr(r, k) for k in cls.model_fields if k != "contact_modes"}
+        fields = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in fields.items()}
+        m = r.contact_modes
+        return cls(**fields, contact_modes=ContactModesSummary(frequencies_hz=m.frequencies_hz.tolist(),
+                                                               damping_ratios=m.damping_ratios.tolist(),
+                                                               overdamped_rates=m.overdamped_rates.tolist()))
+
+
 class Summary(_Model):
     """summary.json: status and every input needed to re-derive the capture (see README, 'Output of solve')."""
 
@@ -168,6 +230,7 @@ class Summary(_Model):
     verification: VerificationSummary | None = None
     verified: bool | None = None
     wait: WaitOutcome | None = None
+    post_capture: PostCaptureSummary | None = None
     timing: dict[str, float] = {}
     host: str
     code_version: str

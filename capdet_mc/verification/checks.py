@@ -90,10 +90,13 @@ def terminal_errors(chaser: ChaserModel, data: object, target: TargetModel, term
 
 @dataclass(frozen=True)
 class Verification:
-    """open_loop / closed_loop: the two simulations' errors at capture (None when not run)."""
+    """open_loop / closed_loop: the two simulations' errors at capture (None when not run); tracking_final: the
+    closed-loop simulation's chaser state at t_f (paper convention; None when it did not run), where the
+    post-capture simulation starts."""
 
     open_loop: TerminalErrors | None
     closed_loop: TerminalErrors | None
+    tracking_final: ChaserState | None = None
 
 
 def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Plan) -> Verification:
@@ -107,6 +110,7 @@ def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Pl
     t_capture = plan.t_start + t_f
     ctrl = Controls(step1.t, step1.f0, rows.t, rows.n0, rows.tau_m, t_hold_end=float(plan.t_ps))
     open_loop = closed_loop = None
+    tracking_final = None
     if sc.verify.open_loop:
         _, xs = simulate(chaser, plan.s_init, ctrl, t_f, rtol=sc.verify.rtol)
         open_loop = terminal_errors(chaser, data, target, term, chaser_state(xs[-1], chaser.n), motion, t_capture)
@@ -117,9 +121,9 @@ def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Pl
         _, xs_cl, peak, sat = simulate_tracking(chaser, plan.s_init, ctrl, ref, t_f, sc.limits.base_torque_max,
                                                 chaser.joint_torque_max, sc.verify.tracking_bandwidth,
                                                 sc.verify.control_rate_hz, rtol=sc.verify.rtol)
-        closed_loop = terminal_errors(chaser, data, target, term, chaser_state(xs_cl[-1], chaser.n), motion, t_capture,
-                                      peak, sat)
-    return Verification(open_loop, closed_loop)
+        tracking_final = chaser_state(xs_cl[-1], chaser.n)
+        closed_loop = terminal_errors(chaser, data, target, term, tracking_final, motion, t_capture, peak, sat)
+    return Verification(open_loop, closed_loop, tracking_final)
 
 
 def verdict(sc: Scenario, closed_loop: TerminalErrors | None) -> bool | None:
