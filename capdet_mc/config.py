@@ -283,7 +283,8 @@ class PostCaptureConfig(_Strict):
     6-DoF spring-damper, unstretched at the relative pose of the closing instant. The joints then decelerate to rest
     over ``deceleration_s`` and are held; the base is free (f0 = 0, n0 = 0); the combined body drifts for ``drift_s``.
     The contact defaults are our choice of a compliant gripper interface (1 cm under 100 N, 1 deg under 17 N m)
-    with damping that gives its fastest modes a damping ratio of ~0.6 on the paper chaser and target."""
+    with damping that gives every mode of the grasp a damping ratio of at least ~0.37 on the paper chaser and
+    target (modes 0.75-5 Hz; the closing transient decays in ~0.5 s)."""
 
     enabled: bool = Field(True, description="simulate the grasp, the deceleration and the drift for a feasible solve")
     deceleration_s: float = Field(5.0, gt=0, description="joints from u_m(t_f) to rest in this time, s (Table 3)")
@@ -291,9 +292,9 @@ class PostCaptureConfig(_Strict):
         "constant", description="deceleration profile: constant (Sec. 3.3) or smooth (half cosine: zero acceleration at both ends)")
     drift_s: float = Field(5.0, ge=0, description="free drift of the combined body after the deceleration, s")
     stiffness: float = Field(1.0e4, gt=0, description="grasp contact, translational stiffness, N/m")
-    damping: float = Field(400.0, ge=0, description="grasp contact, translational damping, N s/m")
+    damping: float = Field(600.0, ge=0, description="grasp contact, translational damping, N s/m")
     rotational_stiffness: float = Field(1.0e3, gt=0, description="grasp contact, rotational stiffness, N m/rad")
-    rotational_damping: float = Field(100.0, ge=0, description="grasp contact, rotational damping, N m s/rad")
+    rotational_damping: float = Field(200.0, ge=0, description="grasp contact, rotational damping, N m s/rad")
     sample_hz: float = Field(
         100.0, gt=0, description="sampling of loads and histories, Hz (raised to 20 samples per period of the fastest contact mode)")
     drift_sample_hz: float = Field(10.0, gt=0, description="sampling of the drift once the stop's transient is over, Hz")

@@ -88,8 +88,8 @@ class PostCaptureHistory:
     t [K]: maneuver time (t_f at closure); phase [K]: 0 deceleration, 1 drift. force, torque [K x 3]: the contact
     wrench on the target at the fixture point (the chaser gets minus it); deflection [K x 3] (m, E's anchor point
     minus the fixture point), rotation [K x 3] (rad, sin(angle) axis of the contact's rotation error); tau_m,
-    theta, u_m [K x n] (joint torques, angles, rates); r0, w0 [K x 3], q0 [K x 4] (base-link origin, base rate,
-    attitude xyzw); r_c, v_c [K x 3] (chaser CoM); r_r, v_r, w_r [K x 3], q_r [K x 4] (target CoM, its velocity,
+    theta, u_m [K x n] (joint torques, angles, rates); r0, v0, w0 [K x 3], q0 [K x 4] (base-link origin, its
+    velocity, base rate, attitude xyzw: with u_m the paper's u = [v0; w0; u_m]); r_c, v_c [K x 3] (chaser CoM); r_r, v_r, w_r [K x 3], q_r [K x 4] (target CoM, its velocity,
     rate, attitude); p_total [K x 3] and h_total [K x 3] (total linear momentum, total angular momentum about the
     combined CoM, eq. 10-12); w_comb [K x 3] (the rigid combined body's rate: h_total over the locked inertia)."""
 
@@ -104,6 +104,7 @@ class PostCaptureHistory:
     u_m: Array
     r0: Array
     q0: Array
+    v0: Array
     w0: Array
     r_c: Array
     v_c: Array
@@ -117,7 +118,7 @@ class PostCaptureHistory:
 
     def to_frame(self) -> pd.DataFrame:
         """One row per sample: ``t, phase, f_*, n_*`` (contact wrench on the target), ``d_*, rot_*``, ``tau_i, theta_i,
-        dtheta_i`` (i from 1), ``r0_*, q0_*, w0_*, rc_*, vc_*, rr_*, qr_*, vr_*, wr_*, p_*, h_*, wcomb_*``."""
+        dtheta_i`` (i from 1), ``r0_*, q0_*, v0_*, w0_*, rc_*, vc_*, rr_*, qr_*, vr_*, wr_*, p_*, h_*, wcomb_*``."""
         cols: dict[str, Array] = {"t": self.t, "phase": self.phase}
         for name, arr in (("f", self.force), ("n", self.torque), ("d", self.deflection), ("rot", self.rotation)):
             for i, ax in enumerate("xyz"):
@@ -125,7 +126,7 @@ class PostCaptureHistory:
         for name, arr in (("tau", self.tau_m), ("theta", self.theta), ("dtheta", self.u_m)):
             for j in range(arr.shape[1]):
                 cols[f"{name}_{j + 1}"] = arr[:, j]
-        for name, arr in (("r0", self.r0), ("q0", self.q0), ("w0", self.w0), ("rc", self.r_c), ("vc", self.v_c),
+        for name, arr in (("r0", self.r0), ("q0", self.q0), ("v0", self.v0), ("w0", self.w0), ("rc", self.r_c), ("vc", self.v_c),
                           ("rr", self.r_r), ("qr", self.q_r), ("vr", self.v_r), ("wr", self.w_r), ("p", self.p_total),
                           ("h", self.h_total), ("wcomb", self.w_comb)):
             for i, ax in enumerate("xyzw"[: arr.shape[1]]):
@@ -409,7 +410,7 @@ def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCap
     T, drift = cfg.deceleration_s, cfg.drift_s
     grid = _sample_times(cfg, modes)
     nc = sys_.nc
-    names = ("force", "torque", "deflection", "rotation", "tau_m", "theta", "u_m", "r0", "q0", "w0", "r_c", "v_c", "r_r",
+    names = ("force", "torque", "deflection", "rotation", "tau_m", "theta", "u_m", "r0", "q0", "v0", "w0", "r_c", "v_c", "r_r",
              "q_r", "v_r", "w_r", "p_total", "h_total", "w_comb")
     out: dict[str, list[Array]] = {name: [] for name in names}
     phases: list[int] = []
@@ -433,6 +434,7 @@ def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCap
             out["u_m"].append(yy[13 + n : nc])
             out["r0"].append(yy[:3])
             out["q0"].append(yy[3:7] / np.linalg.norm(yy[3:7]))
+            out["v0"].append(R0 @ yy[7 + n : 10 + n])
             out["w0"].append(R0 @ yy[10 + n : 13 + n])
             out["r_r"].append(yy[nc : nc + 3])
             out["v_r"].append(yy[nc + 7 : nc + 10])
