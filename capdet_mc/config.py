@@ -298,7 +298,7 @@ class PostCaptureConfig(_Strict):
     sample_hz: float = Field(
         100.0, gt=0, description="sampling of loads and histories, Hz (raised to 20 samples per period of the fastest contact mode)")
     drift_sample_hz: float = Field(10.0, gt=0, description="sampling of the drift once the stop's transient is over, Hz")
-    rtol: float = Field(1e-8, gt=0, le=1e-4, description="relative tolerance of the integrator")
+    rtol: float = Field(1e-7, gt=0, le=1e-4, description="relative tolerance of the integrator (RK45; atol = 0.1 rtol, SI)")
 
 
 class Scenario(_Strict):

@@ -15,9 +15,12 @@ integration shows it (``momentum_error``). A contact model rather than an impuls
 loads are wanted: an impulse has no peak force. The loads have two parts:
 
 * the *closing transient*, which absorbs the contact velocity mismatch ``dv`` the guidance leaves (the ``paper``
-  formulation: 26-265 mm/s on the paper chaser). For a contact mode of effective mass m and stiffness k its peak
-  is ~ ``dv sqrt(k m)`` when lightly damped and ~ ``c dv`` (reached at once) when the damper dominates: it grows
-  with the square root of the stiffness and linearly with the damping, and is the price of the mismatch;
+  formulation: 26-265 mm/s linear on the paper chaser; ``exact_linear``: none linear, up to tens of deg/s angular).
+  The contact engages at once, so when its damper dominates (the defaults) the peak is ``c dv`` (and ``c_r dw``)
+  at the closing instant itself; lightly damped, it is of order ``dv sqrt(k m)`` (m a mode's effective mass) a
+  fraction of a period later: linear in the damping, growing like the square root of the stiffness. The arm's
+  joints, which hold their prescribed motion, take their share: on the paper chaser it is the closing transient,
+  not the deceleration, that sets the peak joint torques. It is the price of the mismatch;
 * the *deceleration load*, the wrench that transfers the momenta (Sec. 3.3) while the joints stop: quasi-static,
   set by the profile and ``deceleration_s``, independent of the contact's stiffness once its modes are fast
   against ``1 / deceleration_s``.
@@ -35,9 +38,13 @@ eq. 1 give the base acceleration under the contact wrench, the joint rows the to
 "tracking"``, the realistic one), else the plan's last row (``"plan"``); the target's state at capture from the
 plan's torque-free motion.
 
-Integration: scipy's DOP853 with dense output over the deceleration and the drift separately (the profile's
-acceleration steps at the end of the deceleration). With the default contact (fastest mode ~5 Hz) the system is
-not stiff; the cost grows like the square root of the stiffness (step size ~ 1 / fastest mode).
+Integration: scipy's RK45 with dense output, over the deceleration and the drift separately (the profile's
+acceleration steps at the end of the deceleration), rtol ``post_capture.rtol`` (1e-7) and atol 0.1 rtol (SI). With
+the default contact (modes 0.75-5 Hz) the system is not stiff: the steps are set by accuracy over the closing
+transient and by the explicit method's stability limit (~3 / 33 rad/s) in the drift, 1,000-3,000 right-hand sides
+per run. On six representative grasps these settings keep the momenta to 6e-9 relative and the reported loads
+within 3e-5 (2e-4 for capture_only's tiny loads) of a DOP853 run at rtol 1e-11, with 35 % fewer evaluations than
+DOP853 at rtol 1e-8. A stiffer contact costs about as the square root of the stiffness (its fastest mode).
 """
 
 from __future__ import annotations
@@ -61,7 +68,8 @@ from ..model.target import TargetModel
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-ATOL = 0.1  # absolute tolerance = rtol * ATOL (SI units: 1e-9 m, m/s, rad/s at the default rtol)
+METHOD = "RK45"  # see the module docstring
+ATOL = 0.1  # absolute tolerance = rtol * ATOL (SI units: 1e-8 m, m/s, rad/s at the default rtol)
 _TINY = float(np.finfo(float).tiny)
 
 
@@ -85,13 +93,17 @@ class ContactModes:
 class PostCaptureHistory:
     """Time histories of the post-capture simulation, for drawing (``capdet-mc show``). All inertial, SI.
 
-    t [K]: maneuver time (t_f at closure); phase [K]: 0 deceleration, 1 drift. force, torque [K x 3]: the contact
-    wrench on the target at the fixture point (the chaser gets minus it); deflection [K x 3] (m, E's anchor point
-    minus the fixture point), rotation [K x 3] (rad, sin(angle) axis of the contact's rotation error); tau_m,
-    theta, u_m [K x n] (joint torques, angles, rates); r0, v0, w0 [K x 3], q0 [K x 4] (base-link origin, its
-    velocity, base rate, attitude xyzw: with u_m the paper's u = [v0; w0; u_m]); r_c, v_c [K x 3] (chaser CoM); r_r, v_r, w_r [K x 3], q_r [K x 4] (target CoM, its velocity,
-    rate, attitude); p_total [K x 3] and h_total [K x 3] (total linear momentum, total angular momentum about the
-    combined CoM, eq. 10-12); w_comb [K x 3] (the rigid combined body's rate: h_total over the locked inertia)."""
+    * t [K]: maneuver time (t_f at closure); phase [K]: 0 deceleration, 1 drift.
+    * force, torque [K x 3]: the contact wrench on the target at the fixture point (the chaser gets minus it);
+      deflection [K x 3] (m, E's anchor point minus the fixture point); rotation [K x 3] (rad, sin(angle) axis of
+      the contact's rotation error).
+    * tau_m, theta, u_m [K x n]: joint torques, angles, rates.
+    * r0, v0, w0 [K x 3], q0 [K x 4]: base-link origin, its velocity, base rate, attitude xyzw (with u_m the
+      paper's u = [v0; w0; u_m]); r_c, v_c [K x 3]: chaser CoM.
+    * r_r, v_r, w_r [K x 3], q_r [K x 4]: target CoM, its velocity, rate, attitude.
+    * p_total, h_total [K x 3]: total linear momentum, total angular momentum about the combined CoM (eq. 10-12);
+      w_comb [K x 3]: the rigid combined body's rate (h_total over the locked inertia).
+    """
 
     t: Array
     phase: Array
@@ -417,7 +429,7 @@ def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCap
     times: list[float] = []
     y = y0.copy()
     for phase, a, b in [(0, 0.0, T)] + ([(1, T, T + drift)] if drift > 0 else []):
-        sol = solve_ivp(sys_.rhs(phase), (a, b), y, method="DOP853", rtol=cfg.rtol, atol=cfg.rtol * ATOL, dense_output=True)
+        sol = solve_ivp(sys_.rhs(phase), (a, b), y, method=METHOD, rtol=cfg.rtol, atol=cfg.rtol * ATOL, dense_output=True)
         if not sol.success:
             raise RuntimeError(f"post-capture simulation failed at t_f + {a:.3f} s: {sol.message}")
         ts = grid[phase]
