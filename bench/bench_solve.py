@@ -5,7 +5,8 @@ Prints, measured in one run on the same maneuvers (N1 = N2 = 101 unless --nodes)
   2. ipopt / clarabel time ratio (target >= 5x),
   3. total guidance time / time inside the conic solver for clarabel (target <= 1.5x),
   4. wait by search against nowait on the same targets: median and 90th percentile of the time ratio,
-and the forward-simulation (verification) time separately. Single process; pin it to one core with
+and the forward-simulation (verification) and post-capture simulation times separately (both off in the
+guidance-only runs). Single process; pin it to one core with
 `taskset -c 0` for the issue's "one core" figure.
 """
 
@@ -26,7 +27,8 @@ def run(backend: str, samples: int, nodes: int, rate: float, verify: bool = Fals
     for i in range(samples):
         sc = with_overrides(base, {"guidance.backend": backend, "maneuver.sample": i, "target.rate_deg_s": rate,
                                    "guidance.step1.nodes": nodes, "guidance.step2.nodes": nodes,
-                                   "verify.forward_simulation": verify, "maneuver.strategy": strategy,
+                                   "verify.forward_simulation": verify, "post_capture.enabled": verify,
+                                   "maneuver.strategy": strategy,
                                    "maneuver.seed": seed, "maneuver.t_f": t_fs[i % len(t_fs)]})
         t0 = time.perf_counter()
         r = solve_maneuver(sc)
@@ -34,7 +36,8 @@ def run(backend: str, samples: int, nodes: int, rate: float, verify: bool = Fals
         st = r.summary.model_dump()["steps"]
         solver = sum((st[k] or {}).get("solver_time") or 0.0 for k in ("step1", "step2"))
         out.append({"wall": wall, "solver": solver, "status": r.summary.status,
-                    "verify": r.summary.timing.get("verify", 0.0)})
+                    "verify": r.summary.timing.get("verify", 0.0),
+                    "post_capture": r.summary.timing.get("post_capture", 0.0)})
     return out
 
 
@@ -45,7 +48,8 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=3.0)
     ap.add_argument("--wait-samples", type=int, default=8, help="paired nowait/wait maneuvers per rate (0: skip)")
     args = ap.parse_args()
-    solve_maneuver(with_overrides(load_scenario(), {"verify.forward_simulation": False}))  # warm caches
+    solve_maneuver(with_overrides(load_scenario(), {"verify.forward_simulation": False,
+                                                    "post_capture.enabled": False}))  # warm caches
     cl = run("clarabel", args.samples, args.nodes, args.rate)
     ip = run("ipopt", args.samples, args.nodes, args.rate)
     med_cl = statistics.median(r["wall"] for r in cl)
@@ -60,6 +64,9 @@ def main() -> None:
     print(f"2. ipopt / clarabel: {med_ip / med_cl:.2f}x (target >= 5x)")
     print(f"3. clarabel total / inside the conic solver: {ratio_solver:.2f}x (target <= 1.5x)")
     print(f"   verification (open + closed-loop simulation): median {statistics.median(r['verify'] for r in ver):.2f} s")
+    pc = [r["post_capture"] for r in ver if r["status"] == "feasible"]
+    if pc:
+        print(f"   post-capture simulation (grasp, deceleration, drift): median {statistics.median(pc):.2f} s")
     # the wait search against nowait on the same targets (issue figures: median <= 2x, 90th percentile <= 5x)
     n_wait = args.wait_samples
     if n_wait:
