@@ -297,7 +297,8 @@ class PostCaptureConfig(_Strict):
     rotational_damping: float = Field(200.0, ge=0, description="grasp contact, rotational damping, N m s/rad")
     sample_hz: float = Field(
         100.0, gt=0, description="sampling of loads and histories, Hz (raised to 20 samples per period of the fastest contact mode)")
-    drift_sample_hz: float = Field(10.0, gt=0, description="sampling of the drift once the stop's transient is over, Hz")
+    coarse_sample_hz: float = Field(
+        10.0, gt=0, description="sampling outside the closing and stopping transients (5 contact decay times each), Hz")
     rtol: float = Field(1e-7, gt=0, le=1e-4, description="relative tolerance of the integrator (RK45; atol = 0.1 rtol, SI)")
 
 

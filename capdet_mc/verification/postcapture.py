@@ -84,6 +84,12 @@ class ContactModes:
     overdamped_rates: Array
 
     @property
+    def decay_time(self) -> float:
+        """1 / (zeta w_n) of the slowest-decaying mode (s; inf when a mode is undamped)."""
+        rates = np.concatenate([2 * np.pi * self.frequencies_hz * self.damping_ratios, self.overdamped_rates])
+        return float(1.0 / rates.min()) if len(rates) and rates.min() > 0 else float("inf")
+
+    @property
     def fastest_hz(self) -> float:
         allf = np.concatenate([self.frequencies_hz, self.overdamped_rates / (2 * np.pi)])
         return float(allf.max()) if len(allf) else 0.0
@@ -387,22 +393,22 @@ def contact_modes(chaser: ChaserModel, target: TargetModel, cfg: PostCaptureConf
 
 def _sample_times(cfg: PostCaptureConfig, modes: ContactModes) -> tuple[Array, Array]:
     """Sample times after closure (s) of the deceleration [k0] and the drift [k1] (which starts after the
-    deceleration's last sample). Spacing ``1 / sample_hz``, at most 1/20 of the fastest contact mode's period,
-    over the deceleration and the drift's first two periods of the slowest mode (where the transient of the stop
-    peaks), then ``1 / drift_sample_hz``."""
+    deceleration's last sample): fine (``1 / sample_hz``, at most 1/20 of the fastest contact mode's period) over
+    the two transients, after closure and after the stop at the end of the deceleration, for five decay times of
+    the slowest-decaying mode each (all of it when the contact is undamped), and ``1 / coarse_sample_hz`` elsewhere
+    (the quasi-static deceleration and the settled drift)."""
     dt = min(1.0 / cfg.sample_hz, 1.0 / (20.0 * max(modes.fastest_hz, 1e-9)))
+    window = 5.0 * modes.decay_time
+
+    def grid(a: float, b: float) -> Array:
+        m = min(b, a + window)
+        t = np.linspace(a, m, max(int(np.ceil((m - a) / dt)), 1) + 1)
+        if b - m > 1e-12:
+            t = np.concatenate([t, np.linspace(m, b, max(int(np.ceil((b - m) * cfg.coarse_sample_hz)), 1) + 1)[1:]])
+        return t
+
     T, drift = cfg.deceleration_s, cfg.drift_s
-    dec = np.linspace(0.0, T, max(int(np.ceil(T / dt)), 1) + 1)
-    if drift <= 0:
-        return dec, np.zeros(0)
-    slow = float(modes.frequencies_hz.min()) if len(modes.frequencies_hz) else modes.fastest_hz
-    fine = min(drift, 2.0 / max(slow, 1e-9))
-    t1 = np.linspace(T, T + fine, max(int(np.ceil(fine / dt)), 1) + 1)[1:]
-    rest = drift - fine
-    if rest > 1e-12:
-        t2 = np.linspace(T + fine, T + drift, max(int(np.ceil(rest * cfg.drift_sample_hz)), 1) + 1)[1:]
-        t1 = np.concatenate([t1, t2])
-    return dec, t1
+    return grid(0.0, T), (grid(T, T + drift)[1:] if drift > 0 else np.zeros(0))
 
 
 def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCaptureConfig, s_c: ChaserState,
@@ -493,8 +499,6 @@ def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCap
         return float(max(np.linalg.norm(H["w_r"][i] - H["w_comb"][i]), np.linalg.norm(H["w0"][i] - H["w_comb"][i])))
 
     w_comb = H["w_comb"][i_end_dec]
-    decay = modes.frequencies_hz * modes.damping_ratios * 2 * np.pi
-    decay = np.concatenate([decay, modes.overdamped_rates])
     return PostCaptureResult(
         model=model_description(cfg), start=start, deceleration_s=T, drift_s=drift, profile=cfg.profile,
         contact_linear_mismatch=float(np.linalg.norm(tw[:3] - v_g)),
@@ -511,7 +515,7 @@ def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCap
         combined_velocity=H["p_total"][-1] / (m_c + m_r), momentum_error=max(err_p, err_h),
         contact_deflection_peak=float(np.linalg.norm(H["deflection"], axis=1).max()),
         contact_rotation_peak=float(np.arcsin(min(1.0, np.linalg.norm(H["rotation"], axis=1).max()))),
-        transient_decay_s=float(1.0 / decay.min()) if len(decay) and decay.min() > 0 else float("inf"),
+        transient_decay_s=modes.decay_time,
         contact_modes=modes, rhs_evaluations=sys_.nfev, sim_time=time.perf_counter() - tic, history=hist)
 
 
