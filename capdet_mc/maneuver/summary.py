@@ -11,9 +11,8 @@ vectors inertial, quaternions xyzw (see :mod:`capdet_mc.model.conventions`).
   ``verified`` verdict; ``limits.joint_min/joint_max`` are ``null`` for a continuous joint and
   ``limits.continuous`` says which; the ``t_ps`` row of the trajectory carries R_KO^PS (eq. 51);
   tracking reports ``saturated_fraction`` and ``h_comb_error``; ``wait`` (criterion, candidates tried, chosen
-  start time) for the wait strategy.
-* 3: ``post_capture`` (the grasp, the deceleration and the drift simulated after a feasible solve; null when the
-  solve is not feasible or ``post_capture.enabled`` is off).
+  start time) for the wait strategy; ``post_capture`` (the grasp, the deceleration and the drift simulated after a
+  feasible solve; null when the solve is not feasible or ``post_capture.enabled`` is off).
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ from ..guidance.wait import WaitOutcome
 from ..verification.checks import TerminalErrors
 from ..verification.postcapture import PostCaptureResult
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 2
 
 Status = Literal["feasible", "infeasible", "not_converged", "error"]
 
