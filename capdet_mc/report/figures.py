@@ -19,7 +19,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 STYLE = Path(__file__).with_name("capdet.mplstyle")
-STRATEGY_COLORS = {"nowait": "#1f77b4", "wait": "#ff7f0e"}
+#: start rules (strategy, or behaviour: strategy/wait criterion) keep their colour in every figure
+STRATEGY_COLORS = {"nowait": "#1f77b4", "wait": "#ff7f0e", "wait/search": "#ff7f0e", "wait/u_m_f": "#2ca02c"}
 SERIES_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"]
 CATEGORY_COLORS = {
     "feasible": "#2ca02c",

@@ -2,62 +2,22 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from . import figures as F
+from . import post_capture, verified, waiting
 from . import stats as S
+from .common import RAD2DEG, reference_subset, with_rows
+from .common import present as _present
+from .common import quantile_table as _quantile_table
+from .common import sortkey as _sortkey
 from .data import Campaign
 from .document import Doc
 
-RAD2DEG = 180.0 / math.pi
-#: the paper's setting of the axes that Figs. 7-10 are not drawn over
-REFERENCE = {"maneuver": "capture_detumble", "terminal_velocity": "paper", "backend": "clarabel"}
-#: a tracked capture ends within 1 cm of the fixture (the feasible plans of paper-fig7: ~0.2 mm median)
-TRACKING_MISS_M = 0.01
 RATE_LABEL = F.RATE_LABEL
-
-
-def _pick(df: pd.DataFrame, axis: str) -> Any:
-    vals = df[axis].dropna()
-    pref = REFERENCE.get(axis)
-    if pref is not None and (vals == pref).any():
-        return pref
-    return vals.value_counts().idxmax()
-
-
-def reference_subset(
-    c: Campaign, keep: tuple[str, ...] = ("strategy", "t_f", "rate_deg_s")
-) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, Any]]:
-    """Rows and expected keys of the reference value of every axis not in ``keep``.
-
-    Figs. 7-10 are drawn for one maneuver kind, terminal-velocity formulation, backend and value of any
-    other swept axis: the paper's (capture_detumble, paper, clarabel) where present, otherwise the most
-    common one. Returns (rows, expected rows, {axis: value chosen}).
-    """
-    df, exp = c.df, c.expected
-    chosen: dict[str, Any] = {}
-    for axis in c.axes:
-        if axis in keep or df[axis].nunique(dropna=True) <= 1:
-            continue
-        v = chosen[axis] = _pick(df, axis)
-        df, exp = df[df[axis] == v], exp[exp[axis] == v]
-    return df, exp, chosen
-
-
-def _present(df: pd.DataFrame, *cols: str) -> bool:
-    return all(pd.to_numeric(df[col], errors="coerce").notna().any() for col in cols)
-
-
-def _with_rows(chosen: dict[str, Any]) -> str:
-    return "Rows with " + ", ".join(f"`{k} = {v}`" for k, v in chosen.items()) + "." if chosen else ""
-
-
-def _sortkey(v: Any) -> Any:
-    return (0, float(v), "") if isinstance(v, int | float | np.integer | np.floating) else (1, 0.0, str(v))
 
 
 # --------------------------------------------------------------------------- overview and status
@@ -100,7 +60,8 @@ def status(c: Campaign, d: Doc) -> None:
         "Every job's outcome: feasible, infeasible at step 1 or 2, not_converged (iteration cap), timeout, error, "
         "crashed, and keys of the campaign with no result yet (missing)."
     )
-    panel = "strategy" if c.df["strategy"].nunique() > 1 else None
+    # the start rule: the strategy, or strategy and criterion where the wait criteria differ
+    panel = "behaviour" if "wait_criterion" in c.axes else ("strategy" if c.df["strategy"].nunique() > 1 else None)
     by = ([panel] if panel else []) + ["rate_deg_s"]
     agg = S.status_counts(c.df, by, c.expected)
     d.fig(F.status_stacked(agg, d.fig_path("status_by_rate"), x="rate_deg_s", panel=panel, categories=S.CATEGORIES),
@@ -119,16 +80,7 @@ def fig7(d: Doc, df: pd.DataFrame, exp: pd.DataFrame) -> None:
     d.md("## Fig. 7: feasibility")
     by = ["strategy", "rate_deg_s"]
     t = S.feasibility(df, by, exp)
-    tracked = _tracked(df, by)
-    if tracked is not None:
-        # beyond the paper: feasible plans that the closed-loop tracking check also follows to the fixture
-        t = t.merge(tracked, on=by, how="left")
-        t["tracked"] = t["tracked"].fillna(0).astype(int)
-        t["tracked_pct"] = np.where(t["decided"] > 0, 100.0 * t["tracked"] / t["decided"].clip(lower=1), np.nan)
     d.md("### Fig. 7A: feasibility vs initial tumbling rate")
-    if tracked is not None:
-        d.md(f"`tracked` / `tracked_pct`: feasible plans whose closed-loop tracking check also ends within "
-             f"{TRACKING_MISS_M * 100:.0f} cm of the fixture, counted among the decided jobs.")
     p = F.grouped_feasibility(t, "rate_deg_s", "strategy", d.fig_path("fig7a_feasibility_vs_rate"), xlabel=RATE_LABEL,
                               title="Feasible maneuvers vs tumbling rate (Fig. 7A)")
     d.fig(p, "Fig. 7A")
@@ -207,7 +159,7 @@ def capture_only(c: Campaign, d: Doc) -> None:
     d.md("## Capture-only vs capture-and-detumble")
     df, exp, chosen = reference_subset(c, keep=("strategy", "t_f", "rate_deg_s", "maneuver"))
     if chosen:
-        d.md(_with_rows(chosen))
+        d.md(with_rows(chosen))
     t = S.feasibility(df, ["strategy", "maneuver", "rate_deg_s"], exp)
     p = F.grouped_feasibility(t, "rate_deg_s", "maneuver", d.fig_path("capture_only_feasibility"), xlabel=RATE_LABEL,
                               title="Feasible maneuvers by maneuver kind", panel="strategy")
@@ -237,7 +189,7 @@ def mismatch(c: Campaign, d: Doc) -> None:
         "with a value (all outcomes). "
         + ("Both terminal-velocity formulations are in the campaign. " if formulations > 1
            else f"The campaign holds one formulation (`{df['terminal_velocity'].iloc[0]}`). ")
-        + _with_rows(chosen)
+        + with_rows(chosen)
     )
     t = pd.concat([S.quantiles(df, col, ["terminal_velocity", "strategy", "rate_deg_s"]).assign(value=col) for col in cols],
                   ignore_index=True)
@@ -250,12 +202,6 @@ def mismatch(c: Campaign, d: Doc) -> None:
     title = "Contact velocity mismatch vs tumbling rate"
     d.fig(F.median_iqr_lines(t, d.fig_path("contact_mismatch"), panels=panels, series=series, title=title), "contact mismatch")
     d.table("contact_mismatch", t, "Contact mismatch quantiles (linear in m/s, angular in rad/s) per formulation, strategy and rate")
-
-
-def _quantile_table(df: pd.DataFrame, cols: list[str], by: list[str], label: str, rows: str = "all") -> pd.DataFrame:
-    """The :func:`stats.quantiles` of every column in ``cols`` stacked, the column name in ``label``."""
-    t = pd.concat([S.quantiles(df, col, by, rows=rows).assign(**{label: col}) for col in cols], ignore_index=True)
-    return t[[label, *t.columns[:-1]]]
 
 
 def timing(c: Campaign, d: Doc) -> None:
@@ -273,54 +219,6 @@ def timing(c: Campaign, d: Doc) -> None:
     d.table("solve_time", t, "Time per job [s] per backend")
 
 
-#: unit of a verification column, by the first of these words in its name
-_VERIFY_UNITS = {"angular_velocity": "rad/s", "velocity": "m/s", "position": "m", "h_comb": "N m s", "attitude": "rad",
-                 "joint": "rad", "fraction": "-"}
-
-
-def _unit(col: str) -> str:
-    return next((unit for key, unit in _VERIFY_UNITS.items() if key in col), "")
-
-
-def _tracking_checked(df: pd.DataFrame) -> pd.DataFrame | None:
-    """The feasible rows the closed-loop check ran on, with ``missed`` = it ended more than TRACKING_MISS_M from
-    the fixture (None when the dataset has no closed-loop results)."""
-    if not _present(df, "cl_ee_position_error"):
-        return None
-    err = pd.to_numeric(df["cl_ee_position_error"], errors="coerce")
-    keep = (S.categorize(df) == "feasible") & np.isfinite(err)
-    return df[keep].assign(missed=err[keep] > TRACKING_MISS_M)
-
-
-def _tracked(df: pd.DataFrame, by: list[str]) -> pd.DataFrame | None:
-    """Per group: feasible rows whose closed-loop check ends within TRACKING_MISS_M (None without such data)."""
-    checked = _tracking_checked(df)
-    if checked is None:
-        return None
-    return checked.assign(tracked=~checked["missed"]).groupby(by, dropna=False)["tracked"].sum().astype(int).reset_index()
-
-
-def verification(c: Campaign, d: Doc) -> None:
-    """Terminal errors of the solver's forward simulations (open loop ``sim_*``, closed loop ``cl_*``)."""
-    cols = [col for col in c.df.columns if col.startswith(("sim_", "cl_")) and _present(c.df, col)]
-    if not cols:
-        return
-    d.md("## Verification on the nonlinear dynamics (forward simulations)")
-    d.md(
-        "Terminal errors of the solver's own checks over the feasible cases: `sim_*` open loop under the planned "
-        "controls, `cl_*` closed-loop tracking (where the campaign ran them)."
-    )
-    t = _quantile_table(c.df, cols, [], "quantity", rows="feasible")
-    t.insert(1, "unit", t["quantity"].map(_unit))
-    d.table("verification", t, "Verification errors over the feasible cases")
-    feas = _tracking_checked(c.df)  # a plan the guidance calls feasible but tracking cannot follow is shown
-    if feas is not None and len(feas):
-        t = feas.groupby(["strategy", "rate_deg_s"])["missed"].agg(feasible="size", tracking_missed="sum").reset_index()
-        d.md(f"Feasible plans whose closed-loop tracking check ends more than {TRACKING_MISS_M * 100:.0f} cm from "
-             f"the fixture: {int(feas['missed'].sum())} of {len(feas)}.")
-        d.table("tracking_missed", t, f"Feasible plans the tracking check misses by > {TRACKING_MISS_M * 100:.0f} cm")
-
-
 def write_all(c: Campaign, d: Doc) -> None:
     """Every section, in the report's order; Figs. 7-10 on the reference subset (:func:`reference_subset`)."""
     ref, exp, chosen = reference_subset(c)
@@ -330,6 +228,10 @@ def write_all(c: Campaign, d: Doc) -> None:
     fig8_9(d, ref)
     fig10(c, d, ref)
     capture_only(c, d)
+    verified.verified_feasibility(c, d, ref, exp)
+    waiting.wait_strategies(c, d)
     mismatch(c, d)
+    post_capture.post_capture(c, d)
     timing(c, d)
-    verification(c, d)
+    verified.verification(c, d)
+    verified.open_loop(c, d)

@@ -241,3 +241,70 @@ def quantiles(df: pd.DataFrame, value: str, by: Sequence[str], rows: str = "all"
         out = out.drop(columns=["_all"])
     out["n"] = out["n"].astype(int)
     return out
+
+
+# --------------------------------------------------------------------------- verified feasibility
+def verdicts(df: pd.DataFrame) -> pd.Series:
+    """The ``verified`` column as a nullable boolean (True, False, <NA> when the tracking check did not run)."""
+    if "verified" not in df:
+        return pd.Series(pd.NA, index=df.index, dtype="boolean")
+    return df["verified"].astype("boolean")
+
+
+def verified_feasibility(df: pd.DataFrame, by: Sequence[str], expected: pd.DataFrame | None = None) -> pd.DataFrame:
+    """:func:`feasibility` plus the feasible-and-verified share of the same decided jobs (Wilson 95 %, percent):
+    ``verified`` (feasible, verdict true), ``not_verified`` (feasible, verdict false), ``unchecked`` (feasible, no
+    verdict: tracking did not run)."""
+    t = feasibility(df, by, expected)
+    d = _ensure_category(df)
+    v = verdicts(d)
+    feas = d["category"] == "feasible"
+    flags = pd.DataFrame({"verified": feas & v.eq(True).fillna(False), "not_verified": feas & v.eq(False).fillna(False),
+                          "unchecked": feas & v.isna()}, index=d.index)
+    if by:
+        counts = flags.groupby([d[b] for b in by], dropna=False).sum().astype(int).reset_index()
+        t = t.merge(counts, on=list(by), how="left")
+    else:
+        for col in flags:
+            t[col] = int(flags[col].sum())
+    for col in ("verified", "not_verified", "unchecked"):
+        t[col] = t[col].fillna(0).astype(int)
+    ps = [wilson(k, n) for k, n in zip(t["verified"], t["decided"], strict=True)]
+    t["verified_pct"] = [100 * p[0] for p in ps]
+    t["verified_ci95_lo_pct"] = [100 * p[1] for p in ps]
+    t["verified_ci95_hi_pct"] = [100 * p[2] for p in ps]
+    return t
+
+
+def verdict_reasons(df: pd.DataFrame, by: Sequence[str], tol: dict[str, float]) -> pd.DataFrame:
+    """Why feasible plans fail the verdict, recomputed from the tracking columns with the tolerances ``tol``
+    (``ee_tolerance`` m, ``momentum_tolerance_rel``, ``momentum_tolerance_abs`` N m s, ``max_saturated_fraction``):
+    per group the feasible plans ``checked`` (a verdict), ``failed`` (verdict false), and among the failed the ones
+    ending off the fixture (``position_miss``), with |h_comb| off (``momentum_miss``), saturating too often
+    (``saturated``); ``recomputed_disagrees``: plans whose verdict the three tests do not reproduce (0 expected)."""
+    d = _ensure_category(df)
+    d = d[(d["category"] == "feasible") & verdicts(d).notna()]
+    num = lambda col: pd.to_numeric(d[col], errors="coerce") if col in d else pd.Series(np.nan, index=d.index)  # noqa: E731
+    pos = num("cl_ee_position_error") > tol["ee_tolerance"]
+    mom = num("cl_h_comb_error") > tol["momentum_tolerance_rel"] * num("h_r_norm") + tol["momentum_tolerance_abs"]
+    sat = num("cl_saturated_fraction").fillna(0.0) > tol["max_saturated_fraction"]
+    failed = verdicts(d).eq(False)
+    f = pd.DataFrame({"checked": True, "failed": failed, "position_miss": failed & pos, "momentum_miss": failed & mom,
+                      "saturated": failed & sat, "recomputed_disagrees": failed == (~pos & ~mom & ~sat)}, index=d.index)
+    if not by:
+        return pd.DataFrame([f.sum().astype(int)])
+    return f.groupby([d[b] for b in by], dropna=False).sum().astype(int).reset_index()
+
+
+def exceed_counts(df: pd.DataFrame, limits: dict[str, float], by: Sequence[str]) -> pd.DataFrame:
+    """Per group and column of ``limits``: rows with a value (``n_<col>``) and rows above the limit (``<col>_over``)."""
+    cols: dict[str, pd.Series] = {}
+    for col, lim in limits.items():
+        v = pd.to_numeric(df[col], errors="coerce")
+        cols[f"n_{col}"] = v.notna()
+        cols[f"{col}_over"] = v > lim
+    f = pd.DataFrame(cols, index=df.index)
+    f = f[f[[f"n_{col}" for col in limits]].any(axis=1)]
+    if not by:
+        return pd.DataFrame([f.sum().astype(int)])
+    return f.groupby([df.loc[f.index, b] for b in by], dropna=False).sum().astype(int).reset_index()
