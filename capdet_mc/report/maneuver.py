@@ -1,8 +1,10 @@
 """One solved maneuver as ``capdet-mc show`` reads it: the folder written by ``capdet-mc solve --out``.
 
 DIR/summary.json (the solver's summary), DIR/trajectory.parquet (one row per instant, SI, inertial,
-quaternions xyzw body to inertial, README "Output of solve --out") and DIR/chaser.urdf (the model used).
-No guidance code is involved: everything shown is recomputed from these files.
+quaternions xyzw body to inertial, README "Output of solve --out"), DIR/chaser.urdf (the model used) and, when the
+capture was simulated, DIR/post_capture.parquet (grasp, deceleration and drift; columns in
+:meth:`capdet_mc.verification.postcapture.PostCaptureHistory.to_frame`). No guidance code is involved: everything
+shown is recomputed from these files.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import ConfigError
-from ..maneuver.outputs import read_summary
+from ..maneuver.outputs import POSTCAPTURE_FILE, read_summary
 from ..maneuver.summary import Summary
 from ..model import conventions as cv
 
@@ -24,6 +26,9 @@ XYZW = ("x", "y", "z", "w")
 #: the trajectory columns besides the per-joint ones (theta_i, dtheta_i, tau_i)
 COLUMNS = ["t", *(f"{p}_{c}" for p in ("r0", "v0", "w0", "rc", "vc", "f0", "n0", "wr") for c in XYZ),
            *(f"{p}_{c}" for p in ("q0", "qr") for c in XYZW), "ko_radius"]
+#: the post-capture columns besides the per-joint ones (tau_i, theta_i, dtheta_i)
+PC_COLUMNS = ["t", "phase", *(f"{p}_{c}" for p in ("f", "n", "r0", "v0", "w0", "rc", "vc", "rr", "vr", "wr", "p", "h", "wcomb")
+                              for c in XYZ), *(f"{p}_{c}" for p in ("q0", "qr") for c in XYZW)]
 #: the 8 vertices of a box as sign patterns of its half extents, and its 6 faces as vertex indices
 BOX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 BOX_FACES = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
@@ -65,23 +70,35 @@ def box_vertices(center: Any, half: Any, orientation: Any) -> np.ndarray:
     return np.asarray(center, float) + (BOX_SIGNS * np.asarray(half, float)) @ cv.quat_to_matrix(orientation).T
 
 
+def columns(frame: pd.DataFrame, prefix: str, names: tuple[str, ...] = XYZ) -> np.ndarray:
+    """Columns ``prefix_x, prefix_y, ...`` of ``frame`` as [N x len(names)]."""
+    return frame[[f"{prefix}_{c}" for c in names]].to_numpy(float)
+
+
+def joint_columns(frame: pd.DataFrame, prefix: str, n: int) -> np.ndarray:
+    """Columns ``prefix_1 .. prefix_n`` of ``frame`` as [N x n]."""
+    return frame[[f"{prefix}_{i}" for i in range(1, n + 1)]].to_numpy(float)
+
+
 @dataclass
 class Solve:
-    """One solve folder: its summary, its trajectory (sorted by time), the chaser URDF and the joint count n."""
+    """One solve folder: its summary, its trajectory (sorted by time), the chaser URDF, the joint count n and the
+    post-capture histories (sorted by time; None when the folder has no post_capture.parquet)."""
 
     path: Path
     summary: Summary
     traj: pd.DataFrame
     urdf: Path
     n: int
+    post_capture: pd.DataFrame | None = None
 
     def cols(self, prefix: str, names: tuple[str, ...] = XYZ) -> np.ndarray:
-        """Columns ``prefix_x, prefix_y, ...`` as [N x len(names)]."""
-        return self.traj[[f"{prefix}_{c}" for c in names]].to_numpy(float)
+        """Trajectory columns ``prefix_x, prefix_y, ...`` as [N x len(names)]."""
+        return columns(self.traj, prefix, names)
 
     def joints(self, prefix: str) -> np.ndarray:
-        """Columns ``prefix_1 .. prefix_n`` as [N x n]."""
-        return self.traj[[f"{prefix}_{i}" for i in range(1, self.n + 1)]].to_numpy(float)
+        """Trajectory columns ``prefix_1 .. prefix_n`` as [N x n]."""
+        return joint_columns(self.traj, prefix, self.n)
 
     @property
     def t(self) -> np.ndarray:
@@ -90,6 +107,26 @@ class Solve:
     @property
     def target(self) -> Target:
         return Target.from_summary(self.summary)
+
+
+def _read(path: Path, what: str) -> pd.DataFrame:
+    try:
+        return pd.read_parquet(path)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is one line
+        raise ConfigError(f"{path}: unreadable Parquet file ({type(e).__name__}; expected the {what} 'capdet-mc solve' writes)") from None
+
+
+def _post_capture(path: Path, n: int) -> pd.DataFrame | None:
+    """DIR/post_capture.parquet sorted by time, None when absent; one-line ConfigError when it is not one."""
+    if not path.is_file():
+        return None
+    pc = _read(path, "post-capture histories")
+    missing = [c for c in PC_COLUMNS + [f"{p}_{i}" for p in ("tau", "theta", "dtheta") for i in range(1, n + 1)] if c not in pc]
+    if missing:
+        raise ConfigError(f"{path}: missing post-capture columns {', '.join(missing[:6])}")
+    if len(pc) < 2:
+        raise ConfigError(f"{path}: fewer than two post-capture rows")
+    return pc.sort_values("t", kind="stable").reset_index(drop=True)
 
 
 def load_solve(solve_dir: str | Path) -> Solve:
@@ -105,14 +142,11 @@ def load_solve(solve_dir: str | Path) -> Solve:
         raise ConfigError(f"{root}: no trajectory.parquet (solve status '{summary.status}': nothing to show)")
     if not urdf.is_file():
         raise ConfigError(f"{root}: no chaser.urdf (expected the --out folder of 'capdet-mc solve')")
-    try:
-        traj = pd.read_parquet(tp)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is one line
-        raise ConfigError(f"{tp}: unreadable Parquet file ({type(e).__name__})") from None
+    traj = _read(tp, "trajectory")
     n = len(summary.joint_names)
     missing = [c for c in COLUMNS + [f"{p}_{i}" for p in ("theta", "dtheta", "tau") for i in range(1, n + 1)] if c not in traj]
     if missing:
         raise ConfigError(f"{tp}: missing trajectory columns {', '.join(missing[:6])}")
     if len(traj) < 2:
         raise ConfigError(f"{tp}: fewer than two trajectory rows")
-    return Solve(root, summary, traj.sort_values("t").reset_index(drop=True), urdf, n)
+    return Solve(root, summary, traj.sort_values("t").reset_index(drop=True), urdf, n, _post_capture(root / POSTCAPTURE_FILE, n))

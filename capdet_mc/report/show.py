@@ -9,6 +9,9 @@ DIR/chaser.urdf (:mod:`.kinematics`), and writes:
 * ``show_attitude.png``: base attitude (quaternion) and angular velocity, target rate;
 * ``show_momentum.png``: angular momenta of the chaser (about its CoM), of the target and of the
   combined system (eq. 14), which a capture-and-detumble maneuver brings to zero at t_f;
+* ``show_capture.png`` (when DIR/post_capture.parquet exists, :mod:`.grasp`): the grasp force and torque, joint rates
+  and torques against their limits, the angular velocities of chaser base, target and combined body through grasp,
+  deceleration and drift, and the total momenta recomputed from the states;
 * ``show.gif`` (and ``show.mp4`` where ffmpeg exists): an animation of the maneuver (:mod:`.animation`);
 * ``show.md`` and ``show_numbers.csv``: the figures and the numbers behind them.
 """
@@ -24,6 +27,7 @@ import pandas as pd
 
 from .animation import animate
 from .document import cell, templates
+from .grasp import capture_histories, capture_numbers, fig_capture
 from .kinematics import ChaserKinematics, Histories, histories
 from .maneuver import Solve
 from .maneuver_figures import fig_3d, fig_attitude, fig_controls, fig_momentum
@@ -67,9 +71,14 @@ def show(sol: Solve, out: Path, *, animation: bool = True, seconds: float = 10.0
         fig_attitude(sol, out / "show_attitude.png"),
         fig_momentum(sol, H, out / "show_momentum.png"),
     ]
+    rows = numbers(sol, H)
+    (out / "show_capture.png").unlink(missing_ok=True)  # a figure of an earlier solve in the same folder
+    if sol.post_capture is not None:
+        C = capture_histories(sol, kin)
+        written.append(fig_capture(sol, C, out / "show_capture.png"))
+        rows += capture_numbers(sol, C)
     if animation:
         written += animate(sol, H, kin, out, seconds=seconds)
-    rows = numbers(sol, H)
     md = out / "show.md"
     images = [p for p in written if p.suffix in (".png", ".gif")]
     md.write_text(templates().get_template("show.md").render(path=sol.path, rows=rows, images=images))
