@@ -322,9 +322,9 @@ def test_timing_and_mismatch_quantiles(report: Path, rows: pd.DataFrame) -> None
 
 
 @pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
-def test_plans_the_tracking_check_misses_are_counted(campaign: Path, tmp_path: Path) -> None:
-    """Feasible plans whose closed-loop check ends > 1 cm from the fixture are shown per cell, never hidden.
-    The tiny campaign ran without simulation, so its part files get tracking errors written in (same schema)."""
+def test_plans_failing_the_verdict_are_counted(campaign: Path, tmp_path: Path) -> None:
+    """Feasible plans the tracking check does not verify are shown per cell with their reason, never hidden. The tiny
+    campaign ran without simulation, so its part files get verdicts and tracking errors written in (same schema)."""
     import pyarrow.parquet as pq
 
     copy = tmp_path / "tracked"
@@ -334,27 +334,35 @@ def test_plans_the_tracking_check_misses_are_counted(campaign: Path, tmp_path: P
         t = pq.read_table(part)
         df = t.to_pandas()
         feas = df["status"] == "feasible"
-        df.loc[feas, "cl_ee_position_error"] = rng.choice([2e-4, 0.05], size=int(feas.sum()))
+        err = rng.choice([2e-4, 0.05], size=int(feas.sum()))
+        df.loc[feas, "cl_ee_position_error"] = err
+        df.loc[feas, "cl_h_comb_error"] = 0.0
+        df.loc[feas, "cl_saturated_fraction"] = 0.0
+        df["verified"] = df["verified"].astype(object)
+        df.loc[feas, "verified"] = err < 0.01
         pq.write_table(type(t).from_pandas(df, schema=t.schema, preserve_index=False), part)
     out = tmp_path / "rep"
     r = run_cli("report", copy, "--out", out)
     assert r.returncode == 0, r.stderr
-    got = table(out, "tracking_missed")
+    got = table(out, "verification_failures")
     rows = pd.read_parquet(copy)
     feas = rows[rows["status"] == "feasible"]
     for (strategy, rate), g in feas.groupby(["strategy", "rate_deg_s"]):
         r_ = got[(got["strategy"] == strategy) & np.isclose(got["rate_deg_s"], rate)].iloc[0]
-        assert r_["feasible"] == len(g)
-        assert r_["tracking_missed"] == int((g["cl_ee_position_error"] > 0.01).sum())
-    assert got["tracking_missed"].sum() > 0
-    f7 = table(out, "fig7a_feasibility_vs_rate")
+        missed = int((g["cl_ee_position_error"] > 0.01).sum())
+        assert (r_["checked"], r_["failed"], r_["position_miss"]) == (len(g), missed, missed)
+        assert r_["momentum_miss"] == 0 and r_["saturated"] == 0 and r_["recomputed_disagrees"] == 0
+    assert got["failed"].sum() > 0
+    f7 = table(out, "fig7a_verified")
     for (strategy, rate), g in rows.groupby(["strategy", "rate_deg_s"]):
         r_ = f7[(f7["strategy"] == strategy) & np.isclose(f7["rate_deg_s"], rate)].iloc[0]
         ok = (g["status"] == "feasible") & (g["cl_ee_position_error"] <= 0.01)
-        assert r_["tracked"] == int(ok.sum())
-        assert r_["tracked_pct"] == pytest.approx(100.0 * ok.sum() / g["status"].isin(DECIDED).sum())
+        assert r_["verified"] == int(ok.sum()) and r_["feasible"] == int((g["status"] == "feasible").sum())
+        assert r_["verified_pct"] == pytest.approx(100.0 * ok.sum() / g["status"].isin(DECIDED).sum())
+    assert "tracked" not in table(out, "fig7a_feasibility_vs_rate")  # one notion: the verdict
     text = (out / "report.md").read_text()
-    assert f"1 cm from the fixture: {int(got['tracking_missed'].sum())} of {len(feas)}" in text
+    assert f"Feasible plans that fail the verdict: **{int(got['failed'].sum())} of {len(feas)}**" in text
+    _valid_png(out / "figures" / "fig7a_verified.png")
 
 
 # --------------------------------------------------------------------------- partial and degenerate campaigns

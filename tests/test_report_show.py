@@ -88,6 +88,53 @@ def test_show_writes_valid_figures_and_animation(shown: Path) -> None:
         assert f"]({name})" in md
 
 
+def test_show_draws_the_capture_from_post_capture_parquet(solve_dir: Path, shown: Path) -> None:
+    """The solve ran the post-capture simulation: show draws it, and the numbers it reads from post_capture.parquet
+    are the summary's; the total momenta recomputed from the file's states (Pinocchio on chaser.urdf + the target's
+    inertia) are conserved through grasp, deceleration and drift."""
+    from PIL import Image
+
+    from capdet_mc.report.grasp import capture_histories
+    from capdet_mc.report.kinematics import ChaserKinematics
+    from capdet_mc.report.maneuver import load_solve
+
+    assert (solve_dir / "post_capture.parquet").is_file()
+    with Image.open(shown / "show_capture.png") as im:
+        im.verify()
+    assert "](show_capture.png)" in (shown / "show.md").read_text()
+    sol = load_solve(solve_dir)
+    pc = sol.summary.post_capture
+    C = capture_histories(sol, ChaserKinematics(sol.urdf, sol.summary.end_effector_link))
+    assert C.rc_pin_error < 1e-9  # the file's chaser CoM is Pinocchio's for its configuration
+    assert np.linalg.norm(C.force, axis=1).max() == pytest.approx(pc.grasp_force_peak, rel=1e-12)
+    assert np.linalg.norm(C.torque, axis=1).max() == pytest.approx(pc.grasp_torque_peak, rel=1e-12)
+    lim = np.asarray(sol.summary.limits.joint_torque_max)
+    assert (np.abs(C.tau[C.phase == 0]) / lim).max() == pytest.approx(pc.joint_torque_limit_ratio, rel=1e-12)
+    w = np.rad2deg(np.linalg.norm(C.wcomb[C.end_of_deceleration]))
+    assert w == pytest.approx(pc.combined_rate_deg_s, rel=1e-9, abs=1e-12)
+    scale = np.linalg.norm(C.h_r[0])  # the target's momentum at closure, which the capture takes over
+    assert np.linalg.norm(C.h - C.h[0], axis=1).max() <= 1e-6 * scale
+    p_scale = sol.summary.chaser_mass * np.linalg.norm(sol.cols("vc")[-1])
+    assert np.linalg.norm(C.p - C.p[0], axis=1).max() <= 1e-6 * p_scale
+    # capture and detumble: the target's rate is gone after the deceleration
+    assert sol.summary.maneuver == "capture_detumble"
+    assert np.linalg.norm(C.wr[C.end_of_deceleration]) < 0.01 * np.linalg.norm(C.wr[0])
+
+
+def test_show_without_post_capture_draws_no_capture(solve_dir: Path, tmp_path: Path) -> None:
+    d = tmp_path / "solve"
+    shutil.copytree(solve_dir, d)
+    (d / "post_capture.parquet").unlink()
+    out = tmp_path / "show"
+    (out).mkdir()
+    (out / "show_capture.png").write_bytes(b"stale")  # left by an earlier show of another folder
+    r = run_cli("show", d, "--out", out, "--no-animation")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "show_capture.png").exists() and (out / "show_controls.png").is_file()
+    md = (out / "show.md").read_text()
+    assert "show_capture" not in md and "post-capture:" not in md
+
+
 def test_momenta_recomputed_from_the_files(solve_dir: Path) -> None:
     """h_r, the chaser CoM (Pinocchio on chaser.urdf) and h_comb (eq. 14) agree with the solver's files."""
     from capdet_mc.report.kinematics import ChaserKinematics, histories
@@ -112,13 +159,15 @@ def test_momenta_recomputed_from_the_files(solve_dir: Path) -> None:
     assert len(H.t) == len(traj)
 
 
-@pytest.mark.parametrize("kind", ["missing", "no_trajectory", "not_json"])
+@pytest.mark.parametrize("kind", ["missing", "no_trajectory", "not_json", "bad_post_capture"])
 def test_bad_solve_folder_is_one_line_exit_2(kind: str, solve_dir: Path, tmp_path: Path) -> None:
     d = tmp_path / "solve"
     if kind != "missing":
         shutil.copytree(solve_dir, d)
         if kind == "no_trajectory":
             (d / "trajectory.parquet").unlink()
+        elif kind == "bad_post_capture":
+            pd.read_parquet(d / "post_capture.parquet").drop(columns=["wcomb_x"]).to_parquet(d / "post_capture.parquet")
         else:
             (d / "summary.json").write_text("{not json")
     r = run_cli("show", d)
@@ -126,3 +175,5 @@ def test_bad_solve_folder_is_one_line_exit_2(kind: str, solve_dir: Path, tmp_pat
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("capdet-mc: error:"), r.stderr
     assert "Traceback" not in r.stderr
+    if kind == "bad_post_capture":
+        assert "post_capture.parquet" in lines[0] and "wcomb_x" in lines[0]

@@ -1,0 +1,159 @@
+"""The report's verified-feasibility, wait-strategy and post-capture sections on one small real campaign (both
+simulations, the post-capture simulation, the three start rules as a case axis, both terminal-velocity
+formulations), every number recounted with plain pandas from the Parquet part files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from test_report import DECIDED, _campaign, _valid_png, run_cli, table
+
+FULL = """\
+overrides:
+  guidance.step1.nodes: 21
+  guidance.step2.nodes: 21
+  guidance.phi_samples: 12
+  guidance.wait.samples: 7
+  verify.forward_simulation: true
+  verify.open_loop: true
+  verify.closed_loop: true
+root_seed: 7
+time_limit: 120
+flush: {seconds: 2, jobs: 4}
+sweep:
+  maneuver.t_f: [90]
+  target.rate_deg_s: [1, 6]
+  maneuver.terminal_velocity: [paper, exact_linear]
+  behaviour:
+    - {maneuver.strategy: nowait}
+    - {maneuver.strategy: wait, maneuver.wait_criterion: u_m_f}
+    - {maneuver.strategy: wait, maneuver.wait_criterion: search}
+samples: 2
+"""
+PAIR_ON = ["t_f", "rate_deg_s", "terminal_velocity", "sample", "seed"]
+
+
+def _behaviour(df: pd.DataFrame) -> pd.Series:
+    return np.where(df["strategy"] == "nowait", "nowait", "wait/" + df["wait_criterion"].fillna(""))
+
+
+@pytest.fixture(scope="session")
+def full(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """2 rates x 2 formulations x 3 start rules x 2 samples = 24 real maneuvers, every simulation on (~20 s)."""
+    return _campaign(tmp_path_factory.mktemp("full"), "full", FULL)
+
+
+@pytest.fixture(scope="session")
+def full_report(full: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("full_report") / "rep"
+    r = run_cli("report", full, "--out", out)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def raw(full: Path) -> pd.DataFrame:
+    df = pd.read_parquet(full)
+    assert len(df) == 24 and df["key"].is_unique
+    return df.assign(behaviour=_behaviour(df))
+
+
+@pytest.mark.slow  # runs a real campaign with every simulation in a subprocess (`capdet-mc run`, ~20 s)
+def test_new_sections_have_figures_and_tables(full_report: Path, raw: pd.DataFrame) -> None:
+    names = {p.stem for p in full_report.glob("figures/*.png")}
+    for name in ("fig7a_verified", "wait_feasibility", "wait_attempts", "wait_time_ratio", "wait_choice", "wait_candidates",
+                 "post_capture", "open_loop_ee_error", "verification"):
+        assert name in names, name
+        _valid_png(full_report / "figures" / f"{name}.png")
+    for name in ("verification_failures", "post_capture_limits"):
+        assert (full_report / "tables" / f"{name}.csv").is_file()
+    # a case axis: every key lands in its cell, none missing
+    cells = table(full_report, "status_by_cell")
+    assert len(cells) == 12 and (cells["missing"] == 0).all() and (cells["done"] == 2).all()
+    assert raw["verified"].notna().any() and raw["pc_grasp_force_peak"].notna().any()
+
+
+@pytest.mark.slow  # runs a real campaign with every simulation in a subprocess (`capdet-mc run`, ~20 s)
+def test_verified_feasibility_equals_pandas(full_report: Path, raw: pd.DataFrame) -> None:
+    ref = raw[(raw["terminal_velocity"] == "paper") & (raw["behaviour"] != "wait/u_m_f")]  # Fig. 7's rows
+    t = table(full_report, "fig7a_verified")
+    assert len(t) == 4
+    for (strategy, rate), g in ref.groupby(["strategy", "rate_deg_s"]):
+        r = t[(t["strategy"] == strategy) & np.isclose(t["rate_deg_s"], rate)].iloc[0]
+        feas = g[g["status"] == "feasible"]
+        assert r["decided"] == g["status"].isin(DECIDED).sum() and r["feasible"] == len(feas)
+        assert r["verified"] == (feas["verified"] == True).sum()  # noqa: E712
+        assert r["not_verified"] == (feas["verified"] == False).sum()  # noqa: E712
+    f = table(full_report, "verification_failures")
+    assert f["recomputed_disagrees"].sum() == 0
+    for (strategy, rate), g in ref.groupby(["strategy", "rate_deg_s"]):
+        r = f[(f["strategy"] == strategy) & np.isclose(f["rate_deg_s"], rate)].iloc[0]
+        failed = g[(g["status"] == "feasible") & (g["verified"] == False)]  # noqa: E712
+        assert r["failed"] == len(failed)
+        assert r["position_miss"] == (failed["cl_ee_position_error"] > 0.01).sum()
+        assert r["momentum_miss"] == (failed["cl_h_comb_error"] > 0.01 * failed["h_r_norm"] + 1e-3).sum()
+        assert r["saturated"] == (failed["cl_saturated_fraction"] > 0.05).sum()
+    ol = table(full_report, "open_loop_ee_error")
+    feas = raw[raw["status"] == "feasible"]
+    for rate, g in feas.groupby("rate_deg_s"):
+        r = ol[np.isclose(ol["rate_deg_s"], rate)].iloc[0]
+        v = g["sim_ee_position_error"].dropna()
+        assert r["n"] == len(v) and r["median"] == pytest.approx(v.median()) and r["p90"] == pytest.approx(v.quantile(0.9))
+        assert r["over_tolerance"] == (v > 0.01).sum()
+
+
+@pytest.mark.slow  # runs a real campaign with every simulation in a subprocess (`capdet-mc run`, ~20 s)
+def test_wait_tables_equal_pandas(full_report: Path, raw: pd.DataFrame) -> None:
+    ref = raw[raw["terminal_velocity"] == "paper"]
+    t = table(full_report, "wait_feasibility")
+    assert list(dict.fromkeys(t["behaviour"])) == ["nowait", "wait/u_m_f", "wait/search"]
+    for (beh, rate), g in ref.groupby(["behaviour", "rate_deg_s"]):
+        r = t[(t["behaviour"] == beh) & np.isclose(t["rate_deg_s"], rate)].iloc[0]
+        assert (r["decided"], r["feasible"]) == (g["status"].isin(DECIDED).sum(), (g["status"] == "feasible").sum())
+    a = table(full_report, "wait_attempts")
+    for (beh, rate), g in ref[ref["strategy"] == "wait"].groupby(["behaviour", "rate_deg_s"]):
+        r = a[(a["behaviour"] == beh) & np.isclose(a["rate_deg_s"], rate)].iloc[0]
+        assert r["n"] == len(g) and r["max"] == g["wait_attempts"].max()
+        assert r["attempts_1"] == (g["wait_attempts"] == 1).sum()
+    tr = table(full_report, "wait_time_ratio")
+    wide = ref.pivot_table(index=PAIR_ON, columns="behaviour", values="total_time", aggfunc="first")
+    for beh in ("wait/u_m_f", "wait/search"):
+        ratio = wide[beh] / wide["nowait"]
+        for rate, rr in ratio.groupby(level="rate_deg_s"):
+            r = tr[(tr["behaviour"] == beh) & np.isclose(tr["rate_deg_s"], rate)].iloc[0]
+            assert r["pairs"] == len(rr) == 2
+            assert r["ratio_median"] == pytest.approx(rr.median()) and r["ratio_p90"] == pytest.approx(rr.quantile(0.9))
+    ch = table(full_report, "wait_choice")
+    search = ref[ref["behaviour"] == "wait/search"]
+    for rate, g in search.groupby("rate_deg_s"):
+        r = ch[np.isclose(ch["rate_deg_s"], rate)].iloc[0]
+        chosen = [json.loads(s)["t_start"] for s in g["wait_json"]]
+        assert (r["first"], r["none"]) == (sum(c == 0 for c in chosen if c is not None), sum(c is None for c in chosen))
+        assert r["jobs"] == len(g)
+    cand = table(full_report, "wait_candidates")
+    assert cand["n"].sum() == sum(len(json.loads(s)["candidates"]) for s in search["wait_json"])
+
+
+@pytest.mark.slow  # runs a real campaign with every simulation in a subprocess (`capdet-mc run`, ~20 s)
+def test_post_capture_tables_equal_pandas(full_report: Path, raw: pd.DataFrame) -> None:
+    pc = raw[(raw["status"] == "feasible") & raw["pc_grasp_force_peak"].notna()]
+    t = table(full_report, "post_capture")
+    assert set(t["quantity"]) == {"pc_grasp_force_peak", "pc_combined_rate_rel", "pc_joint_torque_ratio", "pc_joint_torque_decel_ratio"}
+    for (tv, rate), g in pc.groupby(["terminal_velocity", "rate_deg_s"]):
+        for col in ("pc_grasp_force_peak", "pc_combined_rate_rel", "pc_joint_torque_ratio", "pc_joint_torque_decel_ratio"):
+            r = t[(t["quantity"] == col) & (t["terminal_velocity"] == tv) & np.isclose(t["rate_deg_s"], rate)].iloc[0]
+            assert r["n"] == g[col].notna().sum() and r["median"] == pytest.approx(g[col].median())
+            assert r["max"] == pytest.approx(g[col].max())
+    lim = table(full_report, "post_capture_limits")
+    for (tv, rate), g in pc.groupby(["terminal_velocity", "rate_deg_s"]):
+        r = lim[(lim["terminal_velocity"] == tv) & np.isclose(lim["rate_deg_s"], rate)].iloc[0]
+        assert r["pc_joint_torque_ratio_over"] == (g["pc_joint_torque_ratio"] > 1).sum()
+        assert r["pc_joint_torque_decel_ratio_over"] == (g["pc_joint_torque_decel_ratio"] > 1).sum()
+        assert r["pc_combined_rate_rel_over"] == (g["pc_combined_rate_rel"] > 0.01).sum()
+    md = (full_report / "report.md").read_text()
+    n_over = int((pc["pc_joint_torque_ratio"] > 1).sum())
+    assert f"{n_over} of {len(pc)} captures exceed a joint torque limit (closing included)" in md
