@@ -164,6 +164,10 @@ class Step1Config(_Strict):
     weight: float = Field(1.0, gt=0, description="W1 = weight * I3")
     interior_separation: Literal["radial", "nearest"] = Field(
         "radial", description="hull iteration: separating plane for seed nodes inside the hull (see keepout.py)")
+    keepout: Literal["continuous", "nodes"] = Field(
+        "continuous", description="keep-out between nodes too (extra times, t_ps, chord inflation; guidance/translation.py) "
+        "or at the nodes only (the paper)")
+    keepout_substeps: int = Field(3, ge=0, description="continuous keep-out: extra constraint times inside each node interval")
 
 
 class Step2Config(_Strict):

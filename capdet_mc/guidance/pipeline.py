@@ -31,7 +31,7 @@ from ..model.target import TargetModel, TargetMotion
 from .preset import PresetMotion, PresetProfile, integrate_preset, preset_duration
 from .reconfiguration import ReconfigurationProblem, ReconfigurationResult, solve_reconfiguration
 from .terminal import TerminalGeometry, TerminalState, grid_joint_rate, select_terminal
-from .translation import TranslationProblem, TranslationResult, solve_translation
+from .translation import KeepoutSchedule, TranslationProblem, TranslationResult, solve_translation
 
 Array = NDArray[np.float64]
 
@@ -108,13 +108,21 @@ def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Target
 def step1_problem(sc: Scenario, chaser: ChaserModel, data: object, r_ko: float, target: TargetModel, motion: TargetMotion,
                   t_start: float, s_init: ChaserState, term: TerminalState, profile: PresetProfile) -> TranslationProblem:
     """Problem 1's data: N1 uniform nodes over [0, t_f], keep-out radius R_KO before t_ps and the reach of the
-    pre-set configuration from t_ps on (eq. 51), the target's attitude at each node, rest start and eq. 21/23 end."""
+    pre-set configuration from t_ps on (eq. 51), the target's attitude at each node, the keep-out schedule
+    (``guidance.step1.keepout``), rest start and eq. 21/23 end."""
     t1 = np.linspace(0.0, sc.maneuver.t_f, sc.guidance.step1.nodes)
-    q_r1, _ = motion.state(t_start + t1)
     r_c0 = chaser.positions(data, s_init)[0]
+
+    def radius_at(t: Array) -> Array:
+        return keepout_radius(chaser, data, r_ko, profile, t)
+
+    def attitude_at(t: Array) -> Array:
+        return cv.quat_to_matrix(motion.state(t_start + t)[0])
+
+    s1 = sc.guidance.step1
+    schedule = KeepoutSchedule.build(t1, profile.t_ps, radius_at, attitude_at, s1.keepout, s1.keepout_substeps)
     return TranslationProblem(chaser.mass, t1, np.concatenate([r_c0, np.zeros(3)]), np.concatenate([term.r_c, term.v_c]),
-                              sc.limits.force_max, keepout_radius(chaser, data, r_ko, profile, t1), cv.quat_to_matrix(q_r1),
-                              target)
+                              sc.limits.force_max, radius_at(t1), attitude_at(t1), target, schedule)
 
 
 def keepout_radius(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, t: Array) -> Array:
