@@ -202,6 +202,47 @@ class GuidanceConfig(_Strict):
     polyhedron_facets: int = Field(32, ge=8, description="osqp: facets of the inscribed norm polyhedra")
 
 
+class DragConfig(_Strict):
+    """Differential drag of the verification simulations (Sec. 5.2): the target's drag, 1/2 rho Cd A v^2 along
+    minus its orbital velocity, felt by a drag-free chaser (the worst case). Defaults: the paper's at 500 km."""
+
+    density: float = Field(1e-11, gt=0, description="atmospheric density, kg/m^3")
+    drag_coefficient: float = Field(2.2, gt=0, description="the target's C_d")
+    area: float = Field(12.0, gt=0, description="the target's cross-section, m^2")
+    target_mass: float | None = Field(None, gt=0, description="kg; None = target.mass")
+
+
+class OrbitConfig(_Strict):
+    """The target's circular orbit for the verification simulations (Sec. 5.2, assumption A.2): Clohessy-Wiltshire
+    relative motion in the plan's inertial axes (capdet_mc/verification/orbit.py), optionally differential drag."""
+
+    altitude_km: float = Field(gt=0, description="circular orbit altitude above the Earth's equatorial radius, km")
+    normal: Vec3 = Field((0.0, 0.0, 1.0), description="orbit normal in the plan's inertial axes")
+    radial: Vec3 = Field((1.0, 0.0, 0.0), description="radial (zenith) direction at maneuver start, plan axes; "
+                         "its component along the normal is removed")
+    drag: DragConfig | None = Field(None, description="differential drag; None = none")
+
+    @field_validator("normal")
+    @classmethod
+    def _unit_normal(cls, v: Vec3) -> Vec3:
+        n = float(np.linalg.norm(v))
+        if n < 1e-9:
+            raise ValueError("must be a non-zero 3-vector")
+        return tuple(float(x) / n for x in v)  # type: ignore[return-value]
+
+    @field_validator("radial")
+    @classmethod
+    def _radial_in_plane(cls, v: Vec3, info: ValidationInfo) -> Vec3:
+        normal = info.data.get("normal")
+        a = np.asarray(v, float)
+        if normal is not None:
+            a = a - float(a @ np.asarray(normal)) * np.asarray(normal)
+        n = float(np.linalg.norm(a))
+        if n < 1e-9 * max(float(np.linalg.norm(v)), 1.0):
+            raise ValueError("must be a 3-vector not parallel to the orbit normal")
+        return tuple(float(x) / n for x in a)  # type: ignore[return-value]
+
+
 class VerifyConfig(_Strict):
     forward_simulation: bool = Field(True, description="verify on the full nonlinear dynamics (master switch)")
     open_loop: bool = Field(True, description="simulate eq. 1 open loop under the planned controls")
@@ -216,6 +257,8 @@ class VerifyConfig(_Strict):
         1e-3, ge=0, description="verified: plus this absolute allowance, N m s (a target that does not tumble)")
     max_saturated_fraction: float = Field(
         0.05, ge=0, le=1, description="verified: largest share of tracking control samples with a saturated command")
+    orbit: OrbitConfig | None = Field(
+        None, description="relative orbital dynamics (and drag) in both simulations; None = none (assumption A.2)")
 
 
 class Scenario(_Strict):

@@ -286,7 +286,8 @@ def test_infeasible_first_subproblem_is_resolved_by_widening_the_base_rate_trust
     motion, so with it fixed Step 2 is declared infeasible at iteration 1. Widened on infeasibility (Table 1 only
     bounds rho_w0 from below) the same maneuver converges, and the solution meets every constraint of Problem 2."""
     base = {"target.rate_deg_s": 6.0, "maneuver.sample": 6, "maneuver.t_f": 80.0, "guidance.step1.nodes": 41,
-            "guidance.step2.nodes": 41, "verify.forward_simulation": False}
+            "guidance.step2.nodes": 41, "verify.forward_simulation": False,
+            "guidance.step1.keepout": "nodes"}  # the case was found with Step 1's keep-out at the nodes only
     fixed = solve_maneuver(with_overrides(load_scenario(), {**base, "guidance.step2.rho_omega_max_deg_s": 0.5}))
     assert fixed.summary.status == "infeasible" and fixed.summary.failed_step == "step2"
     assert "iteration 1" in fixed.summary.message

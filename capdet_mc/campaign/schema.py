@@ -27,6 +27,11 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   :func:`capdet_mc.verification.checks.verdict`; null when tracking did not run);
   ``step2_trust_region_widenings``; ``capture_json`` / ``verification_json`` hold the solver's
   capture and verification blocks verbatim;
+* keep-out and disturbances: ``step1_keepout_intrusion`` (m, the largest depth of the keep-out sphere in the
+  target between Step 1's nodes), ``budget_cw_500km``, ``budget_cw_geo`` (the paper's relative orbital
+  dynamics estimate 3 n^2 r + 2 n r_dot over the plan, as a share of F_max / m_c), ``budget_tidal_500km``
+  (2 n^2 max r, the tidal term acting in the plan's inertial axes), ``budget_drag`` (worst-case differential
+  drag at 500 km) (:mod:`capdet_mc.verification.orbit`; feasible plans only);
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
   solver), ``terminal_time``, ``preset_time``, ``verify_time``, ``total_time`` (the solver's own total) and
   ``wall_time`` (the job as measured by the campaign runner, including process overhead),
@@ -134,6 +139,12 @@ SCHEMA = pa.schema(
         pa.field("cl_h_comb_error", _F),
         pa.field("verified", pa.bool_()),
         pa.field("step2_trust_region_widenings", _I),
+        # keep-out between the nodes (Step 1) and the disturbance budget (assumption A.2)
+        pa.field("step1_keepout_intrusion", _F),
+        pa.field("budget_cw_500km", _F),
+        pa.field("budget_cw_geo", _F),
+        pa.field("budget_tidal_500km", _F),
+        pa.field("budget_drag", _F),
         # the solver's capture and verification blocks verbatim (JSON), for anything not a column
         pa.field("capture_json", _S),
         pa.field("verification_json", _S),
@@ -282,6 +293,11 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
                     row[col] = getattr(block, k)
         row["verification_json"] = ver.model_dump_json()
     row["verified"] = summary.verified
+    row["step1_keepout_intrusion"] = summary.steps.step1.keepout_intrusion
+    bud = summary.disturbance_budget
+    if bud is not None:
+        for col in ("cw_500km", "cw_geo", "tidal_500km", "drag"):
+            row[f"budget_{col}"] = getattr(bud, col)
     for col in ("terminal", "preset", "verify", "total"):
         row[f"{col}_time"] = summary.timing.get(col)
     return row

@@ -8,6 +8,7 @@ text; an unexpected failure is a visible status, never a crash).
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 import time
 import traceback
@@ -25,10 +26,12 @@ from ..guidance.pipeline import Plan, build_chaser, plan_maneuver
 from ..model.chaser import ChaserModel
 from ..model.target import TargetModel, initial_state
 from ..verification.checks import verdict, verify_plan
+from ..verification.orbit import disturbance_budget
 from .outputs import trajectory_table
 from .summary import (
     BoxSummary,
     CaptureSummary,
+    DisturbanceBudget,
     LimitsSummary,
     PresetSummary,
     Step1Summary,
@@ -95,7 +98,9 @@ def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> Non
             phi=term.phi, r_c_f=term.r_c.tolist(), v_c_f=term.v_c.tolist(), w0_f=term.u[3:6].tolist(),
             q0_f=term.q0.tolist(), grasp_reach=term.reach, keep_out_radius=r_ko)
     s1, s2 = plan.step1, plan.step2
-    summary.steps.step1 = _step(s1, Step1Summary, min_keepout_margin=s1.min_keepout_margin if s1 else None)  # type: ignore[assignment]
+    summary.steps.step1 = _step(s1, Step1Summary, min_keepout_margin=s1.min_keepout_margin if s1 else None,  # type: ignore[assignment]
+                                keepout_intrusion=s1.keepout_intrusion if s1 else None,
+                                keepout_inflation=s1.keepout_inflation if s1 else None)
     if s2 is not None:
         summary.steps.step2 = _step(s2, Step2Summary, dynamics_residual=s2.dynamics_residual,  # type: ignore[assignment]
                                     quaternion_norm_error=s2.quaternion_norm_error,
@@ -118,6 +123,9 @@ def solve_maneuver(sc: Scenario) -> ManeuverResult:
         _fill(summary, plan, chaser, r_ko)
         if plan.rows is not None:
             traj = trajectory_table(chaser, plan.rows)
+            r_c, v_c = (traj[[f"{p}_{a}" for a in "xyz"]].to_numpy() for p in ("rc", "vc"))
+            summary.disturbance_budget = DisturbanceBudget(**dataclasses.asdict(disturbance_budget(
+                r_c, v_c, sc.limits.force_max, chaser.mass, target.mass, sc.verify.orbit)))
             if sc.verify.forward_simulation:
                 tic = time.perf_counter()
                 ver = verify_plan(sc, chaser, target, plan)

@@ -44,9 +44,14 @@ class StepSummary(_Model):
 
 
 class Step1Summary(StepSummary):
-    """Step 1 (Problem 1) plus the smallest exact keep-out margin over the nodes it constrains, m."""
+    """Step 1 (Problem 1) plus the smallest exact keep-out margin at nodes 2..N1-1 (m), and for its solution the
+    largest depth of the keep-out sphere in the target between the nodes, on a grid of 20 points per node interval
+    (keepout_intrusion, m, 0 = none) and the largest chord inflation applied (keepout_inflation, m; see
+    :mod:`capdet_mc.guidance.translation`)."""
 
     min_keepout_margin: float | None = None
+    keepout_intrusion: float | None = None
+    keepout_inflation: float | None = None
 
 
 class Step2Summary(StepSummary):
@@ -129,6 +134,25 @@ class CaptureSummary(_Model):
     keep_out_radius: float
 
 
+class DisturbanceBudget(_Model):
+    """The dynamics the plan neglects (assumption A.2, Sec. 5.2), as shares of the chaser's largest acceleration
+    F_max / m_c (:mod:`capdet_mc.verification.orbit`), from the plan's CoM motion relative to the target:
+    cw_500km, cw_geo, cw_orbit: the paper's estimate 3 n^2 r + 2 n r_dot, max over the plan, at 500 km, at GEO and
+    at ``verify.orbit.altitude_km`` (None without it); tidal_500km: 2 n^2 max r, the bound of the tidal term that
+    acts in the plan's inertial axes; drag: the paper's worst-case differential drag at 500 km (1e-11 kg/m^3,
+    C_d 2.2, 12 m^2, the target's mass); drag_orbit: that of ``verify.orbit.drag`` (None without it);
+    r_max (m), r_dot_max (m/s): the plan's largest |r_c| and |r_c_dot|."""
+
+    cw_500km: float
+    cw_geo: float
+    cw_orbit: float | None = None
+    tidal_500km: float
+    drag: float
+    drag_orbit: float | None = None
+    r_max: float
+    r_dot_max: float
+
+
 class VerificationSummary(_Model):
     """Forward simulations on the full dynamics (see :mod:`capdet_mc.verification.checks`)."""
 
@@ -165,6 +189,7 @@ class Summary(_Model):
     capture: CaptureSummary | None = None
     verification: VerificationSummary | None = None
     verified: bool | None = None
+    disturbance_budget: DisturbanceBudget | None = None
     timing: dict[str, float] = {}
     host: str
     code_version: str

@@ -60,8 +60,15 @@ def _qdot(x: Array, n: int, q0: Array, R0: Array) -> Array:
     return out
 
 
-def forward_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array, tau_m: Array) -> Array:
-    """dx/dt under all controls (Pinocchio ABA), [len(x)]."""
+def forward_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array, tau_m: Array,
+                field: tuple[Array, Array] | None = None) -> Array:
+    """dx/dt under all controls (Pinocchio ABA), [len(x)].
+
+    ``field = (G [3 x 3], b [3])``: an acceleration field ``g = G r_c + b`` (inertial, m/s^2; the relative orbital
+    dynamics of :mod:`capdet_mc.verification.orbit`) evaluated at the chaser's CoM r_c and acting on every body
+    alike. A uniform field accelerates the whole system rigidly (``M [R0^T g; 0] = sum_i J_i^T m_i g``), so it
+    adds ``R0^T g`` to the base's linear acceleration in Pinocchio's local free-flyer coordinates and changes
+    nothing else; its variation across the chaser (gravity-gradient torques) is neglected."""
     n = model.n
     q0, R0, q = _unpack(x, n)
     v = x[7 + n :]
@@ -69,6 +76,11 @@ def forward_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Arr
     tau[:6] = cv.pin_base_wrench(R0, f0, n0, model.base_lever_body)
     tau[6:] = tau_m
     a = pin.aba(model.pin_model, data, q, v, tau)
+    if field is not None:
+        G, b = field
+        g = G @ pin.centerOfMass(model.pin_model, data, q) + b
+        a = a.copy()
+        a[:3] += R0.T @ g
     return np.concatenate([_qdot(x, n, q0, R0), a])
 
 

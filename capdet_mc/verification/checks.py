@@ -27,6 +27,7 @@ from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState
 from ..model.dynamics import chaser_state
 from ..model.target import TargetModel, TargetMotion
+from .orbit import OrbitField
 from .simulate import Controls, Reference, simulate, simulate_tracking
 
 Array = NDArray[np.float64]
@@ -97,7 +98,8 @@ class Verification:
 
 
 def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Plan) -> Verification:
-    """Both forward simulations of a feasible plan, as ``sc.verify`` asks."""
+    """Both forward simulations of a feasible plan, as ``sc.verify`` asks (with ``verify.orbit``, under the relative
+    orbital dynamics and drag of :mod:`capdet_mc.verification.orbit`)."""
     rows, term, step1, motion = plan.rows, plan.terminal, plan.step1, plan.motion
     assert rows is not None and term is not None and step1 is not None and motion is not None
     assert plan.s_init is not None and plan.t_ps is not None and plan.t_start is not None
@@ -106,9 +108,10 @@ def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Pl
     t_f = sc.maneuver.t_f
     t_capture = plan.t_start + t_f
     ctrl = Controls(step1.t, step1.f0, rows.t, rows.n0, rows.tau_m, t_hold_end=float(plan.t_ps))
+    orbit = OrbitField.from_config(sc.verify.orbit, target.mass) if sc.verify.orbit is not None else None
     open_loop = closed_loop = None
     if sc.verify.open_loop:
-        _, xs = simulate(chaser, plan.s_init, ctrl, t_f, rtol=sc.verify.rtol)
+        _, xs = simulate(chaser, plan.s_init, ctrl, t_f, rtol=sc.verify.rtol, orbit=orbit)
         open_loop = terminal_errors(chaser, data, target, term, chaser_state(xs[-1], chaser.n), motion, t_capture)
     if sc.verify.closed_loop:
         st = rows.states
@@ -116,7 +119,7 @@ def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Pl
                         np.array([s.theta for s in st]), np.array([s.u[6:] for s in st]))  # type: ignore[index]
         _, xs_cl, peak, sat = simulate_tracking(chaser, plan.s_init, ctrl, ref, t_f, sc.limits.base_torque_max,
                                                 chaser.joint_torque_max, sc.verify.tracking_bandwidth,
-                                                sc.verify.control_rate_hz, rtol=sc.verify.rtol)
+                                                sc.verify.control_rate_hz, rtol=sc.verify.rtol, orbit=orbit)
         closed_loop = terminal_errors(chaser, data, target, term, chaser_state(xs_cl[-1], chaser.n), motion, t_capture,
                                       peak, sat)
     return Verification(open_loop, closed_loop)

@@ -16,6 +16,7 @@ from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState
 from ..model.comframe import reduced_terms
 from ..model.dynamics import chaser_state, forward_rhs, state_vector, zoh
+from .orbit import OrbitField
 
 Array = NDArray[np.float64]
 
@@ -50,17 +51,18 @@ class Controls:
 
 
 def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: float, rtol: float = 1e-9,
-             t_eval: Array | None = None) -> tuple[Array, Array]:
+             t_eval: Array | None = None, orbit: OrbitField | None = None) -> tuple[Array, Array]:
     """Open-loop forward simulation of eq. 1 from s0 over [0, t_end]; returns (t [k], x [k x dim]).
 
-    Integrates piecewise between control knots so no zero-order-hold step is straddled.
+    Integrates piecewise between control knots so no zero-order-hold step is straddled. ``orbit``: the relative
+    orbital dynamics (and drag) acting on the chaser's CoM (:mod:`capdet_mc.verification.orbit`); None = none.
     """
     data = model.new_data()
     x = state_vector(s0)
 
     def rhs(t: float, y: Array) -> Array:
         n0, tm = controls.torques(t)
-        return forward_rhs(model, data, y, controls.force(t), n0, tm)
+        return forward_rhs(model, data, y, controls.force(t), n0, tm, None if orbit is None else orbit.field(t))
 
     hold = controls.t_tau[controls.t_tau <= controls.t_hold_end]
     inner = np.concatenate([controls.f_knots, hold])
@@ -109,7 +111,7 @@ class Reference:
 
 def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, ref: Reference, t_end: float,
                       n0_max: float, tau_max: Array, natural_frequency: float = 1.0, rate_hz: float = 10.0,
-                      rtol: float = 1e-8) -> tuple[Array, Array, float, float]:
+                      rtol: float = 1e-8, orbit: OrbitField | None = None) -> tuple[Array, Array, float, float]:
     """Forward simulation of eq. 1 with the planned force and a sampled computed-torque tracking law.
 
     Every ``1 / rate_hz`` seconds (a digital controller, zero-order hold in between):
@@ -118,7 +120,8 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     the limits; the force is Step 1's, open loop. It shows whether the plan can be *followed* on the real
     dynamics within the actuator limits. Returns (t [k], x [k x dim], largest commanded control as a
     fraction of its limit, before saturation, and the share of control samples at which a command was
-    saturated).
+    saturated). ``orbit``: the relative orbital dynamics (and drag) on the chaser's CoM, as in :func:`simulate`;
+    the tracking law does not know them (they do not act on the internal motion; the CoM is open loop).
 
     Each control interval (0.1 s of smooth dynamics at 10 Hz) is integrated by scipy's RK45 under error
     control at ``rtol``: one 6-stage step usually meets it, where DOP853 spends 12 (same results to
@@ -160,8 +163,8 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
             tm = np.clip(tm, -tau_max, tau_max)
         f0 = controls.force(0.5 * (a + b))
 
-        def rhs(_t: float, y: Array, f0: Array = f0, n0: Array = n0, tm: Array = tm) -> Array:
-            return forward_rhs(model, data, y, f0, n0, tm)
+        def rhs(t: float, y: Array, f0: Array = f0, n0: Array = n0, tm: Array = tm) -> Array:
+            return forward_rhs(model, data, y, f0, n0, tm, None if orbit is None else orbit.field(t))
 
         sol = solve_ivp(rhs, (a, b), x, method="RK45", rtol=rtol, atol=rtol * 1e-3, first_step=b - a)
         if not sol.success:
