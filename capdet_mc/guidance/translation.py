@@ -132,23 +132,26 @@ class KeepoutSchedule:
         ends = np.concatenate([[t_nodes[0]], pts, [t_f]])
         sub_t = ends[:-1, None] + np.diff(ends)[:, None] * np.linspace(0.0, 1.0, SUB_SAMPLES + 2)  # [K+1 x S]
         rad_t = ends[:-1, None] + np.diff(ends)[:, None] * np.linspace(0.0, 1.0, RADIUS_SAMPLES)
-        rad_samples = radius_at(rad_t.ravel()).reshape(rad_t.shape)
+        check_t = np.concatenate([(t_nodes[:-1, None] + dt[:, None] * np.arange(CHECK_PER_INTERVAL) / CHECK_PER_INTERVAL).ravel(),
+                                  [t_f]])
+        every_t, inverse = np.unique(np.concatenate([rad_t.ravel(), pts, check_t]), return_inverse=True)
+        every_radius = radius_at(every_t)[inverse]  # one evaluation per distinct time
+        rad_samples = every_radius[: rad_t.size].reshape(rad_t.shape)
+        own = every_radius[rad_t.size : rad_t.size + len(pts)]
+        check_radius = every_radius[rad_t.size + len(pts) :]
         # the radius in force on [a, b): R_KO before t_ps, so an end at t_ps counts for the sub-interval after it
         left_of_ps = ends[1:] <= t_ps + tol
         sub_radius = np.where(left_of_ps, rad_samples[:, :-1].max(axis=1), rad_samples.max(axis=1))
         sub_R = attitude_at(sub_t.ravel()).reshape(*sub_t.shape, 3, 3)
-        own = radius_at(pts)
         if mode == "nodes":
             radius = own
             inflate = np.zeros(len(ends) - 1, bool)
         else:  # the sup over both neighbouring sub-intervals; the last time (t_N-1) its own radius on the right
             radius = np.maximum(sub_radius[:-1], np.append(sub_radius[1:-1], own[-1]))
             inflate = np.append(np.ones(len(ends) - 2, bool), False)  # the capture interval is not inflated
-        check_t = np.concatenate([(t_nodes[:-1, None] + dt[:, None] * np.arange(CHECK_PER_INTERVAL) / CHECK_PER_INTERVAL).ravel(),
-                                  [t_f]])
         coarse = (tau < tol) | (np.abs(pts - t_ps) < tol)
         return cls(pts, interval, tau, attitude_at(pts), radius, sub_t, sub_R, sub_radius, inflate, coarse, check_t,
-                   attitude_at(check_t), radius_at(check_t))
+                   attitude_at(check_t), check_radius)
 
     def radius_in_force(self, delta: Array) -> Array:
         """Radius each constraint time must clear, [K]: the base radius, or, with the chord inflation delta [K+1]
