@@ -230,6 +230,7 @@ class TranslationResult(SCPResult):
     keepout_intrusion: float | None = None
     keepout_inflation: float | None = None
 
+
 def _transition(dt: float, mass: float) -> tuple[Array, Array]:
     """Phi [6 x 6], Psi [6 x 3] of eq. 47."""
     I3 = np.eye(3)
@@ -288,12 +289,17 @@ class _Stage:
         r0 = B.add_rows(n_t * n_pieces)
         self.ko_rows = r0 + np.arange(n_t * n_pieces)
         iv = np.repeat(sched.interval[points], n_pieces)
+        tau = np.repeat(sched.tau[points], n_pieces)
         cols = np.concatenate([6 * iv[:, None] + np.arange(3), 6 * iv[:, None] + 3 + np.arange(3),
                                nx + 3 * iv[:, None] + np.arange(3)], axis=1)  # [rows x 9]: r_n, v_n, f_n
-        self.ko_slice = B.block(np.repeat(self.ko_rows, 9), cols.ravel())
-        tau = np.repeat(sched.tau[points], n_pieces)
-        self.ko_coef = np.stack([np.ones_like(tau), tau, 0.5 * tau**2 / prob.mass], axis=1)  # [rows x 3]
-        vals.append(np.zeros(9 * len(self.ko_rows)))
+        coef = np.repeat(np.stack([np.ones_like(tau), tau, 0.5 * tau**2 / prob.mass], axis=1), 3, axis=1)  # [rows x 9]
+        keep = np.ones(cols.shape, bool)
+        keep[:, 3:] = (tau > 0)[:, None]  # a node's own row has entries on r_n only
+        self._ko_entry_row = np.nonzero(keep)[0]  # entry -> keep-out row (row-major, as registered)
+        self._ko_entry_coef = coef[keep]
+        self._ko_entry_axis = np.tile(np.arange(3), 3)[np.nonzero(keep)[1]]
+        self.ko_slice = B.block(self.ko_rows[self._ko_entry_row], cols[keep])
+        vals.append(np.zeros(len(self._ko_entry_row)))
         b.append(np.zeros(len(self.ko_rows)))
         n_nonneg = B.n_rows - n_zero
         # --- second-order cones |f0[n]| <= f_max
@@ -316,7 +322,7 @@ class _Stage:
         -g.r + s = d - g.r_ref - R, with r = r_c(t) linear in the node variables. d [k x pieces], g [k x pieces x 3],
         r_ref [k x 3] (the previous iterate at those times), radius [k]."""
         gg = g.reshape(-1, 3)
-        self.values[self.ko_slice] = -(self.ko_coef[:, :, None] * gg[:, None, :]).reshape(-1)
+        self.values[self.ko_slice] = -self._ko_entry_coef * gg[self._ko_entry_row, self._ko_entry_axis]
         rhs = d - np.einsum("kpj,kj->kp", g, r_ref) - radius[:, None]
         self.b[self.ko_rows] = rhs.reshape(-1)
 
