@@ -53,8 +53,8 @@ With it, nothing intrudes between the nodes on the sample (largest depth on a 20
 no maneuver changes status. On 240 more (t_f 80 and 100 s, nowait and wait, 1-10 deg/s, samples 10-15;
 the node-only plans cut in by up to 4.9 cm): J1 +0.85 % (median; at most +11 %, a 3 deg/s plan of
 J1 = 17 that cut in by 4.6 cm), one status change (10 deg/s: Step 1 reaches its 30-iteration cap, where
-the node-only SCP had converged at 29; it converges at 34, J1 +1.8 %). Step 1 takes ~1.6x the CPU time
-of the node-only formulation (a maneuver ~1.2x, guidance only, 3 deg/s).
+the node-only SCP had converged at 29; it converges at 34, J1 +1.8 %). Step 1 takes ~1.7x the time
+of the node-only formulation (a maneuver ~1.1x, guidance only, 3 deg/s).
 ``keepout: nodes`` is the paper's formulation (nodes 2..N1-1, each node's own radius, no inflation).
 Every solution reports ``keepout_intrusion``: the largest depth of the sphere in the target over a
 fine grid (20 points per node interval, t_f included, the exact union-of-boxes distance).
