@@ -15,10 +15,12 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   (attitude, xyzw) and ``target_w_{x,y,z}`` (inertial angular velocity, rad/s);
 * outcome: ``status`` (one of :data:`STATUSES`), ``failed_step``, ``step{1,2}_status``,
   ``step{1,2}_cost``, ``step{1,2}_iterations``, ``step{1,2}_cost_history`` (list<double>),
-  ``t_start``, ``t_ps``, ``phi``;
+  ``t_start``, ``t_ps``, ``phi``; the wait strategy's ``wait_criterion`` (null for nowait), ``wait_attempts``
+  (candidate start times solved), ``wait_window`` (s) and ``wait_json`` (every candidate: start time, its
+  ranking proxy |v_c^f|, screen and outcome);
 * capture quantities: ``u_m_f_norm``, ``contact_linear_mismatch``, ``contact_angular_mismatch``,
   ``h_r_norm``, ``h_r_normalized`` (|h_r| / chaser's largest principal moment, rad/s, Fig. 7B),
-  ``h_comb_norm``;
+  ``h_comb_norm``, ``v_c_f_norm`` (|v_c^f| of eq. 23, m/s);
 * forward-simulation check (open loop, planned controls): ``sim_ee_position_error`` (m),
   ``sim_ee_velocity_error`` (m/s), ``sim_ee_angular_velocity_error`` (rad/s), ``sim_h_comb_norm``,
   ``sim_com_position_error``, ``sim_com_velocity_error``, ``sim_base_attitude_error`` (rad),
@@ -49,10 +51,12 @@ is the job's result (:func:`capdet_mc.campaign.store.read_results` keeps only th
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from datetime import UTC, datetime
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 from ..maneuver.summary import SCHEMA_VERSION as SUMMARY_SCHEMA_VERSION
@@ -75,103 +79,45 @@ _S = pa.string()
 _I = pa.int32()
 _L = pa.int64()
 
+def _fields(kind: pa.DataType, *names: str) -> list[pa.Field]:
+    return [pa.field(n, kind) for n in names]
+
+
 SCHEMA = pa.schema(
     [
         # identity and cell axes
-        pa.field("key", _S, nullable=False),
-        pa.field("campaign", _S),
-        pa.field("cell", _S),
-        pa.field("t_f", _F),
-        pa.field("rate_deg_s", _F),
-        pa.field("strategy", _S),
-        pa.field("maneuver", _S),
-        pa.field("backend", _S),
-        pa.field("terminal_velocity", _S),
-        pa.field("sample", _L),
-        pa.field("seed", _L),
+        pa.field("key", _S, nullable=False), *_fields(_S, "campaign", "cell"), *_fields(_F, "t_f", "rate_deg_s"),
+        *_fields(_S, "strategy", "wait_criterion", "maneuver", "backend", "terminal_velocity"), *_fields(_L, "sample", "seed"),
         pa.field("axes_json", _S),
         # target initial state (t = 0, start of the capture window)
-        pa.field("target_q_x", _F),
-        pa.field("target_q_y", _F),
-        pa.field("target_q_z", _F),
-        pa.field("target_q_w", _F),
-        pa.field("target_w_x", _F),
-        pa.field("target_w_y", _F),
-        pa.field("target_w_z", _F),
+        *_fields(_F, "target_q_x", "target_q_y", "target_q_z", "target_q_w", "target_w_x", "target_w_y", "target_w_z"),
         # outcome
-        pa.field("status", _S, nullable=False),
-        pa.field("failed_step", _S),
-        pa.field("t_start", _F),
-        pa.field("t_ps", _F),
-        pa.field("phi", _F),
-        pa.field("step1_status", _S),
-        pa.field("step2_status", _S),
-        pa.field("step1_cost", _F),
-        pa.field("step2_cost", _F),
-        pa.field("step1_iterations", _I),
-        pa.field("step2_iterations", _I),
-        pa.field("step1_cost_history", pa.list_(_F)),
-        pa.field("step2_cost_history", pa.list_(_F)),
+        pa.field("status", _S, nullable=False), pa.field("failed_step", _S), *_fields(_F, "t_start", "t_ps", "phi"),
+        pa.field("wait_attempts", _I), pa.field("wait_window", _F), pa.field("wait_json", _S),
+        *_fields(_S, "step1_status", "step2_status"), *_fields(_F, "step1_cost", "step2_cost"),
+        *_fields(_I, "step1_iterations", "step2_iterations"), *_fields(pa.list_(_F), "step1_cost_history", "step2_cost_history"),
         # capture quantities
-        pa.field("u_m_f_norm", _F),
-        pa.field("contact_linear_mismatch", _F),
-        pa.field("contact_angular_mismatch", _F),
-        pa.field("h_r_norm", _F),
-        pa.field("h_r_normalized", _F),
-        pa.field("h_comb_norm", _F),
+        *_fields(_F, "u_m_f_norm", "contact_linear_mismatch", "contact_angular_mismatch", "h_r_norm", "h_r_normalized", "h_comb_norm",
+                 "v_c_f_norm"),
         # forward-simulation verification
-        pa.field("sim_ee_position_error", _F),
-        pa.field("sim_ee_velocity_error", _F),
-        pa.field("sim_ee_angular_velocity_error", _F),
-        pa.field("sim_h_comb_norm", _F),
-        pa.field("sim_com_position_error", _F),
-        pa.field("sim_com_velocity_error", _F),
-        pa.field("sim_base_attitude_error", _F),
-        pa.field("sim_joint_error", _F),
+        *_fields(_F, "sim_ee_position_error", "sim_ee_velocity_error", "sim_ee_angular_velocity_error", "sim_h_comb_norm",
+            "sim_com_position_error", "sim_com_velocity_error", "sim_base_attitude_error", "sim_joint_error"),
         # closed-loop (computed-torque tracking) verification, when the solver ran it
-        pa.field("cl_ee_position_error", _F),
-        pa.field("cl_ee_velocity_error", _F),
-        pa.field("cl_ee_angular_velocity_error", _F),
-        pa.field("cl_h_comb_norm", _F),
-        pa.field("cl_com_position_error", _F),
-        pa.field("cl_peak_control_fraction", _F),
-        pa.field("cl_saturated_fraction", _F),
-        pa.field("cl_h_comb_error", _F),
-        pa.field("verified", pa.bool_()),
-        pa.field("step2_trust_region_widenings", _I),
+        *_fields(_F, "cl_ee_position_error", "cl_ee_velocity_error", "cl_ee_angular_velocity_error", "cl_h_comb_norm",
+            "cl_com_position_error", "cl_peak_control_fraction", "cl_saturated_fraction", "cl_h_comb_error"),
+        pa.field("verified", pa.bool_()), pa.field("step2_trust_region_widenings", _I),
         # keep-out between the nodes (Step 1) and the disturbance budget (assumption A.2)
-        pa.field("step1_keepout_intrusion", _F),
-        pa.field("budget_cw_500km", _F),
-        pa.field("budget_cw_geo", _F),
-        pa.field("budget_tidal_500km", _F),
-        pa.field("budget_drag", _F),
+        *_fields(_F, "step1_keepout_intrusion", "budget_cw_500km", "budget_cw_geo", "budget_tidal_500km", "budget_drag"),
         # the solver's capture and verification blocks verbatim (JSON), for anything not a column
-        pa.field("capture_json", _S),
-        pa.field("verification_json", _S),
+        *_fields(_S, "capture_json", "verification_json"),
         # timings, s
-        pa.field("step1_solve_time", _F),
-        pa.field("step2_solve_time", _F),
-        pa.field("step1_solver_time", _F),
-        pa.field("step2_solver_time", _F),
-        pa.field("terminal_time", _F),
-        pa.field("preset_time", _F),
-        pa.field("verify_time", _F),
-        pa.field("total_time", _F),
-        pa.field("wall_time", _F),
-        pa.field("solver_cpu_time", _F),
+        *_fields(_F, "step1_solve_time", "step2_solve_time", "step1_solver_time", "step2_solver_time", "terminal_time", "preset_time",
+            "verify_time", "total_time", "wall_time", "solver_cpu_time"),
         # resources of the solver process that ran the job (benchmarks: memory must stay flat)
-        pa.field("solver_rss_mb", _F),
-        pa.field("solver_peak_rss_mb", _F),
-        pa.field("solver_process_jobs", _I),
-        pa.field("solver_pid", _L),
+        *_fields(_F, "solver_rss_mb", "solver_peak_rss_mb"), pa.field("solver_process_jobs", _I), pa.field("solver_pid", _L),
         # provenance
-        pa.field("message", _S),
-        pa.field("host", _S),
-        pa.field("code_version", _S),
-        pa.field("attempt", _I),
-        pa.field("finished_at", pa.timestamp("ms", tz="UTC")),
-        pa.field("summary_schema_version", _I),
-        pa.field("schema_version", _I, nullable=False),
+        *_fields(_S, "message", "host", "code_version"), pa.field("attempt", _I), pa.field("finished_at", pa.timestamp("ms", tz="UTC")),
+        pa.field("summary_schema_version", _I), pa.field("schema_version", _I, nullable=False),
     ],
     metadata={"capdet_mc.schema_version": str(SCHEMA_VERSION)},
 )
@@ -237,6 +183,7 @@ def base_row(
         t_f=float(scenario.maneuver.t_f),
         rate_deg_s=float(scenario.target.rate_deg_s),
         strategy=str(scenario.maneuver.strategy),
+        wait_criterion=str(scenario.maneuver.wait_criterion) if scenario.maneuver.strategy == "wait" else None,
         maneuver=str(scenario.maneuver.kind),
         backend=str(scenario.guidance.backend),
         terminal_velocity=str(scenario.maneuver.terminal_velocity),
@@ -280,6 +227,7 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
         for col in ("u_m_f_norm", "contact_linear_mismatch", "contact_angular_mismatch", "h_r_norm", "h_r_normalized",
                     "h_comb_norm", "phi"):
             row[col] = getattr(cap, col)
+        row["v_c_f_norm"] = float(np.linalg.norm(cap.v_c_f))
         row["capture_json"] = cap.model_dump_json()
     ver = summary.verification
     if ver is not None:
@@ -293,6 +241,13 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
                     row[col] = getattr(block, k)
         row["verification_json"] = ver.model_dump_json()
     row["verified"] = summary.verified
+    if summary.wait is not None:
+        row["wait_attempts"] = len(summary.wait.candidates)
+        row["wait_window"] = summary.wait.window
+        wait = dataclasses.asdict(summary.wait)
+        for cand in wait["candidates"]:
+            cand.pop("seconds")  # timings are not part of a row's deterministic content (see total_time)
+        row["wait_json"] = json.dumps(wait, separators=(",", ":"))
     row["step1_keepout_intrusion"] = summary.steps.step1.keepout_intrusion
     bud = summary.disturbance_budget
     if bud is not None:
