@@ -52,8 +52,6 @@ def test_angular_momentum_balance_between_rows(folder: SolveFolder) -> None:
     assert rel <= 0.01
 
 
-@pytest.mark.xfail(strict=True, reason="Step 1's keep-out is imposed at nodes only (8.9 mm intrusion between nodes "
-                   "here); being replaced by a continuous-time one")
 def test_keepout_holds_between_rows(folder: SolveFolder) -> None:
     """Eq. 51 on a fine grid between rows: the keep-out sphere enters the target by at most 1 mm."""
     assert keepout_intrusion(folder) <= 1e-3
