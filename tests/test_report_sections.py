@@ -157,3 +157,48 @@ def test_post_capture_tables_equal_pandas(full_report: Path, raw: pd.DataFrame) 
     md = (full_report / "report.md").read_text()
     n_over = int((pc["pc_joint_torque_ratio"] > 1).sum())
     assert f"{n_over} of {len(pc)} captures exceed a joint torque limit (closing included)" in md
+
+
+@pytest.mark.slow  # runs a real campaign with every simulation in a subprocess (`capdet-mc run`, ~20 s)
+def test_disturbance_budget_equals_pandas(full_report: Path, raw: pd.DataFrame) -> None:
+    feas = raw[(raw["status"] == "feasible") & (raw["terminal_velocity"] == "paper")]
+    t = table(full_report, "disturbance_budget")
+    cols = ["budget_cw_500km", "budget_cw_geo", "budget_tidal_500km", "budget_drag"]
+    assert set(t["quantity"]) == set(cols)
+    for rate, g in feas.groupby("rate_deg_s"):
+        for col in cols:
+            r = t[(t["quantity"] == col) & np.isclose(t["rate_deg_s"], rate)].iloc[0]
+            assert r["n"] == g[col].notna().sum() and r["median"] == pytest.approx(g[col].median())
+            assert r["max"] == pytest.approx(g[col].max())
+    _valid_png(full_report / "figures" / "disturbance_budget.png")
+    assert not (full_report / "tables" / "orbit_verified.csv").exists()  # no verify.orbit in this campaign
+
+
+ORBIT = FULL[: FULL.index("sweep:")] + """\
+sweep:
+  maneuver.t_f: [90]
+  target.rate_deg_s: [1]
+  orbit:
+    - {verify.orbit: null}
+    - {verify.orbit.altitude_km: 500}
+samples: 2
+"""
+
+
+@pytest.mark.slow  # runs a real campaign with the orbit in the verification simulations (`capdet-mc run`, ~15 s)
+def test_verified_share_with_the_orbit_on(tmp_path_factory: pytest.TempPathFactory) -> None:
+    tmp = tmp_path_factory.mktemp("orbit")
+    folder = _campaign(tmp, "orbit", ORBIT)
+    out = tmp / "rep"
+    r = run_cli("report", folder, "--out", out)
+    assert r.returncode == 0, r.stderr
+    rows = pd.read_parquet(folder)
+    rows["orbit"] = np.where(rows["key"].str.contains("orbit=500"), "500 km", "none")
+    t = table(out, "orbit_verified")
+    assert list(t["orbit"]) == ["none", "500 km"]
+    for orbit, g in rows.groupby("orbit"):
+        r_ = t[t["orbit"] == orbit].iloc[0]
+        feas = g[g["status"] == "feasible"]
+        assert r_["decided"] == g["status"].isin(DECIDED).sum() and r_["feasible"] == len(feas)
+        assert r_["verified"] == (feas["verified"] == True).sum()  # noqa: E712
+    _valid_png(out / "figures" / "orbit_verified.png")

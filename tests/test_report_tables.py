@@ -204,3 +204,32 @@ def test_case_axis_fields_are_axis_columns(case_folder: Path) -> None:
     assert chosen == {"wait_criterion": "search"}
     assert set(ref["behaviour"]) == {"nowait", "wait/search"} and len(rexp) == 8
     assert math.isclose(len(ref), len(raw[raw["wait_criterion"].isna() | (raw["wait_criterion"] == "search")]))
+
+
+def test_orbit_label_follows_the_fields_over_the_base() -> None:
+    from capdet_mc.report.data import orbit_label
+
+    off, on = {"verify": {"orbit": None}}, {"verify": {"orbit": {"altitude_km": 35786.0, "drag": None}}}
+    assert orbit_label({}, off) == "none" and orbit_label({}, on) == "35786 km"
+    assert orbit_label({"verify.orbit.altitude_km": 500}, off) == "500 km"
+    assert orbit_label({"verify.orbit": None}, on) == "none"
+    assert orbit_label({"verify.orbit": {"altitude_km": 700}}, off) == "700 km"
+
+
+def test_orbit_case_axis_folder(tmp_path: Path) -> None:
+    from test_campaign_store import _rows
+
+    from capdet_mc.campaign import schema as sch
+    from capdet_mc.campaign import store
+    from capdet_mc.campaign.spec import campaign_from_dict
+    from capdet_mc.report.data import load_campaign
+
+    camp = campaign_from_dict({"name": "orb", "samples": 2, "sweep": {
+        "orbit": [{"verify.orbit": None}, {"verify.orbit.altitude_km": 500}]}}, str(tmp_path / "orb.yaml"))
+    out = tmp_path / "orb"
+    store.init_output(out, camp)
+    store.write_part(out, sch.rows_to_table(_rows(camp, out)), 1)
+    c = load_campaign(out)
+    assert c.expected.set_index("key")["orbit"].to_dict() == c.df.set_index("key")["orbit"].to_dict()
+    assert sorted(c.df["orbit"]) == ["500 km", "500 km", "none", "none"]
+    assert all(("orbit=500|" in k) == (o == "500 km") for k, o in zip(c.df["key"], c.df["orbit"], strict=True))

@@ -5,7 +5,8 @@ The folder is the output of ``capdet-mc run``: ``_campaign.json`` (written by
 hold the rows (:data:`capdet_mc.campaign.schema.SCHEMA`, read by :func:`capdet_mc.campaign.store.read_results`,
 one row per key: its latest attempt). The report's frame has the schema's columns, plus one column per
 swept axis that is not a schema column (named by its dotted scenario path, e.g. ``limits.force_max``), plus
-``behaviour`` (:func:`behaviour_label`: the start rule, from ``strategy`` and ``wait_criterion``).
+``behaviour`` (:func:`behaviour_label`: the start rule, from ``strategy`` and ``wait_criterion``) and ``orbit``
+(:func:`orbit_label`: the ``verify.orbit`` the verification simulations ran with, ``none`` or its altitude).
 
 A *case* axis (``behaviour: [{maneuver.strategy: nowait}, {maneuver.strategy: wait, maneuver.wait_criterion:
 u_m_f}]``) sets several fields per value: the report sees each of its fields as an axis column of its own (a
@@ -80,6 +81,19 @@ def _axis_value(v: Any) -> Any:
     return json.dumps(v) if isinstance(v, list | dict) else v
 
 
+def orbit_label(fields: dict[str, Any], base: dict[str, Any]) -> str:
+    """``none``, or ``<altitude> km``: the ``verify.orbit`` in force for a cell whose swept fields are ``fields``
+    (dotted path -> value) over the resolved base scenario ``base``."""
+    if "verify.orbit.altitude_km" in fields:
+        km = fields["verify.orbit.altitude_km"]
+    elif "verify.orbit" in fields:
+        v = fields["verify.orbit"]
+        km = v.get("altitude_km") if isinstance(v, dict) else None
+    else:
+        km = _base_value(base, "verify.orbit.altitude_km")
+    return "none" if km is None else f"{float(km):g} km"
+
+
 def _flat(v: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     """A case value's fields as dotted path -> value (nested mappings flattened)."""
     out: dict[str, Any] = {}
@@ -121,9 +135,9 @@ def _expected(meta: dict[str, Any]) -> pd.DataFrame:
     for s in range(int(meta["samples"])):
         for label, combo in zip(meta["cells"], itertools.product(*(a["values"] for a in axes)), strict=True):
             f = _cell_fields(axes, combo)
-            rows.append((f"{label}|sample={s}" if label else f"sample={s}", s,
+            rows.append((f"{label}|sample={s}" if label else f"sample={s}", s, orbit_label(f, base),
                          *(_axis_value(f[p] if p in f else _base_value(base, p)) for p in paths)))
-    exp = pd.DataFrame(rows, columns=["key", "sample", *(AXIS_COLUMNS.get(p, p) for p in paths)])
+    exp = pd.DataFrame(rows, columns=["key", "sample", "orbit", *(AXIS_COLUMNS.get(p, p) for p in paths)])
     for path, col in AXIS_COLUMNS.items():
         if col not in exp:
             exp[col] = _base_value(base, path)
@@ -177,6 +191,8 @@ def load_campaign(results_dir: str | Path) -> Campaign:
     for path in extra:
         df[path] = df["axes_json"].map(lambda s, path=path: _row_value(s, path, meta))
     df["behaviour"] = behaviour_label(df["strategy"], df["wait_criterion"])
+    cells = {s: _cell_fields(meta["axes"], tuple(json.loads(s).get(a["path"]) for a in meta["axes"])) for s in df["axes_json"].unique()}
+    df["orbit"] = df["axes_json"].map(lambda s: orbit_label(cells[s], meta["base_scenario_resolved"]))
     axes = [a for a in KNOWN_AXES if a in ALWAYS_AXES or expected[a].nunique() > 1] + extra
     guidance = meta["base_scenario_resolved"]["guidance"]
     return Campaign(

@@ -74,6 +74,10 @@ def boxes(df: pd.DataFrame, path: Path, *, panels: Sequence[Panel], series: Sequ
                 ax.axhline(val, color="black", linestyle="--", linewidth=1.0, label=lab)
             if p.log:
                 ax.set_yscale("log")
+                lo, hi = ax.get_ylim()
+                if drawn and hi < 3 * lo:  # (almost) constant values: show a decade around them, not rounding noise
+                    mid = float(np.sqrt(lo * hi))
+                    ax.set_ylim(mid / 3.2, mid * 3.2)
             ax.set_xticks(range(len(xs)))
             ax.set_xticklabels([fmt(float(v)) if isinstance(v, int | float | np.floating) else str(v) for v in xs])
             ax.set_xlim(-0.6, len(xs) - 0.4)

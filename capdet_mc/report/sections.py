@@ -7,8 +7,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from . import budget, post_capture, verified, waiting
 from . import figures as F
-from . import post_capture, verified, waiting
 from . import stats as S
 from .common import RAD2DEG, reference_subset, with_rows
 from .common import present as _present
@@ -235,3 +235,4 @@ def write_all(c: Campaign, d: Doc) -> None:
     timing(c, d)
     verified.verification(c, d)
     verified.open_loop(c, d)
+    budget.disturbance_budget(c, d)
