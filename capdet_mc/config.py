@@ -122,6 +122,9 @@ class LimitsConfig(_Strict):
     )
     joint_min: list[float] | None = Field(None, description="rad; None = the URDF limits")
     joint_max: list[float] | None = Field(None, description="rad; None = the URDF limits")
+    base_rate_max_deg_s: float | None = Field(
+        None, gt=0, description="|w0| bound, deg/s: enforced at Step 2's nodes, checked over the pre-set period; "
+        "None = no bound (Table 1 has none)")
 
     # Field validators (not a model validator) so that errors are located at the field itself,
     # e.g. 'limits.joint_max', as ConfigError promises.
@@ -177,8 +180,24 @@ class Step2Config(_Strict):
     rho_omega_max_deg_s: float = Field(
         16.0, gt=0, description="largest w0 trust region: an infeasible subproblem is re-solved with the w0 trust "
         "region widened by rho_growth up to this (Table 1: rho_w0 >= 0.5 deg/s); = rho_omega_deg_s keeps it fixed")
-    rho_growth: float = Field(4.0, gt=1, description="factor of each widening of the w0 trust region")
+    rho_growth: float = Field(4.0, gt=1, description="factor of each widening of the w0 trust region, and of each "
+                              "shrinking back to rho_omega_deg_s in the iterations after it")
     weight: float = Field(1.0, gt=0, description="W2 = weight * I")
+    defect_tol: float = Field(
+        1e-6, gt=0, description="convergence: the true flow from every node under its held torque lands on the next "
+        "node within this (max norm over attitude rad, joint angles rad, rates rad/s)")
+    rk4_steps: int = Field(2, ge=1, description="least RK4 steps per interval of the shooting flow (Step 1 knots "
+                           "inside an interval add steps)")
+    rk4_max_step: float = Field(0.4, gt=0, description="longest RK4 step of the shooting flow, s")
+    rk4_max_rotation_deg: float = Field(
+        6.0, gt=0, description="RK4 steps short enough that the base turns by at most this per step, deg")
+    polish_factor: float = Field(
+        0.02, gt=0, lt=1, description="once the cost has converged, both trust regions shrink by this per iteration "
+        "until the true flow meets the nodes within defect_tol")
+    polish_iterations: int = Field(
+        6, ge=1, description="most subproblems after the SCP proper (max_iter) for the polishing and any RK4 refinement")
+    joint_path_safety: float = Field(
+        1.25, ge=1, description="factor on the reference's acceleration spread in the joint-limit margin between nodes")
 
     @field_validator("rho_omega_max_deg_s")
     @classmethod
@@ -225,7 +244,7 @@ class Scenario(_Strict):
 
 
 # --------------------------------------------------------------------------- loading
-_DEG_FIELDS = {"rho_theta_deg", "rho_omega_deg_s", "rate_deg_s"}
+_DEG_FIELDS = {"rho_theta_deg", "rho_omega_deg_s", "rate_deg_s", "rk4_max_rotation_deg"}
 
 
 def _convert_deg(data: Any, source: str = "<scenario>", prefix: str = "") -> Any:

@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 from ..config import ChaserConfig, LimitsConfig, Scenario
 from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState, wrap_to_range
-from ..model.dynamics import chaser_state, prescribed_rhs, zoh, zoh_index
+from ..model.dynamics import chaser_state, zoh, zoh_index
 from ..model.target import TargetModel, TargetMotion
 from .preset import PresetMotion, PresetProfile, integrate_preset, preset_duration
 from .reconfiguration import ReconfigurationProblem, ReconfigurationResult, solve_reconfiguration
@@ -217,23 +217,27 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
 
     pre = integrate_preset(chaser, term, profile, force, t1, t_ps_samples)
     plan.preset = pre
-    x_ps = pre.x[0]
-    s_ps = chaser_state(x_ps, chaser.n)
+    s_ps = chaser_state(pre.x[0], chaser.n)
     assert s_ps.u is not None
-    dx, _ = prescribed_rhs(chaser, data, x_ps, force(t_ps + 1e-9), np.zeros(3), profile.accel(t_ps))
-    wdot_ps = s_ps.R0 @ dx[7 + chaser.n + 3 : 7 + chaser.n + 6]
-    a_ps = np.concatenate([wdot_ps, profile.accel(t_ps)])
     timing["preset"] = time.perf_counter() - tic
+    rate_max = None if sc.limits.base_rate_max_deg_s is None else float(np.deg2rad(sc.limits.base_rate_max_deg_s))
+    if rate_max is not None:
+        w_pre = max(float(np.linalg.norm(pre.state(i, chaser.n).u[3:6])) for i in range(len(pre.t)))  # type: ignore[index]
+        if w_pre > rate_max * (1 + 1e-9):
+            plan.status, plan.failed_step = "infeasible", "preset"
+            plan.message = (f"pre-set period: the base turns at up to {np.rad2deg(w_pre):.3g} deg/s, above "
+                            f"limits.base_rate_max_deg_s = {sc.limits.base_rate_max_deg_s:g} (the rotation-floating "
+                            "base's rate is fixed by the physics there, eq. 42)")
+            return plan
 
     # ---------------- Step 2
     tic = time.perf_counter()
     t2 = np.linspace(0.0, t_ps, g.step2.nodes)
-    f2 = np.vstack([zoh_means(t1, f1, t2), zoh(t1, f1, np.array([t_ps]))])
     prob2 = ReconfigurationProblem(
-        t=t2, f0=f2, q_init=s_init.q0, theta_init=s_init.theta, q_ps=s_ps.q0, w_ps=s_ps.u[3:6],
-        theta_ps=profile.theta(t_ps), a_ps=a_ps, joint_min=chaser.joint_min, joint_max=chaser.joint_max,
-        continuous=chaser.continuous, tau_max=chaser.joint_torque_max, n0_max=sc.limits.base_torque_max,
-        f_knots=t1, f_values=f1)
+        t=t2, q_init=s_init.q0, theta_init=s_init.theta, q_ps=s_ps.q0, w_ps=s_ps.u[3:6], theta_ps=profile.theta(t_ps),
+        joint_min=chaser.joint_min, joint_max=chaser.joint_max, continuous=chaser.continuous,
+        tau_max=chaser.joint_torque_max, n0_max=sc.limits.base_torque_max, f_knots=t1, f_values=f1,
+        base_rate_max=rate_max)
     D_ps = chaser.dynamics(data, ChaserState(np.zeros(3), s_ps.q0, s_ps.theta))
     w_hat = s_ps.u[3:6] / max(np.linalg.norm(s_ps.u[3:6]), 1e-12)
     spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis
@@ -245,7 +249,7 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
         plan.failed_step, plan.message = "step2", step2.message
         return plan
     plan.status, plan.failed_step, plan.message = "feasible", None, ""
-    plan.rows = _plan_rows(chaser, data, r_ko, profile, step1, t2, step2, pre, motion, t_start)
+    plan.rows = _plan_rows(chaser, data, r_ko, profile, step1, step2, pre, motion, t_start)
     rc_pre = np.array([chaser.com_motion(data, s)[0] for s in plan.rows.states[plan.rows.n_held:]])
     rc_step1, _ = com_at(step1, chaser.mass, plan.rows.t[plan.rows.n_held:])
     plan.preset_com_drift = float(np.max(np.linalg.norm(rc_pre - rc_step1, axis=1))) if len(rc_pre) else 0.0
@@ -253,31 +257,26 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
 
 
 def _plan_rows(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, step1: TranslationResult,
-               t2: Array, step2: ReconfigurationResult, pre: PresetMotion, motion: TargetMotion, t_start: float) -> PlanRows:
-    """The feasible plan's rows: Step 2 rows (nodes + Step 1 knots, controls held to the next row), then the
-    pre-set samples (continuous controls)."""
-    tr = step2.trajectory
-    assert tr is not None and step2.controls is not None and step1.t is not None and step1.f0 is not None
-    t_rows2, k_rows2, tau_rows2 = step2.controls
-    rows_t = np.concatenate([t_rows2, pre.t[1:]])
+               step2: ReconfigurationResult, pre: PresetMotion, motion: TargetMotion, t_start: float) -> PlanRows:
+    """The feasible plan's rows: Step 2's rows (its nodes and the Step 1 knots inside its intervals, each with the
+    state of the true flow and the torque held until the next row), then the pre-set samples (continuous controls).
+    The t_ps row (Step 2's last node, the pre-set's entry) carries the pre-set's controls (n0 = 0, eq. 42)."""
+    r2 = step2.rows
+    assert r2 is not None and step1.t is not None and step1.f0 is not None
+    rows_t = np.concatenate([r2.t, pre.t[1:]])
     rc_all, vc_all = com_at(step1, chaser.mass, rows_t)
     states: list[ChaserState] = []
-    for i, (tt, k) in enumerate(zip(t_rows2, k_rows2, strict=True)):
-        tau = tt - t2[k]
-        a_k = tr.a[k]
-        w_k = tr.w0[k] + a_k[:3] * tau
-        um = tr.u_m[k] + a_k[3:] * tau
-        th = tr.theta[k] + tr.u_m[k] * tau + 0.5 * a_k[3:] * tau**2
-        q0 = cv.quat_mul(cv.quat_exp(0.25 * (tr.w0[k] + w_k) * tau), tr.q0[k] / np.linalg.norm(tr.q0[k]))
-        ubar = np.concatenate([w_k, um])
+    for i in range(len(r2.t)):
+        ubar = r2.ubar[i]
+        q0, th = r2.q0[i], r2.theta[i]
         # base-origin velocity relative to the CoM from p = 0 in C: minus the CoM velocity of u = [0; u_bar]
         c_rel, v_c_of_ubar = chaser.com_motion(data, ChaserState(np.zeros(3), q0, th, np.concatenate([np.zeros(3), ubar])))
         states.append(ChaserState(rc_all[i] - c_rel, q0, th, np.concatenate([vc_all[i] - v_c_of_ubar, ubar])))
-    n_held = len(t_rows2)
+    n_held = len(r2.t)
     pre_states = [pre.state(i, chaser.n) for i in range(1, len(pre.t))]
     states.extend(pre_states)
-    n0 = np.vstack([tau_rows2[:, :3], np.zeros((len(pre_states), 3))])
-    tau_m = np.vstack([tau_rows2[:, 3:], pre.tau_m[1:]])
+    n0 = np.vstack([r2.tau[:-1, :3], np.zeros((1 + len(pre_states), 3))])
+    tau_m = np.vstack([r2.tau[:-1, 3:], pre.tau_m])
     q_r, w_r = motion.state(t_start + rows_t)
     ko = keepout_radius(chaser, data, r_ko, profile, rows_t)
     return PlanRows(rows_t, states, zoh(step1.t, step1.f0, rows_t), n0, tau_m, q_r, w_r, ko, n_held)

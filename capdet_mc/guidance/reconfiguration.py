@@ -1,43 +1,47 @@
-"""Step 2: internal re-configuration (Sec. 4.2, Problem 2).
+"""Step 2: internal re-configuration (Sec. 4.2, Problem 2), by multiple shooting on the true flow.
 
-N2 uniform nodes over [0, t_ps]. Per node the variables are ``u_bar = [w0; u_m]`` (eq. 60),
-``theta_m``, ``q0`` (xyzw) and the controls ``tau_bar = [n0; tau_m]``.
+N2 nodes over [t_0, t_ps]. Per node the state is ``u_bar = [w0; u_m]`` (eq. 60), ``theta_m`` and the base
+attitude as a multiplicative error about the reference (previous iterate), ``q0 = exp(dphi / 2) (x) q_ref``
+(xyzw, inertial dphi), so every returned quaternion is unit to rounding. Per interval the controls
+``tau_bar = [n0; tau_m]`` are **held** (the rows' semantics: a control holds until the next row), and
+Step 1's zero-order-hold force acts at the base CoM.
 
-* Propagation (eq. 64-69): ``u_bar[n+1] = u_bar[n] + dt a[n]`` is solved for the generalised
-  accelerations, ``a[n] = (u_bar[n+1] - u_bar[n]) / dt`` (the last node's is the pre-set's), which
-  are substituted everywhere; eq. 67 then reads ``theta[n+1] = theta[n] + dt (u_m[n] + u_m[n+1]) / 2``.
-  This is the paper's transcription with the acceleration variables eliminated (same solutions,
-  a smaller convex problem: about 20 % faster here).
-* Quaternion step (eq. 70-74): ``q[n+1] = exp(w_mid dt/2) (x) q[n]`` linearised about the
-  reference, ``w_mid = (w[n] + w[n+1]) / 2``.
-* Dynamics (eq. 59, 75), imposed at each interval's midpoint state (second-order accurate for the
-  held torque; the last node carries the pre-set's entry torque), in the exact CoM-frame form
-  ``tau_bar = H_bar a + c_bar + K f0`` of :mod:`capdet_mc.model.comframe`. Eq. 75 linearises about the
-  reference (previous iterate) in accelerations and velocities; we also linearise in joint angles
-  (analytic, RNEA derivatives) and attitude (analytic), since the attitude is free to move far between
-  iterations and frozen inertial-frame inertias make the SCP cycle. The exact-dynamics residual of
-  the returned trajectory is reported.
-* Limits: joint angles (eq. 76, continuous joints have none), joint torques (eq. 77),
-  ``|n0| <= n0_max`` as a second-order cone (eq. 78).
-* Entry conditions of the pre-set period (eq. 79-82). Eq. 81 is imposed as
-  ``vec(q_ps^* (x) q[N2]) = 0``: three equations, linear in ``q``, equivalent to eq. 81 for unit
-  quaternions but well-posed for the linearised chain (four equations on a 3-D tangent space are
-  inconsistent whenever the linearised quaternion leaves the unit sphere). The acceleration at the
-  last node is the pre-set's initial acceleration, so the cost's last torque is the physical one.
-* Trust regions (eq. 61-62): L1 balls per node on theta_m and w0 around the reference, written exactly
-  as their 2^d facets (no auxiliary variables). Table 1 fixes rho_theta = 0.5 deg and bounds
-  rho_w0 >= 0.5 deg/s: a subproblem that is infeasible is solved again with the w0 ball widened
-  (x ``rho_growth`` up to ``rho_omega_max_deg_s``) before Step 2 is declared infeasible, since at
-  iteration 1 the ball sits around the initial guess, which may need more base torque than exists.
-* Cost (eq. 63): the integral of ``tau^T W2 tau``. The torque of node n is *held* on
-  [t_n, t_n+1) (the transcription holds the acceleration constant there), so the integral is exactly
-  ``sum_n tau[n]^T W2 tau[n] dt`` (eq. 63 is the trapezoidal rule of the same integral for torques
-  that vary linearly between nodes, which the constant-acceleration transcription does not produce).
+* Dynamics (eq. 59, in place of eq. 64-75): the node after an interval is the exact CoM-frame multibody
+  flow (:func:`capdet_mc.model.comframe.held_flow`: Pinocchio's ABA, classical RK4 with at least
+  ``rk4_steps`` steps per interval and a step boundary at every Step 1 knot, so the force is constant on each
+  step) from the node before under the held torque. Linearised about the reference
+  (``x[k+1] = Phi~ + Phi (x[k] - x~[k]) + Gamma (tau[k] - tau~[k])``), the flow itself is evaluated exactly at
+  the reference every iteration; the linearisation (:class:`capdet_mc.model.comframe.HeldFlow`) is the
+  exponential midpoint rule per step, so a fixed point of the SCP meets the *true* flow whatever the
+  derivatives' accuracy. Eq. 63's torques are then exactly what the multibody system needs: the base rows
+  carry the exact angular-momentum balance ``h_c[k+1] - h_c[k] = n0 dt + (int (c_base - r_c) dt) x f0``,
+  the joint rows their generalised-momentum balance, and the attitude its exact kinematics.
+* Limits: joint angles at the nodes (eq. 76, continuous joints have none) and **between** them (below),
+  joint torques (eq. 77), ``|n0| <= n0_max`` as a second-order cone (eq. 78), all on the held torques, so
+  they hold at every instant; optionally ``|w0| <= base_rate_max`` at every node (second-order cone).
+* Joint limits between nodes: with ``a_bar = (u[k+1] - u[k]) / dt`` the mean joint acceleration of the
+  interval and ``nu`` a bound on the true acceleration's deviation from it (from the reference's RK stages,
+  times ``joint_path_safety``), ``theta(t) <= theta[k] + u[k] t + (a_bar + nu) t^2 / 2`` on the interval, and
+  that quadratic lies in the hull of its Bernstein control points ``theta[k]``, ``theta[k] + u[k] dt / 2``,
+  ``theta[k] + (u[k] + u[k+1]) dt / 2 + nu dt^2 / 2``: linear constraints (likewise from below).
+* Entry conditions of the pre-set period (eq. 79-82); eq. 81 is ``dphi[N2] = log(q_ps (x) q_ref[N2]^*)``.
+* Start: ``theta_init``, ``q_init`` and ``u_bar_init`` (zero by default; a re-plan starts moving).
+* Trust regions (eq. 61-62): L1 balls per node on theta_m and w0 around the reference, as their 2^d facets.
+  Table 1 fixes rho_theta = 0.5 deg and bounds rho_w0 >= 0.5 deg/s: a subproblem that is infeasible is
+  solved again with the w0 ball widened (x ``rho_growth`` up to ``rho_omega_max_deg_s``); every following
+  iteration shrinks it back by the same factor, and the SCP converges only at the nominal radius.
+* Cost (eq. 63): the integral of ``tau^T W2 tau``, exact for held torques: ``sum_k tau[k]^T W2 tau[k] dt[k]``.
+* Convergence: eq. 44 (``eps_rel``), the last subproblem at the nominal w0 trust region, and the true flow
+  from every node under its torque landing on the next node within ``defect_tol`` (rad, rad/s; max norm):
+  a plan whose own linearisation has not converged is not a plan. Otherwise ``not_converged`` at
+  ``max_iter``, with the reason.
 
-Initial guess (Sec. 4.2): an eigenaxis rotation of the base (blended to the entry rate) and a
-straight joint-space path, both with smooth time scaling and discretely consistent with the
-propagation, so the first convex problem is built around a trajectory that meets every boundary
-condition.
+Initial guess (Sec. 4.2): an eigenaxis rotation of the base (blended to the entry rate) and a straight
+joint-space path, both with smooth time scaling (plus the decay of a non-zero initial rate), meeting every
+boundary condition; its torques are the inverse dynamics at each interval's midpoint.
+
+The result reports the accumulated angular-momentum drift of its rows, ``max_k |h_k - h_0 - sum_j<k
+(n0_j dt_j + (int lever) x f0_j)|`` (N m s, and relative to max |h|), which the files alone reproduce.
 """
 
 from __future__ import annotations
@@ -53,30 +57,31 @@ from scipy.spatial.transform import Rotation
 from ..config import Step2Config
 from ..model import conventions as cv
 from ..model.chaser import ChaserModel
-from ..model.comframe import reduced_dynamics, reduced_terms, reduced_terms_batch  # noqa: F401 (re-exported)
+from ..model.comframe import HeldFlow, held_flow, momentum_batch, reduced_terms_batch
+from ..model.dynamics import zoh
 from .conic import Builder, SCPResult, Structure, Subproblem
 
 Array = NDArray[np.float64]
 
+_DEBUG = bool(__import__("os").environ.get("CAPDET_DEBUG_STEP2"))
+
 
 @dataclass(frozen=True)
 class ReconfigurationProblem:
-    """Data of Problem 2. t [N2] nodes; f0 [N2 x 3]: Step 1's force averaged over each interval (last row:
-    the force at t_ps), inertial; f_knots [K+1], f_values [K x 3]: Step 1's zero-order-hold force itself.
+    """Data of Problem 2. t [N2] node times (s, increasing), inertial throughout.
 
-    Boundary values: q_init [4], theta_init [n] (at rest); q_ps [4], w_ps [3], theta_ps [n],
-    a_ps [3+n] (pre-set entry, eq. 79-82). Limits: joint_min/max [n], continuous [n] mask,
-    tau_max [n], n0_max.
+    Start (node 0): q_init [4], theta_init [n], and the generalised velocity w_init [3] / u_init [n] (None: at
+    rest). Pre-set entry (node N2, eq. 79-82): q_ps [4], w_ps [3], theta_ps [n] (and u_m = 0). Limits:
+    joint_min/max [n], continuous [n] mask, tau_max [n], n0_max, base_rate_max (rad/s, None: none).
+    Force: Step 1's zero-order hold, f_values[i] on [f_knots[i], f_knots[i+1]) (None: no force).
     """
 
     t: Array
-    f0: Array
     q_init: Array
     theta_init: Array
     q_ps: Array
     w_ps: Array
     theta_ps: Array
-    a_ps: Array
     joint_min: Array
     joint_max: Array
     continuous: NDArray[np.bool_]
@@ -84,157 +89,242 @@ class ReconfigurationProblem:
     n0_max: float
     f_knots: Array | None = None
     f_values: Array | None = None
+    w_init: Array | None = None
+    u_init: Array | None = None
+    base_rate_max: float | None = None
+
+    @property
+    def ubar_init(self) -> Array:
+        n = len(self.theta_init)
+        w = np.zeros(3) if self.w_init is None else np.asarray(self.w_init, float)
+        u = np.zeros(n) if self.u_init is None else np.asarray(self.u_init, float)
+        return np.concatenate([w, u])
+
+    def force(self, t: Array) -> Array:
+        """Step 1's force at times t [k], inertial [k x 3]."""
+        if self.f_knots is None or self.f_values is None:
+            return np.zeros((len(t), 3))
+        return zoh(self.f_knots, self.f_values, t)
 
 
 @dataclass
 class Trajectory2:
-    """Step 2 trajectory at the nodes: w0 [N x 3], u_m [N x n], theta [N x n], q0 [N x 4],
-    a [N x (3+n)], tau_bar [N x (3+n)] = [n0; tau_m]. Inertial, q0 xyzw."""
+    """Step 2 trajectory at the nodes: w0 [N x 3], u_m [N x n], theta [N x n], q0 [N x 4] (unit, xyzw), and the
+    held torques tau [(N-1) x (3+n)] = [n0; tau_m] of each interval. Inertial."""
 
     w0: Array
     u_m: Array
     theta: Array
     q0: Array
-    a: Array
     tau: Array
+
+    @property
+    def ubar(self) -> Array:
+        return np.hstack([self.w0, self.u_m])
+
+
+@dataclass
+class Rows2:
+    """Step 2's rows: every node and every Step 1 knot inside an interval. t [R]; q0 [R x 4], theta [R x n],
+    ubar [R x (3+n)] the state (a knot's from the flow of its interval's node); tau [R x (3+n)] the torque held
+    from the row to the next (the last row, t_ps, has none: NaN); node [R] the interval of each row."""
+
+    t: Array
+    q0: Array
+    theta: Array
+    ubar: Array
+    tau: Array
+    node: Array
 
 
 @dataclass
 class ReconfigurationResult(SCPResult):
-    """Step 2's SCP outcome (see SCPResult) with the trajectory, the exact-dynamics residual (N m), the
-    held controls (t_rows, interval index, tau_rows; see exact_controls) and the quaternion norm error."""
+    """Step 2's SCP outcome (see SCPResult) with the trajectory and its rows.
+
+    dynamics_residual: the largest defect of the returned nodes against the true flow of the interval before
+    (max norm over attitude rad, joint angles rad, rates rad/s); momentum_residual (N m s) and
+    momentum_residual_rel (of max |h_c|): the accumulated angular-momentum drift over the rows (module
+    docstring); quaternion_norm_error: largest | |q0| - 1 |; trust_region_widenings and rho_omega_final
+    (deg/s, of the last subproblem)."""
 
     trajectory: Trajectory2 | None = None
+    rows: Rows2 | None = None
     dynamics_residual: float | None = None
-    controls: tuple[Array, Array, Array] | None = None
+    momentum_residual: float | None = None
+    momentum_residual_rel: float | None = None
     quaternion_norm_error: float | None = None
     trust_region_widenings: int = 0
     rho_omega_final: float | None = None
 
 
-def linearize_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, a: Array,
-                    f0: Array) -> tuple[Array, Array, Array, Array, Array]:
-    """Batched :func:`linearized_dynamics` over N reference states ([N x ...] arrays)."""
-    N, m = ubar.shape
-    Hbar, cbar, K, derivs = reduced_terms_batch(model, data, q0, theta, ubar, accel_force=(a, f0))
-    assert derivs is not None
-    B_u, B_th = derivs
-    tau = np.einsum("nij,nj->ni", Hbar, a) + cbar + np.einsum("nij,nj->ni", K, f0)
-    B_phi = np.empty((N, m, 3))
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = 1.0
-        Ej = np.zeros((N, m))
-        Eu = np.zeros((N, m))
-        Ea = np.zeros((N, m))
-        Ej[:, :3] = np.cross(e, tau[:, :3])
-        Eu[:, :3] = np.cross(e, ubar[:, :3])
-        Ea[:, :3] = np.cross(e, a[:, :3])
-        B_phi[:, :, j] = (Ej - np.einsum("nij,nj->ni", B_u, Eu) - np.einsum("nij,nj->ni", Hbar, Ea)
-                          - np.einsum("nij,nj->ni", K, np.cross(e, f0)))
-    qn = q0 / np.linalg.norm(q0, axis=1, keepdims=True)
-    B_q = B_phi @ (2.0 * cv.quat_right_matrix(cv.quat_conj(qn))[:, :3, :])
-    return tau, Hbar, B_u, B_th, B_q
+# --------------------------------------------------------------------------- time grid of the flow
+@dataclass(frozen=True)
+class StepGrid:
+    """RK4 steps of every interval: h [K x M] (s), f [K x M x 3] (the held force of each step), start [K x M] step
+    start times, knot [K x M] whether a step starts at a Step 1 knot (a row), gauss [K x 2] the steps that start at
+    the interval's two Gauss points (where the linearisation is taken)."""
+
+    h: Array
+    f: Array
+    start: Array
+    knot: NDArray[np.bool_]
+    gauss: NDArray[np.int_]
 
 
-def linearized_dynamics(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, a: Array,
-                        f0: Array) -> tuple[Array, Array, Array, Array, Array]:
-    """tau_bar at the reference and its derivatives: (tau, H_bar, B_u, B_theta, B_q).
-
-    ``tau ~ tau_ref + H_bar (a - a_ref) + B_u (u - u_ref) + B_theta (theta - theta_ref) + B_q (q - q_ref)``.
-
-    * B_u, B_theta: analytic, from Pinocchio's RNEA derivatives at the CoM acceleration that the reduction
-      implies (see :func:`capdet_mc.model.comframe.reduced_terms_batch`).
-    * B_q: analytic, by equivariance: rotating the whole chaser by a small inertial ``dphi`` with inertial
-      u_bar, a, f0 held gives ``tau(dphi) = P tau_0(P^T u, P^T a, dR^T f0)``, ``P = blkdiag(dR, I)``, so
-      ``d tau / d phi_j = E_j tau - B_u E_j u - H_bar E_j a - K (e_j x f0)``; and
-      ``dphi = 2 vec(dq (x) q^*)`` maps it to the quaternion components.
-    """
-    out = linearize_batch(model, data, np.asarray(q0, float)[None], np.asarray(theta, float)[None],
-                          np.asarray(ubar, float)[None], np.asarray(a, float)[None], np.asarray(f0, float)[None])
-    return tuple(x[0] for x in out)  # type: ignore[return-value]
+GAUSS = (0.5 - np.sqrt(3) / 6, 0.5 + np.sqrt(3) / 6)
 
 
+def step_grid(prob: ReconfigurationProblem, steps: int | Array, max_step: float = np.inf) -> StepGrid:
+    """RK4 steps of every interval: step boundaries at every Step 1 knot inside it (so the force is constant on each
+    step) and at its two Gauss points; at least ``steps[k]`` (or ``steps``) steps and none longer than ``max_step``
+    (s): the extra steps go one at a time to the piece whose steps are longest (equal steps within a piece).
+    Intervals with fewer steps than the most are padded with zero-length steps at their end."""
+    t = prob.t
+    knots = prob.f_knots if prob.f_knots is not None else np.zeros(0)
+    K = len(t) - 1
+    want = np.broadcast_to(np.asarray(steps, dtype=int), (K,))
+    layout = []
+    for a, b, w in zip(t[:-1], t[1:], want, strict=True):
+        inner = knots[(knots > a + 1e-9) & (knots < b - 1e-9)]
+        g = a + (b - a) * np.asarray(GAUSS)
+        pts = sorted([(float(x), True) for x in inner] + [(float(x), False) for x in g if np.all(np.abs(inner - x) > 1e-9)])
+        e = np.array([a] + [p[0] for p in pts] + [b])
+        is_knot = [False] + [p[1] for p in pts]
+        length = np.diff(e)
+        count = np.maximum(1, np.ceil(length / max_step - 1e-9)).astype(int)
+        for _ in range(int(w) - int(count.sum())):
+            count[int(np.argmax(length / count))] += 1
+        layout.append((e, is_knot, length, count))
+    M = max(int(c.sum()) for *_, c in layout)
+    start = np.repeat(t[1:, None], M, axis=1).astype(float)
+    knot = np.zeros((K, M), dtype=bool)
+    gauss = np.zeros((K, 2), dtype=int)
+    h = np.zeros((K, M))
+    for k, (e, is_knot, length, count) in enumerate(layout):
+        j = 0
+        for a, kn, ln, c in zip(e[:-1], is_knot, length, count, strict=True):
+            start[k, j : j + c] = a + ln * np.arange(c) / c
+            h[k, j : j + c] = ln / c
+            knot[k, j] = kn
+            j += c
+        for i, frac in enumerate(GAUSS):
+            gauss[k, i] = int(np.argmin(np.abs(start[k, :j] - (t[k] + frac * (t[k + 1] - t[k])))))
+    f = prob.force((start + 0.5 * h).ravel()).reshape(K, M, 3)
+    return StepGrid(h, f, start, knot, gauss)
+
+
+def steps_needed(prob: ReconfigurationProblem, tr: Trajectory2, cfg: Step2Config) -> Array:
+    """RK4 steps per interval for a trajectory [K]: at least ``rk4_steps``, and enough that the base turns by at most
+    ``rk4_max_rotation_deg`` per step at the larger node rate of the interval."""
+    w = np.linalg.norm(tr.w0, axis=1)
+    turn = np.maximum(w[:-1], w[1:]) * np.diff(prob.t)
+    return np.maximum(cfg.rk4_steps, np.ceil(turn / np.deg2rad(cfg.rk4_max_rotation_deg) - 1e-9).astype(int))
+
+
+# --------------------------------------------------------------------------- initial guess
 def _smoothstep(tau: Array) -> tuple[Array, Array]:
     """Cubic 0 -> 1 with zero end slopes, and its derivative (per unit tau); tau clipped to [0, 1]."""
     tau = np.clip(tau, 0.0, 1.0)
     return 3 * tau**2 - 2 * tau**3, 6 * tau * (1 - tau)
 
 
-def initial_guess(prob: ReconfigurationProblem, spin_inertia: float | None = None) -> Trajectory2:
-    """Initial guess of Sec. 4.2: straight joint-space path and an eigenaxis base rotation.
+def _decay(t: Array, T_d: float) -> tuple[Array, Array]:
+    """(1 - smoothstep(t / T_d), its integral from 0): a rate factor decaying from 1 to 0 over [0, T_d]."""
+    x = np.clip(t / T_d, 0.0, 1.0)
+    s, _ = _smoothstep(x)
+    return 1.0 - s, np.minimum(t, T_d) - T_d * (x**3 - 0.5 * x**4)
 
-    Joints: ``theta_init -> theta_ps`` along a straight line with a smooth (cubic) time scaling,
-    integrated with the transcription's own rule so eq. 67 holds exactly. Base: the eigenaxis
-    rotation that brings ``q_init`` to the attitude needed at t_ps is done first, in the body frame;
-    the base is then spun up to the entry rate ``w_ps`` about a fixed axis over the last ``T_b``
-    seconds, ``T_b`` sized so the guess needs at most about half the base torque
-    (``spin_inertia`` * |w_ps| / n0_max). The attitude path is the exact composition
-    ``q(t) = q_spin(t) (x) q_eig(t)``-like closed form ``q_a(t) (x) delta(t)``; its rate is analytic,
-    so every boundary condition (eq. 79-82) holds at the guess.
+
+def initial_guess(prob: ReconfigurationProblem, spin_inertia: float | None = None) -> Trajectory2:
+    """Initial guess of Sec. 4.2: straight joint-space path and an eigenaxis base rotation (tau left zero).
+
+    Joints: ``theta_init -> theta_ps`` along a straight line with a smooth (cubic) time scaling; a non-zero
+    initial rate ``u_init`` decays smoothly over the first ``T_d`` seconds, its displacement taken out of the
+    line. Base: ``q(t) = q_b(t) (x) q_a(t) (x) delta(t)``: ``q_b`` the decay of the initial rate ``w_init`` about its
+    fixed axis over ``[0, T_d]``, ``q_a`` a spin-up about the fixed axis ``R_b(T)^T w_ps`` over the last ``T_b``
+    seconds (``T_b`` sized so the guess needs at most about half the base torque, ``spin_inertia`` |w_ps| / n0_max),
+    and ``delta`` the body-frame eigenaxis rotation that brings the composition to ``q_ps`` over ``[0, T - T_b]``
+    (``T_d = T - T_b``). Rates are analytic, so every boundary condition (start, eq. 79-82) holds.
     """
     t = prob.t
-    dt = np.diff(t)
     T = t[-1] - t[0]
-    tau = (t - t[0]) / T
-    s, ds = _smoothstep(tau)
+    tt = t - t[0]
+    s, ds = _smoothstep(tt / T)
     ds = ds / T
-
-    def integrate_rates(rate: Array) -> Array:
-        return np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt)])
-
-    unit = integrate_rates(ds)[-1]
-    u_m = np.outer(ds / unit, prob.theta_ps - prob.theta_init)
-    theta = prob.theta_init + np.vstack([integrate_rates(u_m[:, i]) for i in range(u_m.shape[1])]).T
-    # spin-up about the fixed axis of w_ps over the last T_b seconds
     w_ps_norm = float(np.linalg.norm(prob.w_ps))
     inertia = spin_inertia if spin_inertia is not None else 50.0
     T_b = float(np.clip(3.0 * inertia * w_ps_norm / prob.n0_max, 0.3 * T, 0.7 * T))
-    tb = (t - (t[-1] - T_b)) / T_b
+    T_d = T - T_b
+    g, G = _decay(tt, T_d)
+    ub0 = prob.ubar_init
+    w_i, u_i = ub0[:3], ub0[3:]
+    chord = prob.theta_ps - prob.theta_init - u_i * G[-1]
+    theta = prob.theta_init + np.outer(G, u_i) + np.outer(s, chord)
+    u_m = np.outer(g, u_i) + np.outer(ds, chord)
+    q_b = cv.quat_exp(0.5 * G[:, None] * w_i[None, :])
+    Rb_T = cv.quat_to_matrix(q_b[-1])
+    w_a = Rb_T.T @ prob.w_ps
+    tb = (tt - (T - T_b)) / T_b
     beta, _ = _smoothstep(tb)
-    # B(t) = int beta dt over the ramp (closed form of the cubic): T_b (tb^3 - tb^4 / 2) for tb in [0, 1]
     tbc = np.clip(tb, 0.0, 1.0)
-    B = T_b * (tbc**3 - 0.5 * tbc**4)
-    q_a = cv.quat_mul(cv.quat_exp(0.5 * B[:, None] * prob.w_ps[None, :]), prob.q_init[None, :])
-    # body-frame eigenaxis correction over the first T - T_b seconds
-    q_a_end = q_a[-1]
-    delta_end = cv.quat_mul(cv.quat_conj(q_a_end), prob.q_ps)
+    B = T_b * (tbc**3 - 0.5 * tbc**4)  # int beta dt (closed form of the cubic)
+    q_a = cv.quat_mul(cv.quat_exp(0.5 * B[:, None] * w_a[None, :]), prob.q_init[None, :])
+    qba = cv.quat_mul(q_b, q_a)
+    delta_end = cv.quat_mul(cv.quat_conj(qba[-1]), prob.q_ps)
     if delta_end[3] < 0:
         delta_end = -delta_end
     psi = Rotation.from_quat(delta_end).as_rotvec()
-    sc, dsc = _smoothstep((t - t[0]) / (T - T_b))
-    dsc = dsc / (T - T_b)
-    delta = cv.quat_exp(0.5 * sc[:, None] * psi[None, :])
-    q = cv.quat_mul(q_a, delta)
-    R_a = cv.quat_to_matrix(q_a)
-    w = beta[:, None] * prob.w_ps[None, :] + np.einsum("kij,j->ki", R_a, psi) * dsc[:, None]
-    w[0] = 0.0
+    sc, dsc = _smoothstep(tt / T_d)
+    dsc = dsc / T_d
+    q = cv.quat_mul(qba, cv.quat_exp(0.5 * sc[:, None] * psi[None, :]))
+    R_b = cv.quat_to_matrix(q_b)
+    R_ba = cv.quat_to_matrix(qba)
+    w = (g[:, None] * w_i[None, :] + beta[:, None] * np.einsum("kij,j->ki", R_b, w_a)
+         + np.einsum("kij,j->ki", R_ba, psi) * dsc[:, None])
+    w[0] = w_i
     w[-1] = prob.w_ps
-    ubar = np.hstack([w, u_m])
-    a = np.zeros_like(ubar)
-    a[:-1] = np.diff(ubar, axis=0) / dt[:, None]
-    a[-1] = prob.a_ps
-    return Trajectory2(w, u_m, theta, q, a, np.zeros_like(ubar))
+    return Trajectory2(w, u_m, theta, q, np.zeros((len(t) - 1, 3 + len(prob.theta_init))))
+
+
+def guess_torques(model: ChaserModel, data: object, prob: ReconfigurationProblem, tr: Trajectory2) -> Array:
+    """Held torques [(N-1) x (3+n)] for a guessed trajectory: the inverse dynamics (eq. 59) at each interval's
+    midpoint state with its mean acceleration and mean force (what the old midpoint transcription imposed)."""
+    qn = tr.q0 / np.linalg.norm(tr.q0, axis=1, keepdims=True)
+    qm = qn[:-1] + qn[1:]
+    ub = tr.ubar
+    dt = np.diff(prob.t)
+    a = np.diff(ub, axis=0) / dt[:, None]
+    Hb, cb, K, _ = reduced_terms_batch(model, data, qm, 0.5 * (tr.theta[:-1] + tr.theta[1:]), 0.5 * (ub[:-1] + ub[1:]))
+    fm = prob.force(0.5 * (prob.t[:-1] + prob.t[1:]))
+    return np.einsum("nij,nj->ni", Hb, a) + cb + np.einsum("nij,nj->ni", K, fm)
+
+
+# --------------------------------------------------------------------------- the convex subproblem
+def _log(q: Array) -> Array:
+    """Rotation vector of unit quaternions [..., 4] -> [..., 3] (shortest rotation)."""
+    return Rotation.from_quat(np.asarray(q).reshape(-1, 4)).as_rotvec().reshape(np.shape(q)[:-1] + (3,))
 
 
 class _Layout:
-    """Variable indices of Problem 2 for N nodes and n joints."""
+    """Variable indices of Problem 2 for N nodes and n joints: per node u_bar, theta, dphi; per interval tau."""
 
     def __init__(self, N: int, n: int) -> None:
         m = 3 + n
         self.N, self.n, self.m = N, n, m
+        self.D = 3 + n + m
         off = 0
 
-        def take(width: int) -> Array:
+        def take(rows: int, width: int) -> Array:
             nonlocal off
-            idx = off + np.arange(N * width).reshape(N, width)
-            off += N * width
+            idx = off + np.arange(rows * width).reshape(rows, width)
+            off += rows * width
             return idx
 
-        self.U = take(m)
-        self.TH = take(n)
-        self.Q = take(4)
-        self.TAU = take(m)
+        self.U = take(N, m)
+        self.TH = take(N, n)
+        self.PHI = take(N, 3)
+        self.TAU = take(N - 1, m)
+        self.X = np.hstack([self.PHI, self.TH, self.U])  # the flow's tangent state order [dphi; theta; u_bar]
         self.size = off
 
 
@@ -245,16 +335,16 @@ class _Problem2:
         N = len(prob.t)
         n = len(prob.theta_init)
         L = _Layout(N, n)
-        self.L = L
-        self.prob = prob
-        self.f_dyn = prob.f0
-        m = L.m
+        self.L, self.prob, self.cfg = L, prob, cfg
+        m, D = L.m, L.D
         dt = np.diff(prob.t)
         self.dt = dt
+        self.grid = step_grid(prob, cfg.rk4_steps, cfg.rk4_max_step)
+        self.min_steps = np.full(N - 1, cfg.rk4_steps)  # per interval; raised where RK4's error estimate asks for it
         B = Builder(L.size)
         vals: list[Array] = []
         K = N - 1
-        rhs: list[tuple[Array, Array | float]] = []  # (rows, values) of b, filled once the row count is known
+        rhs: list[tuple[Array, Array | float]] = []
 
         def rows_of(count: int, width: int) -> Array:
             return B.add_rows(count * width) + np.arange(count * width).reshape(count, width)
@@ -269,214 +359,270 @@ class _Problem2:
             vals.append(np.broadcast_to(np.asarray(value, float), idx.shape).ravel().copy())
             return idx
 
-        # ---------------- zero cone
-        eye(rows_of(1, m)[0], L.U[0], 1.0, 0.0)
+        # ---------------- zero cone: start, flow defects, pre-set entry (eq. 79-82)
+        eye(rows_of(1, m)[0], L.U[0], 1.0, prob.ubar_init)
         eye(rows_of(1, n)[0], L.TH[0], 1.0, prob.theta_init)
-        eye(rows_of(1, 4)[0], L.Q[0], 1.0, prob.q_init)
-        # eq. 64 is solved for the accelerations, a[k] = (u[k+1] - u[k]) / dt, which are substituted
-        # (the last node's is the pre-set's entry acceleration); eq. 67 then reads
-        # theta[k+1] = theta[k] + dt (u_m[k] + u_m[k+1]) / 2
-        r = rows_of(K, n)
-        half_dt = -0.5 * dt[:, None] * np.ones(n)
-        eye(r, L.TH[1:], 1.0, 0.0)
-        eye(r, L.TH[:-1], -1.0, 0.0)
-        eye(r, L.U[:-1, 3:], half_dt, 0.0)
-        eye(r, L.U[1:, 3:], half_dt, 0.0)
-        # eq. 74 (values per iteration)
-        self.q_rows_arr = rows_of(K, 4)
-        eye(self.q_rows_arr, L.Q[1:], 1.0, 0.0)
-        self.iq = [dense(self.q_rows_arr, L.Q[:-1]), dense(self.q_rows_arr, L.U[:-1, :3]),
-                   dense(self.q_rows_arr, L.U[1:, :3])]
-        # eq. 75 (values per iteration), at interval midpoints: tau[k] is held on [t_k, t_k+1) and
-        # produces the interval's constant acceleration a[k] at the midpoint state (second order);
-        # the last node carries the pre-set's entry torque.
-        self.d_rows_arr = rows_of(N, m)
-        eye(self.d_rows_arr, L.TAU, 1.0, 0.0)
-        mid = self.d_rows_arr[:-1]
-        self.id_mid = [dense(mid, X[:-1]) for X in (L.U, L.TH, L.Q)] + [dense(mid, X[1:]) for X in (L.U, L.TH, L.Q)]
-        self.id_last = [dense(self.d_rows_arr[-1], X[-1]) for X in (L.U, L.TH, L.Q)]
-        # eq. 79-82 and the entry acceleration
+        self.r_phi0 = rows_of(1, 3)[0]
+        eye(self.r_phi0, L.PHI[0], 1.0, 0.0)
+        self.r_def = rows_of(K, D)
+        eye(self.r_def, L.X[1:], 1.0, 0.0)
+        self.i_phi = dense(self.r_def, L.X[:-1])
+        self.i_gam = dense(self.r_def, L.TAU)
         eye(rows_of(1, n)[0], L.TH[N - 1], 1.0, prob.theta_ps)
-        eye(rows_of(1, n)[0], L.U[N - 1, 3:], 1.0, 0.0)
-        eye(rows_of(1, 3)[0], L.U[N - 1, :3], 1.0, prob.w_ps)
-        dense(rows_of(1, 3)[0], L.Q[N - 1], cv.quat_left_matrix(cv.quat_conj(prob.q_ps))[:3].ravel())
+        eye(rows_of(1, m)[0], L.U[N - 1], 1.0, np.concatenate([prob.w_ps, np.zeros(n)]))
+        self.r_phiN = rows_of(1, 3)[0]
+        eye(self.r_phiN, L.PHI[N - 1], 1.0, 0.0)
         n_zero = B.n_rows
 
         # ---------------- non-negative cone
         lim = np.where(~prob.continuous)[0]
-        if len(lim):  # eq. 76, per node: upper then lower limits
+        self.lim = lim
+        if len(lim):  # eq. 76 at the nodes: upper then lower
             r = rows_of(N, 2 * len(lim))
             eye(r[:, : len(lim)], L.TH[:, lim], 1.0, prob.joint_max[lim])
             eye(r[:, len(lim) :], L.TH[:, lim], -1.0, -prob.joint_min[lim])
-        r = rows_of(N, 2 * n)  # eq. 77
+            # between the nodes: the Bernstein points theta + u dt / 2 and theta + (u + u') dt / 2 (+- nu dt^2 / 2)
+            nl = len(lim)
+            hd = 0.5 * dt[:, None] * np.ones(nl)
+            r1 = rows_of(K, 2 * nl)
+            for sign, rr, bound in ((1.0, r1[:, :nl], prob.joint_max[lim]), (-1.0, r1[:, nl:], -prob.joint_min[lim])):
+                eye(rr, L.TH[:-1][:, lim], sign, bound)
+                B.block(rr, L.U[:-1][:, 3 + lim])
+                vals.append((sign * hd).ravel())
+            r2 = rows_of(K, 2 * nl)
+            for sign, rr, bound in ((1.0, r2[:, :nl], prob.joint_max[lim]), (-1.0, r2[:, nl:], -prob.joint_min[lim])):
+                eye(rr, L.TH[:-1][:, lim], sign, bound)
+                B.block(rr, L.U[:-1][:, 3 + lim])
+                vals.append((sign * hd).ravel())
+                B.block(rr, L.U[1:][:, 3 + lim])
+                vals.append((sign * hd).ravel())
+            self.r_mid = r2
+            self.mid_bound = np.concatenate([prob.joint_max[lim], -prob.joint_min[lim]])
+        r = rows_of(K, 2 * n)  # eq. 77 on the held joint torques
         eye(r[:, :n], L.TAU[:, 3:], 1.0, prob.tau_max)
         eye(r[:, n:], L.TAU[:, 3:], -1.0, prob.tau_max)
-        rho_th = np.deg2rad(cfg.rho_theta_deg)
-        rho_w = np.deg2rad(cfg.rho_omega_deg_s)
-        # eq. 61-62: the L1 ball |x - x_ref|_1 <= rho as its 2^d facets sigma . (x - x_ref) <= rho,
-        # sigma in {-1, 1}^d (exact, no auxiliary variables); per node the joint facets, then the base's
+        self.rho_th = self.rho_th_nominal = np.deg2rad(cfg.rho_theta_deg)
+        self.rho_w = self.rho_nominal = np.deg2rad(cfg.rho_omega_deg_s)
+        # eq. 61-62: the L1 ball |x - x_ref|_1 <= rho as its 2^d facets sigma . (x - x_ref) <= rho
         self.signs_th = np.array(np.meshgrid(*[[-1.0, 1.0]] * n)).reshape(n, -1).T
         self.signs_w = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T
         r = rows_of(N, len(self.signs_th) + len(self.signs_w))
-        self.tr_th_arr, self.tr_w_arr = r[:, : len(self.signs_th)], r[:, len(self.signs_th) :]
-        dense(self.tr_th_arr, L.TH, np.tile(self.signs_th.ravel(), (N, 1)))
-        dense(self.tr_w_arr, L.U[:, :3], np.tile(self.signs_w.ravel(), (N, 1)))
-        rhs += [(self.tr_th_arr, rho_th), (self.tr_w_arr, rho_w)]
-        self.rho_th, self.rho_w = rho_th, rho_w
+        self.tr_th, self.tr_w = r[:, : len(self.signs_th)], r[:, len(self.signs_th) :]
+        dense(self.tr_th, L.TH, np.tile(self.signs_th.ravel(), (N, 1)))
+        dense(self.tr_w, L.U[:, :3], np.tile(self.signs_w.ravel(), (N, 1)))
         n_nonneg = B.n_rows - n_zero
-        # ---------------- second-order cones: |n0| <= n0_max (eq. 78)
-        r = rows_of(N, 4)
+        # ---------------- second-order cones: |n0| <= n0_max per interval (eq. 78), |w0| <= max per node
+        r = rows_of(K, 4)
         eye(r[:, 1:], L.TAU[:, :3], -1.0, 0.0)
         rhs.append((r[:, 0], prob.n0_max))
+        soc = [4] * K
+        if prob.base_rate_max is not None:
+            r = rows_of(N, 4)
+            eye(r[:, 1:], L.U[:, :3], -1.0, 0.0)
+            rhs.append((r[:, 0], prob.base_rate_max))
+            soc += [4] * N
         A_pat, perm = B.pattern()
         b = np.zeros(B.n_rows)
         for rows, value in rhs:
             b[rows] = value
-        # ---------------- cost (eq. 63)
-        wts = np.concatenate([dt, [0.0]])  # held torque on each interval: exact integral of tau^T W2 tau
+        # ---------------- cost (eq. 63): held torques, exact integral
         pdiag = np.zeros(L.size)
-        pdiag[L.TAU] = 2.0 * cfg.weight * wts[:, None]
-        P = sp.triu(sp.diags(pdiag)).tocsc()
+        pdiag[L.TAU] = 2.0 * cfg.weight * dt[:, None]
         self.values = np.concatenate(vals)
         self.b = b
         self.q = np.zeros(L.size)
-        self.sub = Subproblem(Structure(L.size, P, A_pat, perm, n_zero, n_nonneg, [4] * N), backend, facets)
+        self.sub = Subproblem(Structure(L.size, sp.diags(pdiag).tocsc(), A_pat, perm, n_zero, n_nonneg, soc), backend,
+                              facets)
+        self.flow: HeldFlow | None = None
+        self.counts = np.full(N - 1, -1)
 
-    def update(self, model: ChaserModel, data: object, ref: Trajectory2) -> None:
-        """Re-linearise about the reference trajectory (eq. 74, 75) and move the trust regions."""
-        L, dt = self.L, self.dt
-        qn = ref.q0 / np.linalg.norm(ref.q0, axis=1, keepdims=True)
-        wm = 0.5 * (ref.w0[1:] + ref.w0[:-1])
-        half = wm * dt[:, None] / 2
-        E = cv.quat_exp(half)
-        Lm = cv.quat_left_matrix(E)  # d(E (x) q)/dq
-        G = np.einsum("kij,kjl->kil", cv.quat_right_matrix(qn[:-1]), cv.quat_exp_jacobian(half)) * (dt[:, None, None] / 2)
+    def update(self, model: ChaserModel, data: object, ref: Trajectory2) -> float:
+        """Re-linearise about the reference (its true flow and derivatives), move the trust regions; returns the
+        reference's largest flow defect (max norm: attitude rad, joint angles rad, rates rad/s)."""
+        L, prob = self.L, self.prob
+        counts = np.maximum(self.min_steps, steps_needed(prob, ref, self.cfg))
+        if not np.array_equal(counts, self.counts):
+            self.grid = step_grid(prob, counts, self.cfg.rk4_max_step)
+            self.counts = counts
+        g = self.grid
+        ub = ref.ubar
+        fl = held_flow(model, data, ref.q0[:-1], ref.theta[:-1], ub[:-1], ref.tau, g.h, g.f, gauss=g.gauss)
+        self.flow = fl
+        assert fl.Phi is not None and fl.Gamma is not None
         K = L.N - 1
-        self.values[self.iq[0]] = -Lm.reshape(K, -1)
-        self.values[self.iq[1]] = -0.5 * G.reshape(K, -1)
-        self.values[self.iq[2]] = -0.5 * G.reshape(K, -1)
-        # q[k+1] - Lm q[k] - G w_mid = E (x) q_ref - Lm q_ref - G w_mid_ref = -G w_mid_ref
-        self.b[self.q_rows_arr] = -np.einsum("kij,kj->ki", G, wm)
-        q_ref, th_ref, u_ref = midpoint_states(ref)
-        tau, Hbar, B_u, B_th, B_q = linearize_batch(model, data, q_ref, th_ref, u_ref, ref.a, self.f_dyn)
-        rhs = (tau - np.einsum("nij,nj->ni", Hbar, ref.a) - np.einsum("nij,nj->ni", B_u, u_ref)
-               - np.einsum("nij,nj->ni", B_th, th_ref) - np.einsum("nij,nj->ni", B_q, q_ref))
-        rhs[-1] += Hbar[-1] @ self.prob.a_ps  # the last node's acceleration is a constant
-        # intervals: a = (u[k+1] - u[k]) / dt, midpoint state = mean of the two nodes
-        Hd = Hbar[:-1] / dt[:, None, None]
-        blocks = (Hd - 0.5 * B_u[:-1], -0.5 * B_th[:-1], -0.5 * B_q[:-1], -Hd - 0.5 * B_u[:-1], -0.5 * B_th[:-1], -0.5 * B_q[:-1])
-        for idx, blk in zip(self.id_mid, blocks, strict=True):
-            self.values[idx] = blk.reshape(K, -1)
-        for idx, blk in zip(self.id_last, (-B_u[-1], -B_th[-1], -B_q[-1]), strict=True):
-            self.values[idx] = blk.ravel()
-        # tau - H a - B (x - x_ref) = tau_ref - H a_ref, with x the (midpoint) state
-        self.b[self.d_rows_arr] = rhs
-        self.b[self.tr_th_arr] = self.rho_th + ref.theta @ self.signs_th.T
-        self.b[self.tr_w_arr] = self.rho_w + ref.w0 @ self.signs_w.T
+        self.values[self.i_phi] = -fl.Phi.reshape(K, -1)
+        self.values[self.i_gam] = -fl.Gamma.reshape(K, -1)
+        d_att = _log(cv.quat_mul(fl.q[:, -1], cv.quat_conj(ref.q0[1:])))
+        end = np.hstack([d_att, fl.theta[:, -1], fl.ubar[:, -1]])
+        x_ref = np.hstack([np.zeros((K, 3)), ref.theta[:-1], ub[:-1]])
+        self.b[self.r_def] = (end - np.einsum("kij,kj->ki", fl.Phi, x_ref) - np.einsum("kij,kj->ki", fl.Gamma, ref.tau))
+        self.b[self.r_phi0] = _log(cv.quat_mul(prob.q_init, cv.quat_conj(ref.q0[0])))
+        self.b[self.r_phiN] = _log(cv.quat_mul(prob.q_ps, cv.quat_conj(ref.q0[-1])))
+        if len(self.lim):
+            # nu: the joint acceleration's largest deviation from the interval mean, over the reference's RK stages
+            a_bar = (fl.ubar[:, -1, 3:] - ub[:-1, 3:]) / self.dt[:, None]
+            nu = np.maximum(fl.a_max[:, 3:] - a_bar, a_bar - fl.a_min[:, 3:])[:, self.lim]
+            margin = self.cfg.joint_path_safety * nu * 0.5 * self.dt[:, None] ** 2
+            self.b[self.r_mid] = self.mid_bound[None, :] - np.hstack([margin, margin])
+        self.b[self.tr_th] = self.rho_th + ref.theta @ self.signs_th.T
+        self.b[self.tr_w] = self.rho_w + ref.w0 @ self.signs_w.T
+        defect = np.hstack([d_att, fl.theta[:, -1] - ref.theta[1:], fl.ubar[:, -1] - ub[1:]])
+        return float(np.abs(defect).max())
 
-    def widen_omega(self, factor: float, cap: float) -> bool:
-        """Widen the w0 trust region (eq. 62) by ``factor`` up to ``cap`` (rad/s); False when already at the cap."""
-        if self.rho_w >= cap * (1 - 1e-12):
+    def set_rho_omega(self, rho: float) -> None:
+        """Set the w0 trust region (eq. 62) radius, rad/s."""
+        self.b[self.tr_w] += rho - self.rho_w  # b = rho + sigma . w_ref
+        self.rho_w = rho
+
+    def set_rho_theta(self, rho: float) -> None:
+        """Set the theta_m trust region (eq. 61) radius, rad."""
+        self.b[self.tr_th] += rho - self.rho_th
+        self.rho_th = rho
+
+    def integration_error(self, model: ChaserModel, data: object, ref: Trajectory2) -> Array:
+        """RK4's error estimate per interval [K] (max norm, as the defect): how far the flow with every step halved
+        ends from the current one (the flow of :meth:`update` must be the reference's)."""
+        assert self.flow is not None
+        g = self.grid
+        K, M = g.h.shape
+        h = np.repeat(g.h / 2, 2, axis=1)
+        start = np.stack([g.start, g.start + g.h / 2], axis=2).reshape(K, 2 * M)
+        f = self.prob.force((start + 0.5 * h).ravel()).reshape(K, 2 * M, 3)
+        fl = held_flow(model, data, ref.q0[:-1], ref.theta[:-1], ref.ubar[:-1], ref.tau, h, f)
+        c = self.flow
+        d_att = _log(cv.quat_mul(fl.q[:, -1], cv.quat_conj(c.q[:, -1])))
+        return np.abs(np.hstack([d_att, fl.theta[:, -1] - c.theta[:, -1], fl.ubar[:, -1] - c.ubar[:, -1]])).max(axis=1)
+
+    def refine(self, err: Array, target: float) -> bool:
+        """Raise the step counts of the intervals whose RK4 error estimate exceeds the target (RK4's error falls as
+        the fourth power of the step); False when none does."""
+        bad = err > target
+        if not np.any(bad):
             return False
-        new = min(self.rho_w * factor, cap)
-        self.b[self.tr_w_arr] += new - self.rho_w  # b = rho + sigma . w_ref
-        self.rho_w = new
+        grow = np.ceil((err[bad] / target) ** 0.25 * 1.2).astype(int)
+        have = (self.grid.h > 0).sum(axis=1)
+        self.min_steps[bad] = np.maximum(have[bad] * np.maximum(grow, 2), self.min_steps[bad])
         return True
 
-    def unpack(self, z: Array) -> Trajectory2:
+    def unpack(self, z: Array, ref: Trajectory2) -> Trajectory2:
         L = self.L
         U = z[L.U]
-        a = np.empty_like(U)
-        a[:-1] = np.diff(U, axis=0) / self.dt[:, None]
-        a[-1] = self.prob.a_ps
-        return Trajectory2(U[:, :3].copy(), U[:, 3:].copy(), z[L.TH].copy(), z[L.Q].copy(), a, z[L.TAU].copy())
+        q = cv.quat_mul(cv.quat_exp(0.5 * z[L.PHI]), ref.q0 / np.linalg.norm(ref.q0, axis=1, keepdims=True))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        return Trajectory2(U[:, :3].copy(), U[:, 3:].copy(), z[L.TH].copy(), q, z[L.TAU].copy())
 
 
-def midpoint_states(tr: Trajectory2) -> tuple[Array, Array, Array]:
-    """(q0 [N x 4], theta [N x n], u_bar [N x (3+n)]) where the transcription imposes the dynamics: the
-    midpoint of each interval (unit quaternion of the mean), then the last node itself."""
-    qn = tr.q0 / np.linalg.norm(tr.q0, axis=1, keepdims=True)
-    ubar = np.hstack([tr.w0, tr.u_m])
-    q = np.vstack([qn[:-1] + qn[1:], qn[-1:]])
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    th = np.vstack([0.5 * (tr.theta[:-1] + tr.theta[1:]), tr.theta[-1:]])
-    u = np.vstack([0.5 * (ubar[:-1] + ubar[1:]), ubar[-1:]])
-    return q, th, u
+# --------------------------------------------------------------------------- rows and their momentum balance
+def plan_rows(model: ChaserModel, data: object, prob: ReconfigurationProblem, tr: Trajectory2,
+              grid: StepGrid) -> tuple[Rows2, float, float]:
+    """Rows of a Step 2 trajectory (see :class:`Rows2`) and their accumulated angular-momentum drift
+    ``max_k |h_k - h_0 - sum_j<k impulse_j|`` (N m s, and relative to max_k |h_k|): h_c from each row's state,
+    impulse ``n0 dt + (int (c_base - r_c) dt) x f0`` with the lever integrated along the true flow (RK4 stages)."""
+    ub = tr.ubar
+    fl = held_flow(model, data, tr.q0[:-1], tr.theta[:-1], ub[:-1], tr.tau, grid.h, grid.f, lever=True)
+    K, M = grid.h.shape
+    # impulse of every step, then of every row interval (a row starts at each node and at each knot)
+    step_imp = tr.tau[:, None, :3] * grid.h[..., None] + np.cross(fl.lever_integral, grid.f)
+    is_row = grid.knot.copy()
+    is_row[:, 0] = True
+    row_id = np.cumsum(is_row.ravel()) - 1
+    R = int(row_id[-1]) + 2  # the rows that start a step, and the last node
+    imp = np.zeros((R - 1, 3))
+    np.add.at(imp, row_id, step_imp.reshape(-1, 3))
+    kk, jj = np.nonzero(is_row)
+    t_rows = np.concatenate([grid.start[kk, jj], prob.t[-1:]])
+    q = np.vstack([fl.q[kk, jj], tr.q0[-1:]])
+    th = np.vstack([fl.theta[kk, jj], tr.theta[-1:]])
+    u = np.vstack([fl.ubar[kk, jj], ub[-1:]])
+    tau = np.vstack([tr.tau[kk], np.full((1, 3 + len(prob.theta_init)), np.nan)])
+    rows = Rows2(t_rows, q, th, u, tau, np.concatenate([kk, [K]]))
+    h = momentum_batch(model, data, q, th, u)
+    drift = np.linalg.norm(h - h[0] - np.vstack([np.zeros((1, 3)), np.cumsum(imp, axis=0)]), axis=1)
+    worst = float(drift.max())
+    return rows, worst, worst / max(float(np.linalg.norm(h, axis=1).max()), 1e-12)
 
 
-def exact_controls(model: ChaserModel, data: object, prob: ReconfigurationProblem,
-                   tr: Trajectory2) -> tuple[Array, tuple[Array, Array, Array]]:
-    """Exact-dynamics torques for the planned motion.
-
-    Returns (tau [N x (3+n)], (t_rows [R], k_rows [R], tau_rows [R x (3+n)])). ``tau[k]`` is what the
-    exact dynamics need for a[k] at interval k's midpoint state with the interval-mean force (the
-    transcription's own convention; last node at the node). The rows are the torques as *held*: the
-    interval's torque changes only where Step 1's held force changes (at Step 1's knots), so there is a
-    row at every Step 2 node before t_ps and at every Step 1 knot inside (0, t_ps); the last row is t_ps
-    with the pre-set's entry torque. Each row's torque is held until the next row.
-    """
-    Hb, cb, K, _ = reduced_terms_batch(model, data, *midpoint_states(tr))
-    base = np.einsum("nij,nj->ni", Hb, tr.a) + cb
-    tau = base + np.einsum("nij,nj->ni", K, prob.f0)
-    t = prob.t
-    N = len(t)
-    knots = prob.f_knots if prob.f_knots is not None else np.zeros(0)
-    t_rows = np.unique(np.concatenate([t, knots[(knots > t[0]) & (knots < t[-1])]]))
-    k_rows = np.clip(np.searchsorted(t, t_rows, side="right") - 1, 0, N - 1)
-    f_rows = prob.f0[k_rows].copy()
-    if prob.f_values is not None:
-        held = k_rows < N - 1
-        kk = np.clip(np.searchsorted(knots, t_rows, side="right") - 1, 0, len(prob.f_values) - 1)
-        f_rows[held] = prob.f_values[kk[held]]
-    tau_rows = base[k_rows] + np.einsum("rij,rj->ri", K[k_rows], f_rows)
-    return tau, (t_rows, k_rows, tau_rows)
-
-
-def _within_limits(prob: ReconfigurationProblem, tau: Array, rtol: float = 1e-6) -> bool:
-    ok_joint = np.all(np.abs(tau[:, 3:]) <= prob.tau_max * (1 + rtol))
-    ok_base = np.all(np.linalg.norm(tau[:, :3], axis=1) <= prob.n0_max * (1 + rtol))
-    return bool(ok_joint and ok_base)
-
-
+# --------------------------------------------------------------------------- SCP
 def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg: Step2Config, backend: str,
                           facets: int = 32, spin_inertia: float | None = None) -> ReconfigurationResult:
-    """Solve Problem 2 by SCP; stop when |J_k - J_k-1| <= eps |J_k-1| (eq. 44)."""
+    """Solve Problem 2 by SCP.
+
+    The SCP proper (at most ``max_iter`` subproblems) runs until the cost changes by at most ``eps_rel`` (eq. 44)
+    and the last subproblem had no widened w0 trust region (after a widening every iteration shrinks it back by
+    ``rho_growth``). Then, in at most ``polish_iterations`` more, the iterate settles onto the true flow: both trust
+    regions shrink by ``polish_factor`` per iteration (the linearisation error falls with the square of the step)
+    until every node is met within ``defect_tol``; before accepting, RK4's own error is estimated with twice the
+    steps, and if it exceeds a quarter of ``defect_tol`` the steps are doubled and the polishing goes on.
+    Otherwise the outcome is ``not_converged`` with the reason.
+    """
     t0 = time.perf_counter()
     data = model.new_data()
     res = ReconfigurationResult(status="error", iterations=0)
-    ref = initial_guess(prob, spin_inertia)
     p2 = _Problem2(prob, cfg, backend, facets)
+    ref = initial_guess(prob, spin_inertia)
+    ref.tau = guess_torques(model, data, prob, ref)
+    p2.update(model, data, ref)
+    rho_max = np.deg2rad(cfg.rho_omega_max_deg_s)
     prev = None
-    for k in range(1, cfg.max_iter + 1):
-        p2.update(model, data, ref)
+    why = ""
+    polish = 0  # polishing iterations so far
+    k = 0
+    while True:
+        k += 1
+        if polish == 0 and k > cfg.max_iter or polish > cfg.polish_iterations:
+            res.status = "not_converged"
+            res.message = f"step 2: no convergence in {k - 1} iterations: {why}"
+            break
+        if polish == 0 and p2.rho_w > p2.rho_nominal * (1 + 1e-12):  # after a widening: back towards nominal
+            p2.set_rho_omega(max(p2.rho_w / cfg.rho_growth, p2.rho_nominal))
         out = p2.sub.solve(p2.values, p2.b, p2.q)
-        # an infeasible subproblem may only be too tight a w0 trust region around a poor reference (the
-        # first one is the initial guess): the same linearisation again with it widened (Table 1 gives
-        # rho_w0 >= 0.5 deg/s), until feasible or at the cap; the widening is kept from then on
-        while out.status == "infeasible" and p2.widen_omega(cfg.rho_growth, np.deg2rad(cfg.rho_omega_max_deg_s)):
+        # polishing: trust regions too small to take up the defect are grown back towards nominal
+        while out.status == "infeasible" and p2.rho_th < p2.rho_th_nominal * (1 - 1e-12):
+            res.solver_time += out.solver_time
+            p2.set_rho_theta(min(p2.rho_th / cfg.polish_factor, p2.rho_th_nominal))
+            p2.set_rho_omega(min(p2.rho_w / cfg.polish_factor, p2.rho_nominal))
+            out = p2.sub.solve(p2.values, p2.b, p2.q)
+        # an infeasible subproblem may only be too tight a w0 trust region around a poor reference (the first
+        # one is the initial guess): the same linearisation again with it widened (Table 1: rho_w0 >= 0.5 deg/s).
+        # A solver failure without a certificate (Clarabel's NumericalError on such a problem) is retried so too.
+        while out.status in ("infeasible", "failed") and p2.rho_w < rho_max * (1 - 1e-12):
             res.solver_time += out.solver_time
             res.trust_region_widenings += 1
+            p2.set_rho_omega(min(p2.rho_w * cfg.rho_growth, rho_max))
             out = p2.sub.solve(p2.values, p2.b, p2.q)
         res.rho_omega_final = float(np.rad2deg(p2.rho_w))
         if not res.record(out, k, f"step 2 iteration {k}"):
             break
-        ref = p2.unpack(out.z)
+        widened = p2.rho_w > p2.rho_nominal * (1 + 1e-12)
+        ref = p2.unpack(out.z, ref)
+        defect = p2.update(model, data, ref)
         res.trajectory = ref
-        if prev is not None and abs(out.cost - prev) <= cfg.eps_rel * abs(prev):
-            # converged (eq. 44). The returned torques are the exact-dynamics ones for the planned
-            # motion; keep iterating while they would break a torque limit.
-            tau_exact, rows = exact_controls(model, data, prob, ref)
-            if _within_limits(prob, rows[2]):
-                res.dynamics_residual = float(np.abs(tau_exact - ref.tau).max())
-                ref.tau = tau_exact
-                res.controls = rows
+        res.dynamics_residual = defect
+        cost_ok = prev is not None and abs(out.cost - prev) <= cfg.eps_rel * abs(prev)
+        if _DEBUG:
+            print(f"it {k} cost {out.cost:.6g} defect {defect:.2e} rho_w {np.rad2deg(p2.rho_w):.3g} "
+                  f"rho_th {np.rad2deg(p2.rho_th):.3g} M {p2.grid.h.shape[1]} polish {polish}")
+        prev = out.cost
+        if polish == 0 and (not cost_ok or widened):
+            why = ("the cost still changes by more than eps_rel" if not cost_ok else
+                   f"the w0 trust region is still widened ({np.rad2deg(p2.rho_w):.3g} deg/s)")
+            continue
+        polish += 1
+        why = f"the true flow misses the nodes by {defect:.2g} (defect_tol {cfg.defect_tol:g})"
+        if polish == 1 or defect <= cfg.defect_tol:  # RK4's own error counts against the tolerance
+            err = p2.integration_error(model, data, ref)
+            if defect + err.max() <= cfg.defect_tol:
                 res.status = "optimal"
                 break
-        prev = out.cost
-    else:
-        res.status = "not_converged"
-        res.message = f"step 2: no convergence in {cfg.max_iter} iterations"
+            if p2.refine(err, 0.3 * cfg.defect_tol):  # finer steps where needed, same iterate
+                why = f"RK4's error estimate {err.max():.2g} (up to {p2.grid.h.shape[1]} steps per interval)"
+                defect = res.dynamics_residual = p2.update(model, data, ref)
+        if defect > 0.5 * cfg.defect_tol:
+            p2.set_rho_theta(p2.rho_th * cfg.polish_factor)
+            p2.set_rho_omega(p2.rho_w * cfg.polish_factor)
     if res.trajectory is not None:
         res.quaternion_norm_error = float(np.max(np.abs(np.linalg.norm(res.trajectory.q0, axis=1) - 1.0)))
+    if res.status == "optimal" and res.trajectory is not None:
+        res.rows, res.momentum_residual, res.momentum_residual_rel = plan_rows(model, data, prob, res.trajectory, p2.grid)
     res.solve_time = time.perf_counter() - t0
     return res

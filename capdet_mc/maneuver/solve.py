@@ -72,6 +72,7 @@ def _base_summary(sc: Scenario, chaser: ChaserModel, target: TargetModel, q_init
             initial_attitude=np.asarray(q_init).tolist(), initial_angular_velocity=np.asarray(w_init).tolist()),
         limits=LimitsSummary(
             force_max=sc.limits.force_max, base_torque_max=sc.limits.base_torque_max,
+            base_rate_max_deg_s=sc.limits.base_rate_max_deg_s,
             joint_torque_max=chaser.joint_torque_max.tolist(),
             joint_min=[None if c else float(v) for c, v in zip(cont, chaser.joint_min, strict=True)],
             joint_max=[None if c else float(v) for c, v in zip(cont, chaser.joint_max, strict=True)],
@@ -98,6 +99,8 @@ def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> Non
     summary.steps.step1 = _step(s1, Step1Summary, min_keepout_margin=s1.min_keepout_margin if s1 else None)  # type: ignore[assignment]
     if s2 is not None:
         summary.steps.step2 = _step(s2, Step2Summary, dynamics_residual=s2.dynamics_residual,  # type: ignore[assignment]
+                                    momentum_residual=s2.momentum_residual,
+                                    momentum_residual_rel=s2.momentum_residual_rel,
                                     quaternion_norm_error=s2.quaternion_norm_error,
                                     trust_region_widenings=s2.trust_region_widenings, rho_omega_final_deg_s=s2.rho_omega_final)
     if plan.rows is not None and plan.profile is not None and plan.preset_com_drift is not None:

@@ -50,10 +50,17 @@ class Step1Summary(StepSummary):
 
 
 class Step2Summary(StepSummary):
-    """Step 2 (Problem 2) plus: dynamics_residual (N m, largest exact-minus-linearised torque at the nodes),
-    quaternion_norm_error (largest | |q0| - 1 |), trust_region_widenings, rho_omega_final_deg_s."""
+    """Step 2 (Problem 2) plus: dynamics_residual (largest defect between a node and the true multibody flow from
+    the node before under its held torque; max norm over attitude rad, joint angles rad, rates rad/s; before
+    multiple shooting it was the largest exact-minus-linearised torque at the nodes, N m), momentum_residual
+    (N m s) and momentum_residual_rel (of max |h_c|): the accumulated drift max_k |h_k - h_0 - sum_j<k impulse_j|
+    of the chaser's angular momentum about its CoM over the Step 2 rows, impulse ``n0 dt + (int (c_base - r_c)
+    dt) x f0``; quaternion_norm_error (largest | |q0| - 1 |), trust_region_widenings, rho_omega_final_deg_s (the
+    w0 trust region of the last subproblem)."""
 
     dynamics_residual: float | None = None
+    momentum_residual: float | None = None
+    momentum_residual_rel: float | None = None
     quaternion_norm_error: float | None = None
     trust_region_widenings: int = 0
     rho_omega_final_deg_s: float | None = None
@@ -95,11 +102,12 @@ class TargetSummary(_Model):
 
 
 class LimitsSummary(_Model):
-    """The limits the guidance enforced: |f0| (N), |n0| (N m), joint torques (N m), joint angles (rad; None for a
-    continuous joint, which has no angle limit), and which joints are continuous."""
+    """The limits the guidance enforced: |f0| (N), |n0| (N m), |w0| (deg/s; None: no bound), joint torques (N m),
+    joint angles (rad; None for a continuous joint, which has no angle limit), and which joints are continuous."""
 
     force_max: float
     base_torque_max: float
+    base_rate_max_deg_s: float | None = None
     joint_torque_max: list[float]
     joint_min: list[float | None]
     joint_max: list[float | None]

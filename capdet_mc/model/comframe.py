@@ -8,10 +8,19 @@ translation can be eliminated from eq. 59 exactly: with ``u_bar = [w0; u_m]`` (e
 
 where ``a = du_bar/dt``, ``H_ur H_rr^-1 f0 = J_c^T f0`` is the inertial force of eq. 57-58 and ``l`` the
 base CoM lever (``f0`` acts at the base CoM). The convective terms do not depend on ``r0_dot``
-(Galilean invariance), so they are evaluated at ``r0_dot = 0``.
+(Galilean invariance), so they are evaluated at ``r0_dot = 0``. The first three rows of ``H_bar u_bar``
+are the chaser's angular momentum about its own CoM, ``h_c`` (eq. 6 and 34), whose exact law is
+``dh_c/dt = n0 + (c_base - r_c) x f0``; the top rows of ``K`` are ``[(r_c - c_base) x]``.
+
+:func:`held_flow` integrates these dynamics over intervals of *held* controls (classical RK4 on the
+quaternion, the joint angles and ``u_bar``, batched over independent intervals) with, on request, the
+exact derivatives of that discrete map (forward sensitivities through every RK stage). Step 2's multiple
+shooting is built on it.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -34,23 +43,31 @@ def _transforms(R: Array, n: int) -> Array:
     return T
 
 
-def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array,
-                        accel_force: tuple[Array, Array] | None = None
-                        ) -> tuple[Array, Array, Array, tuple[Array, Array] | None]:
-    """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3], derivs).
+def _skew_batch(a: Array) -> Array:
+    S = np.zeros(a.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -a[..., 2], a[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = a[..., 2], -a[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -a[..., 1], a[..., 0]
+    return S
 
-    Pinocchio (CRBA, nonLinearEffects, RNEA derivatives) per state; every conversion to the paper's
-    coordinates (:mod:`capdet_mc.model.conventions`: ``H = T^T M T``, ``C u = T^T nle`` at r0_dot = 0,
-    ``d(C u)/du = T^T dnle/dv T``) and the CoM-frame reduction are vectorised.
 
-    With ``accel_force = (a [N x m], f0 [N x 3])`` (inertial), derivs = (B_u, B_theta): the analytic
-    derivatives of ``tau_bar = H_bar a + c_bar + K f0`` in u_bar [N x m x m] and theta [N x m x n] at fixed
-    attitude, a and f0. The reduction is the full inverse dynamics ``tau = RNEA(q, u, [a_r; a])`` with the
-    CoM acceleration ``a_r`` that the linear rows fix (``H_rr a_r + H_ru a + c_r = f0``), so
-    ``d tau_bar / dx = D_u - H_ur H_rr^-1 D_r`` with ``D = d RNEA / dx`` at that ``a_r`` (the lever of f0
-    about the base origin is attitude-only). At r0_dot = 0 the paper's accelerations map to Pinocchio's
-    by the same T as the velocities (the frame-rate terms vanish).
-    """
+@dataclass
+class _Terms:
+    """Batched quantities of the reduction at N states (paper coordinates, inertial)."""
+
+    T: Array  # [N x (6+n) x (6+n)] velocity transforms
+    cfg: Array  # [N x (7+n)] Pinocchio configurations (base origin at 0)
+    v: Array  # [N x (6+n)] Pinocchio velocities of u = [0; u_bar]
+    H: Array  # [N x (6+n) x (6+n)] generalised inertia
+    c: Array  # [N x (6+n)] convective forces at r0_dot = 0
+    G: Array  # [N x m x 3] H_ur H_rr^-1
+    Hbar: Array  # [N x m x m]
+    cbar: Array  # [N x m]
+    K: Array  # [N x m x 3]
+    lever: Array  # [N x 3] c_base - r_c
+
+
+def _terms(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> _Terms:
     pm = model.pin_model
     n = model.n
     N = len(q0)
@@ -73,33 +90,68 @@ def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Arra
     G = H[:, 3:, :3] / H[:, :1, :1]  # H_rr = m_c I3 in the paper's coordinates
     Hbar = H[:, 3:, 3:] - G @ H[:, :3, 3:]
     cbar = c[:, 3:] - np.einsum("nij,nj->ni", G, c[:, :3])
-    lever = np.einsum("nij,j->ni", R, model.base_lever_body)
+    base_lever = np.einsum("nij,j->ni", R, model.base_lever_body)  # c_base - r0
     K = G.copy()
-    K[:, :3, :] -= _skew_batch(lever)
-    if accel_force is None:
-        return Hbar, cbar, K, None
-    a, f0 = accel_force
-    a_r = (f0 - np.einsum("nij,nj->ni", H[:, :3, 3:], a) - c[:, :3]) / H[:, :1, 0]
+    K[:, :3, :] -= _skew_batch(base_lever)
+    # G[:3] = [(r_c - r0) x] (the moment of a translation about the base origin)
+    rc_rel = np.stack([G[:, 2, 1], G[:, 0, 2], G[:, 1, 0]], axis=1)
+    return _Terms(T, cfg, v, H, c, G, Hbar, cbar, K, base_lever - rc_rel)
+
+
+def _derivatives(model: ChaserModel, data: object, tm: _Terms, a: Array, f0: Array) -> tuple[Array, Array]:
+    """(B_u [N x m x m], B_theta [N x m x n]): derivatives of tau_bar = H_bar a + c_bar + K f0 in u_bar and theta at
+    fixed attitude, a and f0 (see :func:`reduced_terms_batch`)."""
+    pm = model.pin_model
+    n = model.n
+    N = len(a)
+    T, H, G = tm.T, tm.H, tm.G
+    a_r = (f0 - np.einsum("nij,nj->ni", H[:, :3, 3:], a) - tm.c[:, :3]) / H[:, :1, 0]
     acc = np.einsum("nij,nj->ni", T, np.concatenate([a_r, a], axis=1))
     dq = np.empty((N, 6 + n, n))
     dv = np.empty((N, 6 + n, 6 + n))
     for k in range(N):
-        d_q, d_v, _ = pin.computeRNEADerivatives(pm, data, cfg[k], v[k], acc[k])
+        d_q, d_v, _ = pin.computeRNEADerivatives(pm, data, tm.cfg[k], tm.v[k], acc[k])
         dq[k] = d_q[:, 6:]
         dv[k] = d_v
+    Tt = np.swapaxes(T, 1, 2)
     Cu = Tt @ dv @ T
     Dq = Tt @ dq
-    B_u = Cu[:, 3:, 3:] - G @ Cu[:, :3, 3:]
-    B_th = Dq[:, 3:, :] - G @ Dq[:, :3, :]
-    return Hbar, cbar, K, (B_u, B_th)
+    return Cu[:, 3:, 3:] - G @ Cu[:, :3, 3:], Dq[:, 3:, :] - G @ Dq[:, :3, :]
 
 
-def _skew_batch(a: Array) -> Array:
-    S = np.zeros(a.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -a[..., 2], a[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = a[..., 2], -a[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -a[..., 1], a[..., 0]
-    return S
+def attitude_derivative(Hbar: Array, K: Array, B_u: Array, ubar: Array, a: Array, f0: Array, tau: Array) -> Array:
+    """d tau_bar / d phi [N x m x 3] for a small inertial rotation ``phi`` of the whole chaser at fixed inertial
+    u_bar, a and f0, by rotation equivariance: ``tau(phi) = P tau_0(P^T u, P^T a, dR^T f0)``, ``P = blkdiag(dR, I)``, so
+    ``d tau / d phi_j = E_j tau - B_u E_j u - H_bar E_j a - K (e_j x f0)`` with ``E_j x = [e_j x x_w; 0]``."""
+    N, m = ubar.shape
+    out = np.zeros((N, m, 3))
+    out[:, :3, :] = -_skew_batch(tau[:, :3])
+    out += B_u[:, :, :3] @ _skew_batch(ubar[:, :3]) + Hbar[:, :, :3] @ _skew_batch(a[:, :3]) + K @ _skew_batch(f0)
+    return out
+
+
+def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array,
+                        accel_force: tuple[Array, Array] | None = None
+                        ) -> tuple[Array, Array, Array, tuple[Array, Array] | None]:
+    """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3], derivs).
+
+    Pinocchio (CRBA, nonLinearEffects, RNEA derivatives) per state; every conversion to the paper's
+    coordinates (:mod:`capdet_mc.model.conventions`: ``H = T^T M T``, ``C u = T^T nle`` at r0_dot = 0,
+    ``d(C u)/du = T^T dnle/dv T``) and the CoM-frame reduction are vectorised.
+
+    With ``accel_force = (a [N x m], f0 [N x 3])`` (inertial), derivs = (B_u, B_theta): the analytic
+    derivatives of ``tau_bar = H_bar a + c_bar + K f0`` in u_bar [N x m x m] and theta [N x m x n] at fixed
+    attitude, a and f0. The reduction is the full inverse dynamics ``tau = RNEA(q, u, [a_r; a])`` with the
+    CoM acceleration ``a_r`` that the linear rows fix (``H_rr a_r + H_ru a + c_r = f0``), so
+    ``d tau_bar / dx = D_u - H_ur H_rr^-1 D_r`` with ``D = d RNEA / dx`` at that ``a_r`` (the lever of f0
+    about the base origin is attitude-only). At r0_dot = 0 the paper's accelerations map to Pinocchio's
+    by the same T as the velocities (the frame-rate terms vanish).
+    """
+    tm = _terms(model, data, q0, theta, ubar)
+    if accel_force is None:
+        return tm.Hbar, tm.cbar, tm.K, None
+    a, f0 = accel_force
+    return tm.Hbar, tm.cbar, tm.K, _derivatives(model, data, tm, a, f0)
 
 
 def reduced_terms(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> tuple[Array, Array, Array]:
@@ -118,3 +170,253 @@ def reduced_dynamics(model: ChaserModel, data: object, q0: Array, theta: Array, 
     """(H_bar, b_bar) with tau_bar = H_bar a + b_bar for the force f0 (see :func:`reduced_terms`)."""
     Hbar, cbar, K = reduced_terms(model, data, q0, theta, ubar)
     return Hbar, cbar + K @ f0
+
+
+_POOLS: dict[int, tuple[object, object]] = {}
+
+
+def _pool(model: ChaserModel) -> object:
+    """A one-thread Pinocchio ModelPool of the chaser (work buffers for the batched ABA), cached per model."""
+    key = id(model.pin_model)
+    hit = _POOLS.get(key)
+    if hit is None or hit[0] is not model.pin_model:
+        hit = (model.pin_model, pin.ModelPool(model.pin_model, 1))
+        _POOLS[key] = hit
+    return hit[1]
+
+
+@dataclass
+class Forward:
+    """Forward dynamics of eq. 59 at N states under tau_bar and f0 (inertial): a = du_bar/dt [N x m]. With
+    derivatives: da_dphi [N x m x 3] (an inertial rotation of the whole chaser), da_dth [N x m x n],
+    da_du [N x m x m], da_dtau [N x m x m]."""
+
+    a: Array
+    da_dphi: Array | None = None
+    da_dth: Array | None = None
+    da_du: Array | None = None
+    da_dtau: Array | None = None
+
+
+def forward_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, tau: Array, f0: Array,
+                  derivatives: bool = False) -> Forward:
+    """``a = H_bar^-1 (tau_bar - c_bar - K f0)`` at N states (eq. 59), batched, by Pinocchio's ABA on the free flyer.
+
+    q0 [N x 4] (normalised here), theta [N x n], ubar [N x m], tau [N x m] = [n0; tau_m], f0 [N x 3], inertial.
+    The angular and joint accelerations of the full model are those of the reduction for any base translation
+    velocity (Galilean invariance: a common velocity of every link changes no internal force), so ABA runs at
+    base origin 0 and zero base linear velocity, with the wrench of f0 at the base CoM and n0
+    (:func:`capdet_mc.model.conventions.pin_base_wrench`); ``a = [R dw_b/dt; du_m/dt]``. Derivatives from
+    ``computeABADerivatives`` (tangent space, local frame) mapped to the paper's coordinates: an inertial rotation
+    ``dphi`` of the whole chaser at fixed inertial u_bar, tau_bar and f0 is the local base rotation ``R^T dphi``
+    with ``d(R^T w0) = R^T [w0 x] dphi``, ``d(R^T f0) = R^T [f0 x] dphi`` (likewise n0), and
+    ``d(R dw_b/dt) = -[a_w x] dphi + R d(dw_b/dt)``.
+    """
+    pm = model.pin_model
+    n = model.n
+    N = len(q0)
+    qn = q0 / np.linalg.norm(q0, axis=1, keepdims=True)
+    R = cv.quat_to_matrix(qn)
+    Rt = np.swapaxes(R, 1, 2)
+    lb = model.base_lever_body
+    cfg = np.zeros((N, 7 + n))
+    cfg[:, 3:7] = qn
+    cfg[:, 7:] = theta
+    v = np.zeros((N, 6 + n))
+    v[:, 3:6] = np.einsum("nij,nj->ni", Rt, ubar[:, :3])
+    v[:, 6:] = ubar[:, 3:]
+    tp = np.empty((N, 6 + n))
+    f_b = np.einsum("nij,nj->ni", Rt, f0)
+    tp[:, :3] = f_b
+    tp[:, 3:6] = np.einsum("nij,nj->ni", Rt, tau[:, :3]) + np.cross(lb, f_b)
+    tp[:, 6:] = tau[:, 3:]
+    if not derivatives:
+        ddq = np.asarray(pin.abaInParallel(1, _pool(model), cfg.T, v.T, tp.T)).reshape(6 + n, N).T
+        a = ddq[:, 3:].copy()
+        a[:, :3] = np.einsum("nij,nj->ni", R, a[:, :3])
+        return Forward(a)
+    a = np.empty((N, 3 + n))
+    Aq = np.empty((N, 3 + n, 6 + n))
+    Av = np.empty((N, 3 + n, 6 + n))
+    Mi = np.empty((N, 3 + n, 6 + n))
+    for k in range(N):
+        d_q, d_v, m_i = pin.computeABADerivatives(pm, data, cfg[k], v[k], tp[k])
+        a[k] = data.ddq[3:]
+        Aq[k] = d_q[3:]
+        Av[k] = d_v[3:]
+        Mi[k] = m_i[3:]
+    a[:, :3] = np.einsum("nij,nj->ni", R, a[:, :3])
+    # rows: a = blkdiag(R, I) ddq[3:]; columns: the paper's inputs in Pinocchio's
+    Sf = Rt @ _skew_batch(f0)
+    dphi = (Aq[:, :, 3:6] @ Rt + Av[:, :, 3:6] @ (Rt @ _skew_batch(ubar[:, :3])) + Mi[:, :, :3] @ Sf
+            + Mi[:, :, 3:6] @ (Rt @ _skew_batch(tau[:, :3]) + cv.skew(lb) @ Sf))
+    Xu = np.concatenate([Av[:, :, 3:6] @ Rt, Av[:, :, 6:]], axis=2)
+    Xt = np.concatenate([Mi[:, :, 3:6] @ Rt, Mi[:, :, 6:]], axis=2)
+    Xth = Aq[:, :, 6:].copy()
+    for X in (dphi, Xu, Xt, Xth):
+        X[:, :3] = R @ X[:, :3]
+    dphi[:, :3] -= _skew_batch(a[:, :3])
+    return Forward(a, dphi, Xth, Xu, Xt)
+
+
+def lever_batch(model: ChaserModel, data: object, q0: Array, theta: Array) -> Array:
+    """c_base - r_c [N x 3], inertial, m: the arm of f0 about the chaser CoM (the term of dh_c/dt)."""
+    pm = model.pin_model
+    N = len(q0)
+    qn = q0 / np.linalg.norm(q0, axis=1, keepdims=True)
+    cfg = np.concatenate([np.zeros((N, 3)), qn, theta], axis=1)
+    rc = np.empty((N, 3))
+    for k in range(N):
+        rc[k] = pin.centerOfMass(pm, data, cfg[k], False)
+    return np.einsum("nij,j->ni", cv.quat_to_matrix(qn), model.base_lever_body) - rc
+
+
+def momentum_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> Array:
+    """h_c [N x 3]: the chaser's angular momentum about its CoM (eq. 6), inertial, N m s, at zero linear momentum
+    (the first three rows of H_bar u_bar)."""
+    Hbar = reduced_terms_batch(model, data, q0, theta, ubar)[0]
+    return np.einsum("nij,nj->ni", Hbar[:, :3, :], ubar)
+
+
+def tangent_jacobian(fw: Forward, ubar: Array) -> Array:
+    """The variational system of the held flow at N states in tangent coordinates, [N x D x (D+m)] with
+    D = 3+n+m: ``d/dt [dphi; dtheta; du_bar] = A [dphi; dtheta; du_bar] + B dtau`` (returned as [A B]), where an
+    inertial attitude perturbation ``q = exp(dphi/2) (x) q_ref`` obeys ``d(dphi)/dt = dw0 + w0 x dphi``."""
+    assert fw.da_dphi is not None and fw.da_dth is not None and fw.da_du is not None and fw.da_dtau is not None
+    N, m = ubar.shape
+    n = m - 3
+    D = 3 + n + m
+    J = np.zeros((N, D, D + m))
+    J[:, :3, :3] = _skew_batch(ubar[:, :3])
+    J[:, :3, 3 + n : 6 + n] = np.eye(3)
+    J[:, 3 : 3 + n, 6 + n : 6 + 2 * n] = np.eye(n)
+    J[:, 3 + n :, :3] = fw.da_dphi
+    J[:, 3 + n :, 3 : 3 + n] = fw.da_dth
+    J[:, 3 + n :, 3 + n : D] = fw.da_du
+    J[:, 3 + n :, D:] = fw.da_dtau
+    return J
+
+
+def _expm(Z: Array) -> Array:
+    """exp(Z) for a batch of square matrices [N x W x W] of moderate norm (degree-6 Taylor of Z/4, squared twice)."""
+    N, W, _ = Z.shape
+    X = Z / 4.0
+    term = np.broadcast_to(np.eye(W), (N, W, W)).copy()
+    out = term.copy()
+    for k in range(1, 7):
+        term = term @ X / k
+        out += term
+    out = out @ out
+    return out @ out
+
+
+def magnus4(J1: Array, J2: Array, dt: Array) -> tuple[Array, Array]:
+    """(Phi [N x D x D], Gamma [N x D x m]) of ``d/dt x = A(t) x + B(t) u`` with u held over [0, dt], from [A B] at
+    the two Gauss points (J1, J2 [N x D x (D+m)]): fourth-order Magnus on the augmented system
+    ``Z = [[A, B], [0, 0]]``, ``Omega = dt/2 (Z1 + Z2) + sqrt(3)/12 dt^2 [Z2, Z1]``."""
+    N, D, W = J1.shape
+    Z1 = np.zeros((N, W, W))
+    Z2 = np.zeros((N, W, W))
+    Z1[:, :D] = J1
+    Z2[:, :D] = J2
+    d = dt[:, None, None]
+    E = _expm(0.5 * d * (Z1 + Z2) + (np.sqrt(3) / 12) * d**2 * (Z2 @ Z1 - Z1 @ Z2))
+    return E[:, :D, :D], E[:, :D, D:]
+
+
+@dataclass
+class HeldFlow:
+    """RK4 flow of K intervals of M steps under held controls (:func:`held_flow`).
+
+    q [K x (M+1) x 4], theta [K x (M+1) x n], ubar [K x (M+1) x m]: the states at the step boundaries (index 0 the
+    start, M the end); lever_integral [K x M x 3]: the integral of ``c_base - r_c`` over each step (RK4 quadrature on
+    the stages, inertial, m s; NaN unless asked); a_min, a_max [K x m]: the smallest and largest du_bar/dt over the
+    interval's RK stages (samples of the acceleration along the interval). With ``gauss``: Phi [K x D x D] and
+    Gamma [K x D x m] (D = 3+n+m), the linearised map of an interval in tangent coordinates
+    ``d end = Phi d start + Gamma d tau`` with ``d = [dphi; dtheta; du_bar]`` (see :func:`held_flow`).
+    """
+
+    q: Array
+    theta: Array
+    ubar: Array
+    lever_integral: Array
+    a_min: Array
+    a_max: Array
+    Phi: Array | None = None
+    Gamma: Array | None = None
+
+
+def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0: Array, tau: Array, h: Array,
+              f: Array, gauss: Array | None = None, lever: bool = False) -> HeldFlow:
+    """Integrate eq. 59 over K independent intervals under held tau_bar [K x m] with classical RK4.
+
+    Starts q0 [K x 4] (unit), theta0 [K x n], ubar0 [K x m]; interval k takes the steps of lengths h[k] [K x M] s
+    (zero-length steps, which pad intervals of fewer steps, are skipped), step j under the held force f[k, j]
+    [K x M x 3] (inertial, at the base CoM; steps end where a zero-order-hold force changes, so none straddles a
+    step). State ``(q, theta, u_bar)`` with ``dq/dt = 1/2 [w0; 0] (x) q``, ``dtheta/dt = u_m``, ``du_bar/dt = a``
+    (:func:`forward_batch`); the quaternion is normalised after each step.
+
+    With ``gauss`` [K x 2] (the steps that start at each interval's two Gauss points), the interval's linearisation
+    (:class:`HeldFlow`) by fourth-order Magnus (:func:`magnus4`) on the variational system (:func:`tangent_jacobian`)
+    at those two states: for the derivatives only (the states are RK4's; an SCP on them converges to the true
+    flow whatever the derivatives' accuracy). With ``lever`` the integral of ``c_base - r_c`` over each step is
+    formed from the stages.
+    """
+    K_, M = h.shape
+    m = ubar0.shape[1]
+    q, th, ub = q0.copy(), theta0.copy(), ubar0.copy()
+    Q, TH, UB = [q], [th], [ub]
+    lev = np.zeros((K_, M, 3)) if lever else np.full((K_, M, 3), np.nan)
+    a_min = np.full((K_, m), np.inf)
+    a_max = np.full((K_, m), -np.inf)
+    jac = gauss is not None
+    gs = [(np.empty((K_, 4)), np.empty_like(theta0), np.empty_like(ubar0), np.empty((K_, 3))) for _ in range(2)]
+
+    for j in range(M):
+        act = np.nonzero(h[:, j] > 0)[0]
+        q, th, ub = q.copy(), th.copy(), ub.copy()
+        if len(act):
+            sel: slice | Array = slice(None) if len(act) == K_ else act
+            qa, tha, uba = q[sel], th[sel], ub[sel]
+            hj = h[sel, j][:, None]
+            fj = f[sel, j]
+            ta = tau[sel]
+            zero = np.zeros((len(hj), 1))
+
+            def rhs(qs: Array, ths: Array, ubs: Array, ta: Array = ta, fj: Array = fj, zero: Array = zero,
+                    sel: slice | Array = sel) -> tuple[Array, Array, Array, Array | None]:
+                fw = forward_batch(model, data, qs, ths, ubs, ta, fj)
+                dq = 0.5 * cv.quat_mul(np.concatenate([ubs[:, :3], zero], axis=1), qs)
+                lv = lever_batch(model, data, qs, ths) if lever else None
+                a_min[sel] = np.minimum(a_min[sel], fw.a)
+                a_max[sel] = np.maximum(a_max[sel], fw.a)
+                return dq, ubs[:, 3:], fw.a, lv
+
+            k1 = rhs(qa, tha, uba)
+            k2 = rhs(qa + 0.5 * hj * k1[0], tha + 0.5 * hj * k1[1], uba + 0.5 * hj * k1[2])
+            y3 = (qa + 0.5 * hj * k2[0], tha + 0.5 * hj * k2[1], uba + 0.5 * hj * k2[2])
+            k3 = rhs(*y3)
+            k4 = rhs(qa + hj * k3[0], tha + hj * k3[1], uba + hj * k3[2])
+            if jac:
+                assert gauss is not None
+                for i, store in enumerate(gs):
+                    hit = gauss[sel, i] == j
+                    rows = np.arange(K_)[sel][hit]
+                    for dst, src in zip(store, (qa, tha, uba, fj), strict=True):
+                        dst[rows] = src[hit]
+            qn = qa + hj / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            q[sel] = qn / np.linalg.norm(qn, axis=1, keepdims=True)
+            th[sel] = tha + hj / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            ub[sel] = uba + hj / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+            if lever:
+                lev[sel, j] = hj / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])  # type: ignore[operator]
+        Q.append(q)
+        TH.append(th)
+        UB.append(ub)
+    out = HeldFlow(np.stack(Q, 1), np.stack(TH, 1), np.stack(UB, 1), lev, a_min, a_max)
+    if jac:  # one batch for both Gauss points
+        qs, ths, ubs, fs = (np.concatenate([gs[0][i], gs[1][i]]) for i in range(4))
+        fw = forward_batch(model, data, qs, ths, ubs, np.concatenate([tau, tau]), fs, derivatives=True)
+        J = tangent_jacobian(fw, ubs)
+        out.Phi, out.Gamma = magnus4(J[:K_], J[K_:], h.sum(axis=1))
+    return out
