@@ -163,6 +163,10 @@ CLARABEL_SETTINGS: dict[str, object] = {
 }
 #: The fallback: Clarabel's defaults but for the structural settings, which must not change after setup.
 CLARABEL_FALLBACK: dict[str, object] = {"verbose": False, "presolve_enable": False, "input_sparse_dropzeros": False}
+#: The last resort, ten times Clarabel's static KKT regularisation: an infeasible Step 2 subproblem (multiple
+#: shooting, a trust region too tight around a poor initial guess) ends in NumericalError with the defaults and
+#: gets its infeasibility certificate with this (OSQP and IPOPT agree it is infeasible).
+CLARABEL_REGULARISED: dict[str, object] = {**CLARABEL_FALLBACK, "static_regularization_constant": 1e-7}
 
 
 def _clarabel_settings(values: dict[str, object]) -> object:
@@ -259,10 +263,14 @@ class Subproblem:
         status = str(sol.status)
         if status != "Solved" and "Infeasible" not in status:
             # the fast path fell short: the same problem again with Clarabel's own defaults (iterative
-            # refinement on, its tolerances and iteration cap), then back to the fast path
-            solver.update(settings=_clarabel_settings(CLARABEL_FALLBACK))  # type: ignore[attr-defined]
-            sol = solver.solve()  # type: ignore[attr-defined]
-            status = str(sol.status)
+            # refinement on, its tolerances and iteration cap), then with a stronger regularisation, then back to
+            # the fast path
+            for fallback in (CLARABEL_FALLBACK, CLARABEL_REGULARISED):
+                solver.update(settings=_clarabel_settings(fallback))  # type: ignore[attr-defined]
+                sol = solver.solve()  # type: ignore[attr-defined]
+                status = str(sol.status)
+                if status == "Solved" or "Infeasible" in status:
+                    break
             solver.update(settings=_clarabel_settings(CLARABEL_SETTINGS))  # type: ignore[attr-defined]
         dt = time.perf_counter() - t0
         if status in ("Solved", "AlmostSolved"):

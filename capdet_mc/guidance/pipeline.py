@@ -259,7 +259,7 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
         t=t2, q_init=s_init.q0, theta_init=s_init.theta, q_ps=s_ps.q0, w_ps=s_ps.u[3:6], theta_ps=profile.theta(t_ps),
         joint_min=chaser.joint_min, joint_max=chaser.joint_max, continuous=chaser.continuous,
         tau_max=chaser.joint_torque_max, n0_max=sc.limits.base_torque_max, f_knots=t1, f_values=f1,
-        base_rate_max=rate_max)
+        w_init=s_init.u[3:6], u_init=s_init.u[6:], base_rate_max=rate_max)
     D_ps = chaser.dynamics(data, ChaserState(np.zeros(3), s_ps.q0, s_ps.theta))
     w_hat = s_ps.u[3:6] / max(np.linalg.norm(s_ps.u[3:6]), 1e-12)
     spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis

@@ -161,56 +161,76 @@ class ReconfigurationResult(SCPResult):
 @dataclass(frozen=True)
 class StepGrid:
     """RK4 steps of every interval: h [K x M] (s), f [K x M x 3] (the held force of each step), start [K x M] step
-    start times, knot [K x M] whether a step starts at a Step 1 knot (a row), gauss [K x 2] the steps that start at
-    the interval's two Gauss points (where the linearisation is taken)."""
+    start times, knot [K x M] whether a step starts at a Step 1 knot (a row)."""
 
     h: Array
     f: Array
     start: Array
     knot: NDArray[np.bool_]
-    gauss: NDArray[np.int_]
 
 
-GAUSS = (0.5 - np.sqrt(3) / 6, 0.5 + np.sqrt(3) / 6)
+class StepLayout:
+    """The fixed pieces of every interval between which RK4 steps are laid (:func:`step_grid`): boundaries at every
+    Step 1 knot inside an interval, so the force is constant on each step. Built once per problem; :meth:`grid`
+    lays a given number of steps (numbers only)."""
+
+    def __init__(self, prob: ReconfigurationProblem, max_step: float = np.inf) -> None:
+        t = prob.t
+        knots = prob.f_knots if prob.f_knots is not None else np.zeros(0)
+        K = len(t) - 1
+        rows = []
+        for a, b in zip(t[:-1], t[1:], strict=True):
+            inner = knots[(knots > a + 1e-9) & (knots < b - 1e-9)]
+            rows.append([(float(a), False)] + [(float(x), True) for x in inner] + [(float(b), False)])
+        P = max(len(r) for r in rows) - 1
+        edges = np.repeat(t[1:, None], P + 1, axis=1).astype(float)
+        self.knot = np.zeros((K, P), dtype=bool)
+        for k, r in enumerate(rows):
+            edges[k, : len(r)] = [x[0] for x in r]
+            self.knot[k, : len(r) - 1] = [x[1] for x in r[:-1]]
+        self.prob, self.K, self.P = prob, K, P
+        self.start = edges[:, :-1]
+        self.length = np.diff(edges, axis=1)
+        self.valid = self.length > 0
+        self.base = np.where(self.valid, np.maximum(1, np.ceil(self.length / max_step - 1e-9)), 0).astype(int)
+
+    def grid(self, steps: int | Array) -> StepGrid:
+        """At least ``steps[k]`` (or ``steps``) steps in interval k: the extra steps go one at a time to the piece whose
+        steps are longest (equal steps within a piece); intervals of fewer steps than the most are padded with
+        zero-length steps at their end."""
+        K, P = self.K, self.P
+        want = np.broadcast_to(np.asarray(steps, dtype=int), (K,))
+        c = self.base.copy()
+        need = want - c.sum(axis=1)
+        while np.any(need > 0):
+            r = np.nonzero(need > 0)[0]
+            per = np.where(self.valid[r], self.length[r] / np.maximum(c[r], 1), -np.inf)
+            c[r, np.argmax(per, axis=1)] += 1
+            need[r] -= 1
+        total = c.sum(axis=1)
+        M = int(total.max())
+        flat = c.ravel()
+        interval = np.repeat(np.repeat(np.arange(K), P), flat)
+        piece_first = np.concatenate([[0], np.cumsum(flat)[:-1]])  # index of each piece's first step (global)
+        within = np.arange(flat.sum()) - np.repeat(piece_first, flat)  # step index inside its piece
+        step_h = np.repeat(np.where(flat > 0, self.length.ravel() / np.maximum(flat, 1), 0.0), flat)
+        step_start = np.repeat(self.start.ravel(), flat) + within * step_h
+        first_of_interval = np.concatenate([[0], np.cumsum(total)[:-1]])
+        col = np.arange(flat.sum()) - first_of_interval[interval]
+        h = np.zeros((K, M))
+        start = np.repeat(self.prob.t[1:, None], M, axis=1).astype(float)
+        knot = np.zeros((K, M), dtype=bool)
+        h[interval, col] = step_h
+        start[interval, col] = step_start
+        knot[interval, col] = np.repeat(self.knot.ravel(), flat) & (within == 0)
+        f = self.prob.force((start + 0.5 * h).ravel()).reshape(K, M, 3)
+        return StepGrid(h, f, start, knot)
 
 
 def step_grid(prob: ReconfigurationProblem, steps: int | Array, max_step: float = np.inf) -> StepGrid:
-    """RK4 steps of every interval: step boundaries at every Step 1 knot inside it (so the force is constant on each
-    step) and at its two Gauss points; at least ``steps[k]`` (or ``steps``) steps and none longer than ``max_step``
-    (s): the extra steps go one at a time to the piece whose steps are longest (equal steps within a piece).
-    Intervals with fewer steps than the most are padded with zero-length steps at their end."""
-    t = prob.t
-    knots = prob.f_knots if prob.f_knots is not None else np.zeros(0)
-    K = len(t) - 1
-    want = np.broadcast_to(np.asarray(steps, dtype=int), (K,))
-    layout = []
-    for a, b, w in zip(t[:-1], t[1:], want, strict=True):
-        inner = knots[(knots > a + 1e-9) & (knots < b - 1e-9)]
-        g = a + (b - a) * np.asarray(GAUSS)
-        pts = sorted([(float(x), True) for x in inner] + [(float(x), False) for x in g if np.all(np.abs(inner - x) > 1e-9)])
-        e = np.array([a] + [p[0] for p in pts] + [b])
-        is_knot = [False] + [p[1] for p in pts]
-        length = np.diff(e)
-        count = np.maximum(1, np.ceil(length / max_step - 1e-9)).astype(int)
-        for _ in range(int(w) - int(count.sum())):
-            count[int(np.argmax(length / count))] += 1
-        layout.append((e, is_knot, length, count))
-    M = max(int(c.sum()) for *_, c in layout)
-    start = np.repeat(t[1:, None], M, axis=1).astype(float)
-    knot = np.zeros((K, M), dtype=bool)
-    gauss = np.zeros((K, 2), dtype=int)
-    h = np.zeros((K, M))
-    for k, (e, is_knot, length, count) in enumerate(layout):
-        j = 0
-        for a, kn, ln, c in zip(e[:-1], is_knot, length, count, strict=True):
-            start[k, j : j + c] = a + ln * np.arange(c) / c
-            h[k, j : j + c] = ln / c
-            knot[k, j] = kn
-            j += c
-        for i, frac in enumerate(GAUSS):
-            gauss[k, i] = int(np.argmin(np.abs(start[k, :j] - (t[k] + frac * (t[k + 1] - t[k])))))
-    f = prob.force((start + 0.5 * h).ravel()).reshape(K, M, 3)
-    return StepGrid(h, f, start, knot, gauss)
+    """RK4 steps of every interval (:class:`StepLayout`): step boundaries at every Step 1 knot inside it, at least
+    ``steps[k]`` steps and none longer than ``max_step`` (s)."""
+    return StepLayout(prob, max_step).grid(steps)
 
 
 def steps_needed(prob: ReconfigurationProblem, tr: Trajectory2, cfg: Step2Config) -> Array:
@@ -294,7 +314,7 @@ def guess_torques(model: ChaserModel, data: object, prob: ReconfigurationProblem
     ub = tr.ubar
     dt = np.diff(prob.t)
     a = np.diff(ub, axis=0) / dt[:, None]
-    Hb, cb, K, _ = reduced_terms_batch(model, data, qm, 0.5 * (tr.theta[:-1] + tr.theta[1:]), 0.5 * (ub[:-1] + ub[1:]))
+    Hb, cb, K = reduced_terms_batch(model, data, qm, 0.5 * (tr.theta[:-1] + tr.theta[1:]), 0.5 * (ub[:-1] + ub[1:]))
     fm = prob.force(0.5 * (prob.t[:-1] + prob.t[1:]))
     return np.einsum("nij,nj->ni", Hb, a) + cb + np.einsum("nij,nj->ni", K, fm)
 
@@ -339,7 +359,8 @@ class _Problem2:
         m, D = L.m, L.D
         dt = np.diff(prob.t)
         self.dt = dt
-        self.grid = step_grid(prob, cfg.rk4_steps, cfg.rk4_max_step)
+        self.layout = StepLayout(prob, cfg.rk4_max_step)
+        self.grid = self.layout.grid(cfg.rk4_steps)
         self.min_steps = np.full(N - 1, cfg.rk4_steps)  # per interval; raised where RK4's error estimate asks for it
         B = Builder(L.size)
         vals: list[Array] = []
@@ -377,11 +398,10 @@ class _Problem2:
         # ---------------- non-negative cone
         lim = np.where(~prob.continuous)[0]
         self.lim = lim
-        if len(lim):  # eq. 76 at the nodes: upper then lower
-            r = rows_of(N, 2 * len(lim))
-            eye(r[:, : len(lim)], L.TH[:, lim], 1.0, prob.joint_max[lim])
-            eye(r[:, len(lim) :], L.TH[:, lim], -1.0, -prob.joint_min[lim])
-            # between the nodes: the Bernstein points theta + u dt / 2 and theta + (u + u') dt / 2 (+- nu dt^2 / 2)
+        if len(lim):
+            # eq. 76 at and between the nodes, on the true path: the Bernstein points theta + u dt / 2 and
+            # theta + (u + u') dt / 2 +- nu dt^2 / 2 of each interval (the latter bounds the next node too; the first
+            # and last nodes are fixed)
             nl = len(lim)
             hd = 0.5 * dt[:, None] * np.ones(nl)
             r1 = rows_of(K, 2 * nl)
@@ -442,11 +462,11 @@ class _Problem2:
         L, prob = self.L, self.prob
         counts = np.maximum(self.min_steps, steps_needed(prob, ref, self.cfg))
         if not np.array_equal(counts, self.counts):
-            self.grid = step_grid(prob, counts, self.cfg.rk4_max_step)
+            self.grid = self.layout.grid(counts)
             self.counts = counts
         g = self.grid
         ub = ref.ubar
-        fl = held_flow(model, data, ref.q0[:-1], ref.theta[:-1], ub[:-1], ref.tau, g.h, g.f, gauss=g.gauss)
+        fl = held_flow(model, data, ref.q0[:-1], ref.theta[:-1], ub[:-1], ref.tau, g.h, g.f, jacobians=True)
         self.flow = fl
         assert fl.Phi is not None and fl.Gamma is not None
         K = L.N - 1
@@ -552,8 +572,8 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
     ``rho_growth``). Then, in at most ``polish_iterations`` more, the iterate settles onto the true flow: both trust
     regions shrink by ``polish_factor`` per iteration (the linearisation error falls with the square of the step)
     until every node is met within ``defect_tol``; before accepting, RK4's own error is estimated with twice the
-    steps, and if it exceeds a quarter of ``defect_tol`` the steps are doubled and the polishing goes on.
-    Otherwise the outcome is ``not_converged`` with the reason.
+    steps and must leave the defect within the tolerance (where it does not, those intervals get more steps and
+    the polishing goes on). Otherwise the outcome is ``not_converged`` with the reason.
     """
     t0 = time.perf_counter()
     data = model.new_data()
@@ -566,6 +586,8 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
     prev = None
     why = ""
     polish = 0  # polishing iterations so far
+    err: Array | None = None  # RK4's error estimate per interval, for the step counts err_counts
+    err_counts = p2.counts.copy()
     k = 0
     while True:
         k += 1
@@ -604,19 +626,24 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
                   f"rho_th {np.rad2deg(p2.rho_th):.3g} M {p2.grid.h.shape[1]} polish {polish}")
         prev = out.cost
         if polish == 0 and (not cost_ok or widened):
-            why = ("the cost still changes by more than eps_rel" if not cost_ok else
-                   f"the w0 trust region is still widened ({np.rad2deg(p2.rho_w):.3g} deg/s)")
+            why = (f"the w0 trust region is still widened ({np.rad2deg(p2.rho_w):.3g} deg/s)" if widened else
+                   "the cost still changes by more than eps_rel")
             continue
         polish += 1
         why = f"the true flow misses the nodes by {defect:.2g} (defect_tol {cfg.defect_tol:g})"
-        if polish == 1 or defect <= cfg.defect_tol:  # RK4's own error counts against the tolerance
-            err = p2.integration_error(model, data, ref)
+        # RK4's own error counts against the tolerance: estimated on entering the polishing (where it refines the
+        # steps early) and again before accepting, unless the steps are unchanged since (the polishing moves the
+        # iterate by a few hundredths of the trust region, which leaves the estimate valid)
+        if polish == 1 or defect <= cfg.defect_tol:
+            if err is None or not np.array_equal(err_counts, p2.counts):
+                err, err_counts = p2.integration_error(model, data, ref), p2.counts.copy()
             if defect + err.max() <= cfg.defect_tol:
                 res.status = "optimal"
                 break
             if p2.refine(err, 0.3 * cfg.defect_tol):  # finer steps where needed, same iterate
                 why = f"RK4's error estimate {err.max():.2g} (up to {p2.grid.h.shape[1]} steps per interval)"
                 defect = res.dynamics_residual = p2.update(model, data, ref)
+                err = None
         if defect > 0.5 * cfg.defect_tol:
             p2.set_rho_theta(p2.rho_th * cfg.polish_factor)
             p2.set_rho_omega(p2.rho_w * cfg.polish_factor)

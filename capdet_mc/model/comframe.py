@@ -12,10 +12,11 @@ base CoM lever (``f0`` acts at the base CoM). The convective terms do not depend
 are the chaser's angular momentum about its own CoM, ``h_c`` (eq. 6 and 34), whose exact law is
 ``dh_c/dt = n0 + (c_base - r_c) x f0``; the top rows of ``K`` are ``[(r_c - c_base) x]``.
 
-:func:`held_flow` integrates these dynamics over intervals of *held* controls (classical RK4 on the
-quaternion, the joint angles and ``u_bar``, batched over independent intervals) with, on request, the
-exact derivatives of that discrete map (forward sensitivities through every RK stage). Step 2's multiple
-shooting is built on it.
+:func:`forward_batch` gives the accelerations under given controls (Pinocchio's ABA) and their analytic
+derivatives; :func:`held_flow` integrates the dynamics over intervals of *held* controls (classical RK4 on the
+quaternion, the joint angles and ``u_bar``, batched over independent intervals) with, on request, the interval's
+linearisation (fourth-order Magnus on the variational system at the Gauss points). Step 2's multiple shooting
+is built on it.
 """
 
 from __future__ import annotations
@@ -51,23 +52,14 @@ def _skew_batch(a: Array) -> Array:
     return S
 
 
-@dataclass
-class _Terms:
-    """Batched quantities of the reduction at N states (paper coordinates, inertial)."""
+def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array
+                        ) -> tuple[Array, Array, Array]:
+    """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3]).
 
-    T: Array  # [N x (6+n) x (6+n)] velocity transforms
-    cfg: Array  # [N x (7+n)] Pinocchio configurations (base origin at 0)
-    v: Array  # [N x (6+n)] Pinocchio velocities of u = [0; u_bar]
-    H: Array  # [N x (6+n) x (6+n)] generalised inertia
-    c: Array  # [N x (6+n)] convective forces at r0_dot = 0
-    G: Array  # [N x m x 3] H_ur H_rr^-1
-    Hbar: Array  # [N x m x m]
-    cbar: Array  # [N x m]
-    K: Array  # [N x m x 3]
-    lever: Array  # [N x 3] c_base - r_c
-
-
-def _terms(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> _Terms:
+    Pinocchio (CRBA, nonLinearEffects) per state; every conversion to the paper's coordinates
+    (:mod:`capdet_mc.model.conventions`: ``H = T^T M T``, ``C u = T^T nle`` at r0_dot = 0) and the CoM-frame
+    reduction are vectorised.
+    """
     pm = model.pin_model
     n = model.n
     N = len(q0)
@@ -90,68 +82,9 @@ def _terms(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Arra
     G = H[:, 3:, :3] / H[:, :1, :1]  # H_rr = m_c I3 in the paper's coordinates
     Hbar = H[:, 3:, 3:] - G @ H[:, :3, 3:]
     cbar = c[:, 3:] - np.einsum("nij,nj->ni", G, c[:, :3])
-    base_lever = np.einsum("nij,j->ni", R, model.base_lever_body)  # c_base - r0
     K = G.copy()
-    K[:, :3, :] -= _skew_batch(base_lever)
-    # G[:3] = [(r_c - r0) x] (the moment of a translation about the base origin)
-    rc_rel = np.stack([G[:, 2, 1], G[:, 0, 2], G[:, 1, 0]], axis=1)
-    return _Terms(T, cfg, v, H, c, G, Hbar, cbar, K, base_lever - rc_rel)
-
-
-def _derivatives(model: ChaserModel, data: object, tm: _Terms, a: Array, f0: Array) -> tuple[Array, Array]:
-    """(B_u [N x m x m], B_theta [N x m x n]): derivatives of tau_bar = H_bar a + c_bar + K f0 in u_bar and theta at
-    fixed attitude, a and f0 (see :func:`reduced_terms_batch`)."""
-    pm = model.pin_model
-    n = model.n
-    N = len(a)
-    T, H, G = tm.T, tm.H, tm.G
-    a_r = (f0 - np.einsum("nij,nj->ni", H[:, :3, 3:], a) - tm.c[:, :3]) / H[:, :1, 0]
-    acc = np.einsum("nij,nj->ni", T, np.concatenate([a_r, a], axis=1))
-    dq = np.empty((N, 6 + n, n))
-    dv = np.empty((N, 6 + n, 6 + n))
-    for k in range(N):
-        d_q, d_v, _ = pin.computeRNEADerivatives(pm, data, tm.cfg[k], tm.v[k], acc[k])
-        dq[k] = d_q[:, 6:]
-        dv[k] = d_v
-    Tt = np.swapaxes(T, 1, 2)
-    Cu = Tt @ dv @ T
-    Dq = Tt @ dq
-    return Cu[:, 3:, 3:] - G @ Cu[:, :3, 3:], Dq[:, 3:, :] - G @ Dq[:, :3, :]
-
-
-def attitude_derivative(Hbar: Array, K: Array, B_u: Array, ubar: Array, a: Array, f0: Array, tau: Array) -> Array:
-    """d tau_bar / d phi [N x m x 3] for a small inertial rotation ``phi`` of the whole chaser at fixed inertial
-    u_bar, a and f0, by rotation equivariance: ``tau(phi) = P tau_0(P^T u, P^T a, dR^T f0)``, ``P = blkdiag(dR, I)``, so
-    ``d tau / d phi_j = E_j tau - B_u E_j u - H_bar E_j a - K (e_j x f0)`` with ``E_j x = [e_j x x_w; 0]``."""
-    N, m = ubar.shape
-    out = np.zeros((N, m, 3))
-    out[:, :3, :] = -_skew_batch(tau[:, :3])
-    out += B_u[:, :, :3] @ _skew_batch(ubar[:, :3]) + Hbar[:, :, :3] @ _skew_batch(a[:, :3]) + K @ _skew_batch(f0)
-    return out
-
-
-def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array,
-                        accel_force: tuple[Array, Array] | None = None
-                        ) -> tuple[Array, Array, Array, tuple[Array, Array] | None]:
-    """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3], derivs).
-
-    Pinocchio (CRBA, nonLinearEffects, RNEA derivatives) per state; every conversion to the paper's
-    coordinates (:mod:`capdet_mc.model.conventions`: ``H = T^T M T``, ``C u = T^T nle`` at r0_dot = 0,
-    ``d(C u)/du = T^T dnle/dv T``) and the CoM-frame reduction are vectorised.
-
-    With ``accel_force = (a [N x m], f0 [N x 3])`` (inertial), derivs = (B_u, B_theta): the analytic
-    derivatives of ``tau_bar = H_bar a + c_bar + K f0`` in u_bar [N x m x m] and theta [N x m x n] at fixed
-    attitude, a and f0. The reduction is the full inverse dynamics ``tau = RNEA(q, u, [a_r; a])`` with the
-    CoM acceleration ``a_r`` that the linear rows fix (``H_rr a_r + H_ru a + c_r = f0``), so
-    ``d tau_bar / dx = D_u - H_ur H_rr^-1 D_r`` with ``D = d RNEA / dx`` at that ``a_r`` (the lever of f0
-    about the base origin is attitude-only). At r0_dot = 0 the paper's accelerations map to Pinocchio's
-    by the same T as the velocities (the frame-rate terms vanish).
-    """
-    tm = _terms(model, data, q0, theta, ubar)
-    if accel_force is None:
-        return tm.Hbar, tm.cbar, tm.K, None
-    a, f0 = accel_force
-    return tm.Hbar, tm.cbar, tm.K, _derivatives(model, data, tm, a, f0)
+    K[:, :3, :] -= _skew_batch(np.einsum("nij,j->ni", R, model.base_lever_body))
+    return Hbar, cbar, K
 
 
 def reduced_terms(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> tuple[Array, Array, Array]:
@@ -160,8 +93,8 @@ def reduced_terms(model: ChaserModel, data: object, q0: Array, theta: Array, uba
     H_bar [(3+n) x (3+n)], c_bar [3+n], K [(3+n) x 3] (``K f0`` is the inertial force ``J_c^T f0`` of
     eq. 57-58, plus the moment of f0 about the base CoM). Inertial, u_bar = [w0; u_m].
     """
-    Hbar, cbar, K, _ = reduced_terms_batch(model, data, np.asarray(q0, float)[None], np.asarray(theta, float)[None],
-                                           np.asarray(ubar, float)[None])
+    Hbar, cbar, K = reduced_terms_batch(model, data, np.asarray(q0, float)[None], np.asarray(theta, float)[None],
+                                        np.asarray(ubar, float)[None])
     return Hbar[0], cbar[0], K[0]
 
 
@@ -215,25 +148,26 @@ def forward_batch(model: ChaserModel, data: object, q0: Array, theta: Array, uba
     pm = model.pin_model
     n = model.n
     N = len(q0)
-    qn = q0 / np.linalg.norm(q0, axis=1, keepdims=True)
+    qn = q0 / np.sqrt(np.einsum("ni,ni->n", q0, q0))[:, None]
     R = cv.quat_to_matrix(qn)
     Rt = np.swapaxes(R, 1, 2)
     lb = model.base_lever_body
     cfg = np.zeros((N, 7 + n))
     cfg[:, 3:7] = qn
     cfg[:, 7:] = theta
+    # body-frame w0, f0 and n0 in one batched product
+    body = Rt @ np.stack([ubar[:, :3], f0, tau[:, :3]], axis=2)
     v = np.zeros((N, 6 + n))
-    v[:, 3:6] = np.einsum("nij,nj->ni", Rt, ubar[:, :3])
+    v[:, 3:6] = body[:, :, 0]
     v[:, 6:] = ubar[:, 3:]
     tp = np.empty((N, 6 + n))
-    f_b = np.einsum("nij,nj->ni", Rt, f0)
-    tp[:, :3] = f_b
-    tp[:, 3:6] = np.einsum("nij,nj->ni", Rt, tau[:, :3]) + np.cross(lb, f_b)
+    tp[:, :3] = body[:, :, 1]
+    tp[:, 3:6] = body[:, :, 2] + body[:, :, 1] @ cv.skew(lb).T  # n_b + lever_b x f_b
     tp[:, 6:] = tau[:, 3:]
     if not derivatives:
-        ddq = np.asarray(pin.abaInParallel(1, _pool(model), cfg.T, v.T, tp.T)).reshape(6 + n, N).T
-        a = ddq[:, 3:].copy()
-        a[:, :3] = np.einsum("nij,nj->ni", R, a[:, :3])
+        ddq = np.asarray(pin.abaInParallel(1, _pool(model), cfg.T, v.T, tp.T)).reshape(6 + n, N)
+        a = ddq[3:].T.copy()
+        a[:, :3] = (R @ a[:, :3, None])[:, :, 0]
         return Forward(a)
     a = np.empty((N, 3 + n))
     Aq = np.empty((N, 3 + n, 6 + n))
@@ -297,17 +231,29 @@ def tangent_jacobian(fw: Forward, ubar: Array) -> Array:
     return J
 
 
+def _quat_rate(w: Array, q: Array) -> Array:
+    """dq/dt = 1/2 [w; 0] (x) q for inertial rates w [N x 3] and quaternions q [N x 4] (xyzw), batched."""
+    x, y, z, s = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    a, b, c = w[:, 0], w[:, 1], w[:, 2]
+    return 0.5 * np.stack([a * s + b * z - c * y, b * s + c * x - a * z, c * s + a * y - b * x,
+                           -(a * x + b * y + c * z)], axis=1)
+
+
 def _expm(Z: Array) -> Array:
-    """exp(Z) for a batch of square matrices [N x W x W] of moderate norm (degree-6 Taylor of Z/4, squared twice)."""
+    """exp(Z) for a batch of square matrices [N x W x W] of moderate norm (degree-4 Taylor of Z/4, squared twice:
+    relative error below 1e-4 for |Z| <= 1.6, ample for a linearisation)."""
     N, W, _ = Z.shape
     X = Z / 4.0
     term = np.broadcast_to(np.eye(W), (N, W, W)).copy()
     out = term.copy()
-    for k in range(1, 7):
+    for k in range(1, 5):
         term = term @ X / k
         out += term
     out = out @ out
     return out @ out
+
+
+GAUSS = (0.5 - np.sqrt(3) / 6, 0.5 + np.sqrt(3) / 6)  # two-point Gauss-Legendre nodes on [0, 1]
 
 
 def magnus4(J1: Array, J2: Array, dt: Array) -> tuple[Array, Array]:
@@ -331,7 +277,7 @@ class HeldFlow:
     q [K x (M+1) x 4], theta [K x (M+1) x n], ubar [K x (M+1) x m]: the states at the step boundaries (index 0 the
     start, M the end); lever_integral [K x M x 3]: the integral of ``c_base - r_c`` over each step (RK4 quadrature on
     the stages, inertial, m s; NaN unless asked); a_min, a_max [K x m]: the smallest and largest du_bar/dt over the
-    interval's RK stages (samples of the acceleration along the interval). With ``gauss``: Phi [K x D x D] and
+    interval's RK stages (samples of the acceleration along the interval). With ``jacobians``: Phi [K x D x D] and
     Gamma [K x D x m] (D = 3+n+m), the linearised map of an interval in tangent coordinates
     ``d end = Phi d start + Gamma d tau`` with ``d = [dphi; dtheta; du_bar]`` (see :func:`held_flow`).
     """
@@ -347,7 +293,7 @@ class HeldFlow:
 
 
 def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0: Array, tau: Array, h: Array,
-              f: Array, gauss: Array | None = None, lever: bool = False) -> HeldFlow:
+              f: Array, jacobians: bool = False, lever: bool = False) -> HeldFlow:
     """Integrate eq. 59 over K independent intervals under held tau_bar [K x m] with classical RK4.
 
     Starts q0 [K x 4] (unit), theta0 [K x n], ubar0 [K x m]; interval k takes the steps of lengths h[k] [K x M] s
@@ -356,11 +302,11 @@ def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0:
     step). State ``(q, theta, u_bar)`` with ``dq/dt = 1/2 [w0; 0] (x) q``, ``dtheta/dt = u_m``, ``du_bar/dt = a``
     (:func:`forward_batch`); the quaternion is normalised after each step.
 
-    With ``gauss`` [K x 2] (the steps that start at each interval's two Gauss points), the interval's linearisation
-    (:class:`HeldFlow`) by fourth-order Magnus (:func:`magnus4`) on the variational system (:func:`tangent_jacobian`)
-    at those two states: for the derivatives only (the states are RK4's; an SCP on them converges to the true
-    flow whatever the derivatives' accuracy). With ``lever`` the integral of ``c_base - r_c`` over each step is
-    formed from the stages.
+    With ``jacobians``, the interval's linearisation (:class:`HeldFlow`) by fourth-order Magnus (:func:`magnus4`) on
+    the variational system (:func:`tangent_jacobian`) at the interval's two Gauss points, whose states come from
+    the steps' cubic Hermite dense output (fourth order): for the derivatives only (the states are RK4's; an SCP
+    on them converges to the true flow whatever the derivatives' accuracy). With ``lever`` the integral of
+    ``c_base - r_c`` over each step is formed from the stages.
     """
     K_, M = h.shape
     m = ubar0.shape[1]
@@ -369,8 +315,10 @@ def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0:
     lev = np.zeros((K_, M, 3)) if lever else np.full((K_, M, 3), np.nan)
     a_min = np.full((K_, m), np.inf)
     a_max = np.full((K_, m), -np.inf)
-    jac = gauss is not None
-    gs = [(np.empty((K_, 4)), np.empty_like(theta0), np.empty_like(ubar0), np.empty((K_, 3))) for _ in range(2)]
+    t_rel = np.cumsum(np.concatenate([np.zeros((K_, 1)), h[:, :-1]], axis=1), axis=1)
+    dt = h.sum(axis=1)
+    gauss_t = dt[:, None] * np.asarray(GAUSS)[None, :]
+    gs = [(np.empty((K_, 4)), np.empty_like(theta0), np.empty_like(ubar0), np.empty((K_, 3))) for _ in GAUSS]
 
     for j in range(M):
         act = np.nonzero(h[:, j] > 0)[0]
@@ -381,12 +329,11 @@ def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0:
             hj = h[sel, j][:, None]
             fj = f[sel, j]
             ta = tau[sel]
-            zero = np.zeros((len(hj), 1))
 
-            def rhs(qs: Array, ths: Array, ubs: Array, ta: Array = ta, fj: Array = fj, zero: Array = zero,
+            def rhs(qs: Array, ths: Array, ubs: Array, ta: Array = ta, fj: Array = fj,
                     sel: slice | Array = sel) -> tuple[Array, Array, Array, Array | None]:
                 fw = forward_batch(model, data, qs, ths, ubs, ta, fj)
-                dq = 0.5 * cv.quat_mul(np.concatenate([ubs[:, :3], zero], axis=1), qs)
+                dq = _quat_rate(ubs[:, :3], qs)
                 lv = lever_batch(model, data, qs, ths) if lever else None
                 a_min[sel] = np.minimum(a_min[sel], fw.a)
                 a_max[sel] = np.maximum(a_max[sel], fw.a)
@@ -394,29 +341,35 @@ def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0:
 
             k1 = rhs(qa, tha, uba)
             k2 = rhs(qa + 0.5 * hj * k1[0], tha + 0.5 * hj * k1[1], uba + 0.5 * hj * k1[2])
-            y3 = (qa + 0.5 * hj * k2[0], tha + 0.5 * hj * k2[1], uba + 0.5 * hj * k2[2])
-            k3 = rhs(*y3)
+            k3 = rhs(qa + 0.5 * hj * k2[0], tha + 0.5 * hj * k2[1], uba + 0.5 * hj * k2[2])
             k4 = rhs(qa + hj * k3[0], tha + hj * k3[1], uba + hj * k3[2])
-            if jac:
-                assert gauss is not None
+            y1 = (qa + hj / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]), tha + hj / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
+                  uba + hj / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]))
+            if jacobians:  # Gauss points inside this step: cubic Hermite between its ends (end slope: k4)
+                rows = np.arange(K_)[sel]
                 for i, store in enumerate(gs):
-                    hit = gauss[sel, i] == j
-                    rows = np.arange(K_)[sel][hit]
-                    for dst, src in zip(store, (qa, tha, uba, fj), strict=True):
-                        dst[rows] = src[hit]
-            qn = qa + hj / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            q[sel] = qn / np.linalg.norm(qn, axis=1, keepdims=True)
-            th[sel] = tha + hj / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-            ub[sel] = uba + hj / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+                    s_ = (gauss_t[rows, i] - t_rel[rows, j]) / hj[:, 0]
+                    hit = (s_ >= 0) & ((s_ < 1) | (j == M - 1) | (h[rows, min(j + 1, M - 1)] <= 0))
+                    if not np.any(hit):
+                        continue
+                    sh = np.clip(s_[hit], 0.0, 1.0)[:, None]
+                    w = (2 * sh**3 - 3 * sh**2 + 1, (sh**3 - 2 * sh**2 + sh) * hj[hit], 3 * sh**2 - 2 * sh**3,
+                         (sh**3 - sh**2) * hj[hit])
+                    for dst, y0, d0, y_1, d1 in zip(store[:3], (qa, tha, uba), k1[:3], y1, k4[:3], strict=True):
+                        dst[rows[hit]] = w[0] * y0[hit] + w[1] * d0[hit] + w[2] * y_1[hit] + w[3] * d1[hit]
+                    store[3][rows[hit]] = fj[hit]
+            q[sel] = y1[0] / np.linalg.norm(y1[0], axis=1, keepdims=True)
+            th[sel] = y1[1]
+            ub[sel] = y1[2]
             if lever:
                 lev[sel, j] = hj / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])  # type: ignore[operator]
         Q.append(q)
         TH.append(th)
         UB.append(ub)
     out = HeldFlow(np.stack(Q, 1), np.stack(TH, 1), np.stack(UB, 1), lev, a_min, a_max)
-    if jac:  # one batch for both Gauss points
+    if jacobians:  # one batch for both Gauss points
         qs, ths, ubs, fs = (np.concatenate([gs[0][i], gs[1][i]]) for i in range(4))
         fw = forward_batch(model, data, qs, ths, ubs, np.concatenate([tau, tau]), fs, derivatives=True)
         J = tangent_jacobian(fw, ubs)
-        out.Phi, out.Gamma = magnus4(J[:K_], J[K_:], h.sum(axis=1))
+        out.Phi, out.Gamma = magnus4(J[:K_], J[K_:], dt)
     return out

@@ -25,9 +25,9 @@ class Controls:
     """Open-loop controls as the guidance defines them.
 
     * f0: zero-order hold on Step 1's grid: ``f0[k]`` on ``[f_knots[k], f_knots[k+1])`` (eq. 45-47).
-    * n0, tau_m at samples ``t_tau``: zero-order hold before ``t_hold_end`` (Step 2's transcription holds
-      the accelerations, hence to first order the torques, constant on each node interval, eq. 64-69) and
-      linear interpolation after it (the pre-set period's torques are continuous inverse-dynamics samples).
+    * n0, tau_m at samples ``t_tau``: zero-order hold before ``t_hold_end`` (Step 2 holds its torques from row to
+      row, and its rows are the true multibody flow under them) and linear interpolation after it (the pre-set
+      period's torques are continuous inverse-dynamics samples).
     """
 
     f_knots: Array
@@ -84,8 +84,10 @@ def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: flo
 class Reference:
     """A planned trajectory to track: rows t [k], q0 [k x 4], w0 [k x 3], theta [k x n], u_m [k x n].
 
-    Between rows the rates vary linearly (constant acceleration, as the transcription assumes), the
-    joint angles follow the matching quadratic, and the attitude the rate's midpoint rotation.
+    Between rows (the true flow under held controls, whose accelerations vary smoothly) the joint angles follow the
+    cubic Hermite interpolant of the rows' angles and rates (exact for the pre-set period's constant acceleration),
+    the base rate varies linearly, and the attitude is the rate's midpoint rotation from the row before, its
+    mismatch with the next row's attitude (the rate is not exactly linear) taken out in proportion to time.
     """
 
     t: Array
@@ -99,12 +101,23 @@ class Reference:
         k = min(max(int(np.searchsorted(self.t, t, side="right")) - 1, 0), len(self.t) - 2)
         h = float(self.t[k + 1] - self.t[k])
         tau = min(max(float(t - self.t[k]), 0.0), h)
-        a = np.concatenate([(self.w0[k + 1] - self.w0[k]) / h, (self.u_m[k + 1] - self.u_m[k]) / h])
-        w = self.w0[k] + a[:3] * tau
-        um = self.u_m[k] + a[3:] * tau
-        th = self.theta[k] + self.u_m[k] * tau + 0.5 * a[3:] * tau**2
-        q = cv.quat_mul(cv.quat_exp(0.25 * (self.w0[k] + w) * tau), self.q0[k])
-        return q, w, th, um, a
+        s = tau / h
+        dw = (self.w0[k + 1] - self.w0[k]) / h
+        w = self.w0[k] + dw * tau
+        # cubic Hermite: theta(s) = h00 th0 + h10 h u0 + h01 th1 + h11 h u1
+        th0, th1, u0, u1 = self.theta[k], self.theta[k + 1], self.u_m[k], self.u_m[k + 1]
+        th = (2 * s**3 - 3 * s**2 + 1) * th0 + (s**3 - 2 * s**2 + s) * h * u0 + (-2 * s**3 + 3 * s**2) * th1 + (s**3 - s**2) * h * u1
+        um = ((6 * s**2 - 6 * s) * th0 + (-6 * s**2 + 6 * s) * th1) / h + (3 * s**2 - 4 * s + 1) * u0 + (3 * s**2 - 2 * s) * u1
+        am = ((12 * s - 6) * (th0 - th1)) / h**2 + ((6 * s - 4) * u0 + (6 * s - 2) * u1) / h
+        end = cv.quat_mul(cv.quat_exp(0.25 * (self.w0[k] + self.w0[k + 1]) * h), self.q0[k])
+        miss = cv.quat_mul(self.q0[k + 1], cv.quat_conj(end))
+        if miss[3] < 0:
+            miss = -miss
+        vec = miss[:3]
+        half = float(np.arcsin(min(1.0, float(np.linalg.norm(vec)))))
+        axis_half = vec * (half / max(float(np.linalg.norm(vec)), 1e-300))
+        q = cv.quat_mul(cv.quat_exp(s * axis_half), cv.quat_mul(cv.quat_exp(0.25 * (self.w0[k] + w) * tau), self.q0[k]))
+        return q, w, th, um, np.concatenate([dw, am])
 
 
 def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, ref: Reference, t_end: float,
