@@ -43,8 +43,6 @@ def test_com_obeys_newton_between_rows(folder: SolveFolder) -> None:
     np.testing.assert_allclose(vc[idx], folder.cols("vc", "xyz"), atol=1e-7)
 
 
-@pytest.mark.xfail(strict=True, reason="Step 2's midpoint transcription breaks the angular momentum law between "
-                   "rows where the base spins fast (12.9 % here); being replaced")
 def test_angular_momentum_balance_between_rows(folder: SolveFolder) -> None:
     """dh/dt = n0 + (c_base - r_c) x f0 about the chaser CoM between Step 2 rows, accumulated over [0, t_ps]:
     at most 1 % of max |h|."""
@@ -59,7 +57,6 @@ def test_keepout_holds_between_rows(folder: SolveFolder) -> None:
     assert keepout_intrusion(folder) <= 1e-3
 
 
-@pytest.mark.xfail(strict=True, reason="joint limits are imposed at the nodes only (0.38 mrad beyond here)")
 def test_joint_limits_hold_between_rows(folder: SolveFolder) -> None:
     """Eq. 76 between rows, to 1e-6 rad, with the limits the summary says were enforced."""
     assert joint_limit_excess(folder) <= 1e-6

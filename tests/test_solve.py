@@ -265,7 +265,9 @@ def test_initial_row_and_limits_from_files(cli_run):
 
 def test_kinematics_consistent_between_rows(cli_run):
     """From the files: Newton's law for the CoM under the held force before t_ps (rows include every force
-    knot there), and constant-acceleration joint motion everywhere (eq. 40, 67): the trapezoid is exact."""
+    knot there), and the pre-set period's constant-acceleration joint motion (eq. 40): the trapezoid is exact there.
+    (Before t_ps the rows are the true multibody flow under held torques, checked against the dynamics by
+    test_from_files and test_reconfiguration.)"""
     _, out = cli_run
     tr, s = load(out)
     m_c = s["chaser_mass"]
@@ -281,7 +283,8 @@ def test_kinematics_consistent_between_rows(cli_run):
     n = len(s["joint_names"])
     th = tr[[f"theta_{j}" for j in range(1, n + 1)]].to_numpy()
     dth = tr[[f"dtheta_{j}" for j in range(1, n + 1)]].to_numpy()
-    np.testing.assert_allclose(th[1:] - th[:-1], 0.5 * (dth[1:] + dth[:-1]) * dt[:, None], atol=1e-7)
+    pre = t[:-1] >= s["t_ps"] - 1e-12
+    np.testing.assert_allclose((th[1:] - th[:-1])[pre], (0.5 * (dth[1:] + dth[:-1]) * dt[:, None])[pre], atol=1e-7)
     # the pre-set ramp starts from rest (eq. 40)
     i_ps = int(np.flatnonzero(t == s["t_ps"])[0])
     np.testing.assert_allclose(dth[i_ps], 0.0, atol=1e-8)
@@ -344,19 +347,3 @@ def test_two_solves_give_identical_trajectories(in_process, cli_run):
     b = tr_cli.to_numpy(dtype=float)
     assert a.shape == b.shape
     np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
-
-
-def test_step2_interval_forces_are_exact_means_of_step1_force():
-    """Step 2 sees Step 1's held force as its mean over each Step 2 interval: the closed form equals a
-    piecewise quadrature that splits every interval at Step 1's knots."""
-    from capdet_mc.guidance.pipeline import zoh_means
-
-    rng = np.random.default_rng(7)
-    knots = np.linspace(0.0, 90.0, 101)
-    values = rng.normal(size=(100, 3))
-    edges = np.linspace(0.0, 83.3, 101)  # Step 2's grid ends at t_ps, between two Step 1 knots
-    got = zoh_means(knots, values, edges)
-    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
-        pts = np.unique(np.concatenate([[a, b], knots[(knots > a) & (knots < b)]]))
-        k = np.searchsorted(knots, 0.5 * (pts[1:] + pts[:-1]), side="right") - 1
-        np.testing.assert_allclose(got[i], (np.diff(pts)[:, None] * values[k]).sum(axis=0) / (b - a), atol=1e-13)

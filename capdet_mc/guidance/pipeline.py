@@ -70,15 +70,6 @@ def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: object) -> Cha
     return ChaserState(r_c - c_rel, q0, theta, np.concatenate([np.asarray(c.initial_com_velocity, float) - v_of_ubar, ubar]))
 
 
-def zoh_means(knots: Array, values: Array, edges: Array) -> Array:
-    """Time averages over [edges[i], edges[i+1]] of a zero-order-hold signal (values[k] on [knots[k], knots[k+1])),
-    [len(edges)-1 x d]: differences of its exact running integral (piecewise linear)."""
-    k = zoh_index(knots, edges, len(values))
-    cum = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values[:-1] * np.diff(knots)[: len(values) - 1, None], axis=0)])
-    integral = cum[k] + values[k] * (edges - knots[k])[:, None]
-    return np.diff(integral, axis=0) / np.diff(edges)[:, None]
-
-
 def com_at(step1: TranslationResult, mass: float, t: Array) -> tuple[Array, Array]:
     """Exact Step-1 CoM position and velocity between nodes (zero-order-hold force), inertial [k x 3] each."""
     assert step1.t is not None and step1.r_c is not None and step1.v_c is not None and step1.f0 is not None

@@ -632,10 +632,10 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
         polish += 1
         why = f"the true flow misses the nodes by {defect:.2g} (defect_tol {cfg.defect_tol:g})"
         # RK4's own error counts against the tolerance: estimated on entering the polishing (where it refines the
-        # steps early) and again before accepting, unless the steps are unchanged since (the polishing moves the
-        # iterate by a few hundredths of the trust region, which leaves the estimate valid)
+        # steps early) and again before accepting unless no interval has fewer steps since (the polishing moves
+        # the iterate by a few hundredths of the trust region, which leaves the estimate valid)
         if polish == 1 or defect <= cfg.defect_tol:
-            if err is None or not np.array_equal(err_counts, p2.counts):
+            if err is None or np.any(p2.counts < err_counts):
                 err, err_counts = p2.integration_error(model, data, ref), p2.counts.copy()
             if defect + err.max() <= cfg.defect_tol:
                 res.status = "optimal"
