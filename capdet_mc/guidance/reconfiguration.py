@@ -1,47 +1,52 @@
 """Step 2: internal re-configuration (Sec. 4.2, Problem 2), by multiple shooting on the true flow.
 
 N2 nodes over [t_0, t_ps]. Per node the state is ``u_bar = [w0; u_m]`` (eq. 60), ``theta_m`` and the base
-attitude as a multiplicative error about the reference (previous iterate), ``q0 = exp(dphi / 2) (x) q_ref``
+attitude as a multiplicative error about the reference (the previous iterate), ``q0 = exp(dphi / 2) (x) q_ref``
 (xyzw, inertial dphi), so every returned quaternion is unit to rounding. Per interval the controls
-``tau_bar = [n0; tau_m]`` are **held** (the rows' semantics: a control holds until the next row), and
-Step 1's zero-order-hold force acts at the base CoM.
+``tau_bar = [n0; tau_m]`` are **held** (the rows' semantics: a control holds until the next row) while Step 1's
+zero-order-hold force acts at the base CoM.
 
-* Dynamics (eq. 59, in place of eq. 64-75): the node after an interval is the exact CoM-frame multibody
-  flow (:func:`capdet_mc.model.comframe.held_flow`: Pinocchio's ABA, classical RK4 with at least
-  ``rk4_steps`` steps per interval and a step boundary at every Step 1 knot, so the force is constant on each
-  step) from the node before under the held torque. Linearised about the reference
-  (``x[k+1] = Phi~ + Phi (x[k] - x~[k]) + Gamma (tau[k] - tau~[k])``), the flow itself is evaluated exactly at
-  the reference every iteration; the linearisation (:class:`capdet_mc.model.comframe.HeldFlow`) is the
-  exponential midpoint rule per step, so a fixed point of the SCP meets the *true* flow whatever the
-  derivatives' accuracy. Eq. 63's torques are then exactly what the multibody system needs: the base rows
-  carry the exact angular-momentum balance ``h_c[k+1] - h_c[k] = n0 dt + (int (c_base - r_c) dt) x f0``,
-  the joint rows their generalised-momentum balance, and the attitude its exact kinematics.
-* Limits: joint angles at the nodes (eq. 76, continuous joints have none) and **between** them (below),
-  joint torques (eq. 77), ``|n0| <= n0_max`` as a second-order cone (eq. 78), all on the held torques, so
+* Dynamics (eq. 59, in place of eq. 64-75): the node after an interval is the exact CoM-frame multibody flow
+  (:func:`capdet_mc.model.comframe.held_flow`: Pinocchio's ABA, classical RK4 with a step boundary at every Step 1
+  knot so the force is constant on each step, at least ``rk4_steps`` steps, none longer than ``rk4_max_step``
+  nor turning the base by more than ``rk4_max_rotation_deg``) from the node before under the held torque.
+  Each iteration evaluates that flow exactly from the reference and linearises it,
+  ``x[k+1] = Phi~ + Phi (x[k] - x~[k]) + Gamma (tau[k] - tau~[k])`` in ``x = [dphi; theta; u_bar]``, by
+  fourth-order Magnus on the variational equations at the interval's two Gauss points (analytic ABA
+  derivatives, :func:`capdet_mc.model.comframe.forward_batch`). A fixed point of the SCP therefore meets the
+  *true* flow whatever the linearisation's accuracy: the base rows carry the exact angular-momentum balance
+  ``h_c[k+1] - h_c[k] = n0 dt + (int (c_base - r_c) dt) x f0``, the joint rows their generalised-momentum
+  balance and the attitude its exact kinematics. The sparsity is built once; iterations update numbers only
+  (step counts included: they change the flow, not the convex problem).
+* Limits: joint torques (eq. 77) and ``|n0| <= n0_max`` as a second-order cone (eq. 78) on the held torques, so
   they hold at every instant; optionally ``|w0| <= base_rate_max`` at every node (second-order cone).
-* Joint limits between nodes: with ``a_bar = (u[k+1] - u[k]) / dt`` the mean joint acceleration of the
-  interval and ``nu`` a bound on the true acceleration's deviation from it (from the reference's RK stages,
-  times ``joint_path_safety``), ``theta(t) <= theta[k] + u[k] t + (a_bar + nu) t^2 / 2`` on the interval, and
-  that quadratic lies in the hull of its Bernstein control points ``theta[k]``, ``theta[k] + u[k] dt / 2``,
-  ``theta[k] + (u[k] + u[k+1]) dt / 2 + nu dt^2 / 2``: linear constraints (likewise from below).
+* Joint limits (eq. 76; continuous joints have none) at and between the nodes, on the true path: with
+  ``a_bar = (u[k+1] - u[k]) / dt`` the interval's mean joint acceleration and ``nu`` a bound on the true
+  acceleration's deviation from it (the spread over the reference's RK stages, times ``joint_path_safety``),
+  ``theta(t) <= theta[k] + u[k] t + (a_bar + nu) t^2 / 2`` on the interval, a quadratic in the hull of its
+  Bernstein points ``theta[k]``, ``theta[k] + u[k] dt / 2`` and ``theta[k] + (u[k] + u[k+1]) dt / 2 + nu dt^2 / 2``
+  (the last also bounds node k+1; the first and last nodes are fixed): two linear rows per limit and interval.
 * Entry conditions of the pre-set period (eq. 79-82); eq. 81 is ``dphi[N2] = log(q_ps (x) q_ref[N2]^*)``.
 * Start: ``theta_init``, ``q_init`` and ``u_bar_init`` (zero by default; a re-plan starts moving).
 * Trust regions (eq. 61-62): L1 balls per node on theta_m and w0 around the reference, as their 2^d facets.
-  Table 1 fixes rho_theta = 0.5 deg and bounds rho_w0 >= 0.5 deg/s: a subproblem that is infeasible is
-  solved again with the w0 ball widened (x ``rho_growth`` up to ``rho_omega_max_deg_s``); every following
-  iteration shrinks it back by the same factor, and the SCP converges only at the nominal radius.
+  Table 1 fixes rho_theta = 0.5 deg and bounds rho_w0 >= 0.5 deg/s: a subproblem that is infeasible (or that the
+  solver fails on) is solved again with the w0 ball widened (x ``rho_growth`` up to ``rho_omega_max_deg_s``);
+  every following iteration shrinks it back by the same factor, and no plan is accepted on a widened ball.
 * Cost (eq. 63): the integral of ``tau^T W2 tau``, exact for held torques: ``sum_k tau[k]^T W2 tau[k] dt[k]``.
-* Convergence: eq. 44 (``eps_rel``), the last subproblem at the nominal w0 trust region, and the true flow
-  from every node under its torque landing on the next node within ``defect_tol`` (rad, rad/s; max norm):
-  a plan whose own linearisation has not converged is not a plan. Otherwise ``not_converged`` at
-  ``max_iter``, with the reason.
+* Convergence (:func:`solve_reconfiguration`): eq. 44 (``eps_rel``) with the last subproblem at the nominal
+  trust region; then "polishing": both trust regions shrink by ``polish_factor`` per iteration (the
+  linearisation error falls with the square of the step; usually one subproblem) until the true flow from every
+  node under its torque lands on the next node within ``defect_tol`` (max norm over rad and rad/s), RK4's own
+  error (estimated with halved steps) included. A plan whose own linearisation has not converged is not a
+  plan: otherwise ``not_converged`` with the reason.
 
 Initial guess (Sec. 4.2): an eigenaxis rotation of the base (blended to the entry rate) and a straight
 joint-space path, both with smooth time scaling (plus the decay of a non-zero initial rate), meeting every
 boundary condition; its torques are the inverse dynamics at each interval's midpoint.
 
 The result reports the accumulated angular-momentum drift of its rows, ``max_k |h_k - h_0 - sum_j<k
-(n0_j dt_j + (int lever) x f0_j)|`` (N m s, and relative to max |h|), which the files alone reproduce.
+(n0_j dt_j + (int (c_base - r_c) dt) x f0_j)|`` (N m s, and relative to max |h_c|), the lever integrated along
+the true flow; the files alone reproduce it (tests).
 """
 
 from __future__ import annotations
