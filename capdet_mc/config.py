@@ -249,11 +249,32 @@ class WaitConfig(_Strict):
         "feasible ones found within the budget")
 
 
+class PhiAlignConfig(_Strict):
+    """Choose the capture attitude's angle phi about the approach axis (Sec. 4.3) to bring a base-frame axis closest
+    to an inertial direction, instead of the paper's smallest |u_m^f| (a planar arm's joint axis along a test
+    table's normal: the smallest |u_m^f| of a planar arm stands its plane vertical)."""
+
+    base_axis: Vec3 = Field(description="base-frame axis, unit")
+    inertial_axis: Vec3 = Field(description="inertial direction, unit")
+
+    @field_validator("base_axis", "inertial_axis")
+    @classmethod
+    def _unit3(cls, v: Vec3) -> Vec3:
+        n = float(np.linalg.norm(v))
+        if n < 1e-9:
+            raise ValueError("must be a non-zero 3-vector")
+        return tuple(float(x) / n for x in v)  # type: ignore[return-value]
+
+    def vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.base_axis, float), np.asarray(self.inertial_axis, float)
+
+
 class GuidanceConfig(_Strict):
     backend: Literal["clarabel", "osqp", "ipopt"] = "clarabel"
     step1: Step1Config = Step1Config()
     step2: Step2Config = Step2Config()
     phi_samples: int = Field(72, ge=4, description="grid of the capture angle phi about the approach axis")
+    phi_align: PhiAlignConfig | None = Field(None, description="phi by alignment instead of the smallest |u_m^f|")
     wait: WaitConfig = WaitConfig()
     polyhedron_facets: int = Field(32, ge=8, description="osqp: facets of the inscribed norm polyhedra")
 
@@ -274,6 +295,32 @@ class VerifyConfig(_Strict):
         0.05, ge=0, le=1, description="verified: largest share of tracking control samples with a saturated command")
 
 
+class PostCaptureConfig(_Strict):
+    """The capture itself (Sec. 3.3), simulated after every feasible solve (:mod:`capdet_mc.verification.postcapture`).
+
+    At t_f the gripper closes: the end-effector frame and the grapple fixture frame are joined by a stiff, damped
+    6-DoF spring-damper, unstretched at the relative pose of the closing instant. The joints then decelerate to rest
+    over ``deceleration_s`` and are held; the base is free (f0 = 0, n0 = 0); the combined body drifts for ``drift_s``.
+    The contact defaults are our choice of a compliant gripper interface (1 cm under 100 N, 1 deg under 17 N m)
+    with damping that gives every mode of the grasp a damping ratio of at least ~0.37 on the paper chaser and
+    target (modes 0.75-5 Hz; the closing transient decays in ~0.5 s)."""
+
+    enabled: bool = Field(True, description="simulate the grasp, the deceleration and the drift for a feasible solve")
+    deceleration_s: float = Field(5.0, gt=0, description="joints from u_m(t_f) to rest in this time, s (Table 3)")
+    profile: Literal["constant", "smooth"] = Field(
+        "constant", description="deceleration profile: constant (Sec. 3.3) or smooth (half cosine: zero acceleration at both ends)")
+    drift_s: float = Field(5.0, ge=0, description="free drift of the combined body after the deceleration, s")
+    stiffness: float = Field(1.0e4, gt=0, description="grasp contact, translational stiffness, N/m")
+    damping: float = Field(600.0, ge=0, description="grasp contact, translational damping, N s/m")
+    rotational_stiffness: float = Field(1.0e3, gt=0, description="grasp contact, rotational stiffness, N m/rad")
+    rotational_damping: float = Field(200.0, ge=0, description="grasp contact, rotational damping, N m s/rad")
+    sample_hz: float = Field(
+        100.0, gt=0, description="sampling of loads and histories, Hz (raised to 20 samples per period of the fastest contact mode)")
+    coarse_sample_hz: float = Field(
+        10.0, gt=0, description="sampling outside the closing and stopping transients (5 contact decay times each), Hz")
+    rtol: float = Field(1e-7, gt=0, le=1e-4, description="relative tolerance of the integrator (RK45; atol = 0.1 rtol, SI)")
+
+
 class Scenario(_Strict):
     name: str = "paper"
     chaser: ChaserConfig = ChaserConfig()
@@ -282,6 +329,7 @@ class Scenario(_Strict):
     maneuver: ManeuverConfig = ManeuverConfig()
     guidance: GuidanceConfig = GuidanceConfig()
     verify: VerifyConfig = VerifyConfig()
+    post_capture: PostCaptureConfig = PostCaptureConfig()
 
 
 # --------------------------------------------------------------------------- loading

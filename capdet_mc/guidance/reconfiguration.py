@@ -64,7 +64,7 @@ from ..model import conventions as cv
 from ..model.chaser import ChaserModel
 from ..model.comframe import HeldFlow, held_flow, momentum_batch, reduced_terms_batch
 from ..model.dynamics import zoh
-from .conic import Builder, SCPResult, Structure, Subproblem
+from .conic import Builder, SCPResult, Structure, make_subproblem
 
 Array = NDArray[np.float64]
 
@@ -456,8 +456,8 @@ class _Problem2:
         self.values = np.concatenate(vals)
         self.b = b
         self.q = np.zeros(L.size)
-        self.sub = Subproblem(Structure(L.size, sp.diags(pdiag).tocsc(), A_pat, perm, n_zero, n_nonneg, soc), backend,
-                              facets)
+        self.sub = make_subproblem(Structure(L.size, sp.diags(pdiag).tocsc(), A_pat, perm, n_zero, n_nonneg, soc), backend,
+                                   facets)
         self.flow: HeldFlow | None = None
         self.counts = np.full(N - 1, -1)
 
