@@ -68,7 +68,6 @@ from .conic import Builder, SCPResult, Structure, make_subproblem
 
 Array = NDArray[np.float64]
 
-_DEBUG = bool(__import__("os").environ.get("CAPDET_DEBUG_STEP2"))
 
 
 @dataclass(frozen=True)
@@ -626,9 +625,6 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
         res.trajectory = ref
         res.dynamics_residual = defect
         cost_ok = prev is not None and abs(out.cost - prev) <= cfg.eps_rel * abs(prev)
-        if _DEBUG:
-            print(f"it {k} cost {out.cost:.6g} defect {defect:.2e} rho_w {np.rad2deg(p2.rho_w):.3g} "
-                  f"rho_th {np.rad2deg(p2.rho_th):.3g} M {p2.grid.h.shape[1]} polish {polish}")
         prev = out.cost
         if polish == 0 and (not cost_ok or widened):
             why = (f"the w0 trust region is still widened ({np.rad2deg(p2.rho_w):.3g} deg/s)" if widened else
