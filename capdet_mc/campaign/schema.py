@@ -38,6 +38,11 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   rate over the target's initial rate ``rate_deg_s``), ``pc_relative_rate`` (rad/s, residual vibration between
   the bodies then), ``pc_joint_angle_margin`` (rad), ``pc_momentum_error``, ``pc_contact_linear_mismatch``
   (m/s) and ``pc_contact_angular_mismatch`` (rad/s) at closure, ``pc_json`` (the summary's block verbatim);
+* keep-out and disturbances: ``step1_keepout_intrusion`` (m, the largest depth of the keep-out sphere in the
+  target between Step 1's nodes), ``budget_cw_500km``, ``budget_cw_geo`` (the paper's relative orbital
+  dynamics estimate 3 n^2 r + 2 n r_dot over the plan, as a share of F_max / m_c), ``budget_tidal_500km``
+  (2 n^2 max r, the tidal term acting in the plan's inertial axes), ``budget_drag`` (worst-case differential
+  drag at 500 km) (:mod:`capdet_mc.verification.orbit`; feasible plans only);
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
   solver), ``terminal_time``, ``preset_time``, ``verify_time``, ``post_capture_time``, ``total_time`` (the solver's own total) and
   ``wall_time`` (the job as measured by the campaign runner, including process overhead),
@@ -118,6 +123,8 @@ SCHEMA = pa.schema(
         *_fields(_F, "pc_combined_rate_deg_s", "pc_combined_rate_rel", "pc_relative_rate", "pc_joint_angle_margin",
                  "pc_momentum_error", "pc_contact_linear_mismatch", "pc_contact_angular_mismatch"),
         pa.field("pc_json", _S),
+        # keep-out between the nodes (Step 1) and the disturbance budget (assumption A.2)
+        *_fields(_F, "step1_keepout_intrusion", "budget_cw_500km", "budget_cw_geo", "budget_tidal_500km", "budget_drag"),
         # the solver's capture and verification blocks verbatim (JSON), for anything not a column
         *_fields(_S, "capture_json", "verification_json"),
         # timings, s
@@ -271,6 +278,11 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
         row["pc_joint_torque_peak"] = list(pc.joint_torque_peak)
         row["pc_combined_rate_rel"] = pc.combined_rate_deg_s / summary.rate_deg_s if summary.rate_deg_s > 0 else None
         row["pc_json"] = pc.model_dump_json()
+    row["step1_keepout_intrusion"] = summary.steps.step1.keepout_intrusion
+    bud = summary.disturbance_budget
+    if bud is not None:
+        for col in ("cw_500km", "cw_geo", "tidal_500km", "drag"):
+            row[f"budget_{col}"] = getattr(bud, col)
     for col in ("terminal", "preset", "verify", "post_capture", "total"):
         row[f"{col}_time"] = summary.timing.get(col)
     return row
