@@ -69,7 +69,6 @@ from .conic import Builder, SCPResult, Structure, make_subproblem
 Array = NDArray[np.float64]
 
 
-
 @dataclass(frozen=True)
 class ReconfigurationProblem:
     """Data of Problem 2. t [N2] node times (s, increasing), inertial throughout.
