@@ -206,8 +206,8 @@ class Step2Config(_Strict):
     """Knobs of the internal re-configuration SCP (Problem 2)."""
 
     nodes: int = Field(101, ge=5)
-    eps_rel: float = Field(0.02, gt=0)
-    max_iter: int = Field(30, ge=2)
+    eps_rel: float = Field(0.02, gt=0, description="stop the SCP proper when |J_k - J_k-1| <= eps_rel |J_k-1| (eq. 44)")
+    max_iter: int = Field(30, ge=2, description="most subproblems of the SCP proper (the polishing has its own cap)")
     rho_theta_deg: float = Field(0.5, gt=0, description="trust region on theta_m per node, L1, deg (eq. 61)")
     rho_omega_deg_s: float = Field(0.5, gt=0, description="trust region on w0 per node, L1, deg/s (eq. 62)")
     rho_omega_max_deg_s: float = Field(
