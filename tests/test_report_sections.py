@@ -91,9 +91,14 @@ def test_verified_feasibility_equals_pandas(full_report: Path, raw: pd.DataFrame
     f = table(full_report, "verification_failures")
     assert f["recomputed_disagrees"].sum() == 0
     for (strategy, rate), g in ref.groupby(["strategy", "rate_deg_s"]):
-        r = f[(f["strategy"] == strategy) & np.isclose(f["rate_deg_s"], rate)].iloc[0]
+        rows = f[(f["strategy"] == strategy) & np.isclose(f["rate_deg_s"], rate)]
         failed = g[(g["status"] == "feasible") & (g["verified"] == False)]  # noqa: E712
-        assert r["failed"] == len(failed)
+        checked = g[(g["status"] == "feasible") & g["verified"].notna()]
+        if rows.empty:  # a group without a checked feasible plan has no row
+            assert len(checked) == 0
+            continue
+        r = rows.iloc[0]
+        assert r["checked"] == len(checked) and r["failed"] == len(failed)
         assert r["position_miss"] == (failed["cl_ee_position_error"] > 0.01).sum()
         assert r["momentum_miss"] == (failed["cl_h_comb_error"] > 0.01 * failed["h_r_norm"] + 1e-3).sum()
         assert r["saturated"] == (failed["cl_saturated_fraction"] > 0.05).sum()
