@@ -1,15 +1,29 @@
 # capdet-mc: two commands set everything up on a fresh machine: `make run`, then `make test`.
+# Installs come from uv.lock (exact versions and sha256 hashes), through uv, which the Makefile
+# itself installs (pinned) into .venv-tools/ with the machine's python3. See README "Installing".
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+UV_VERSION := 0.13.8
+TOOLS := .venv-tools
+UV := $(TOOLS)/bin/uv
+LATEST := .venv-latest
 
-.PHONY: venv run test lint bench clean
+# uv uses the machine's interpreter, never downloads one of its own; .venv is the project environment.
+export UV_PYTHON_DOWNLOADS := never
+export UV_PROJECT_ENVIRONMENT := $(VENV)
 
-$(STAMP): pyproject.toml
-	$(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[dev]"
+.PHONY: venv run test lint bench lock lock-upgrade test-latest versions clean
+
+$(UV):
+	$(PY) -m venv $(TOOLS)
+	$(TOOLS)/bin/pip install -q --disable-pip-version-check "uv==$(UV_VERSION)"
+
+## The project environment is exactly the lock (extra `dev` included); --locked refuses a lock that
+## no longer matches pyproject.toml (run `make lock`). A changed lock or pyproject re-installs.
+$(STAMP): uv.lock pyproject.toml | $(UV)
+	$(UV) sync --locked --extra dev --python $(PY)
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -29,6 +43,34 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check capdet_mc tests bench
 
+## After editing dependencies in pyproject.toml: re-resolve, keeping every pin that still fits.
+lock: | $(UV)
+	$(UV) lock --python $(PY)
+
+## Move every pin to the newest version pyproject.toml allows (run `make test-latest` first).
+lock-upgrade: | $(UV)
+	$(UV) lock --upgrade --python $(PY)
+
+## Not in CI: the suite in a throwaway venv with the newest versions pyproject.toml allows (ignores
+## uv.lock), so that drift shows before a new user meets it.
+test-latest: | $(UV)
+	rm -rf $(LATEST)
+	$(UV) venv -q --python $(PY) $(LATEST)
+	$(UV) pip install -q --python $(LATEST)/bin/python --upgrade --resolution highest -e ".[dev]"
+	@$(LATEST)/bin/python -c "$$VERSIONS_PY"
+	$(LATEST)/bin/ruff check capdet_mc tests
+	$(LATEST)/bin/pytest -q -p no:cacheprovider
+
+## The versions of the main libraries in the project environment.
+define VERSIONS_PY
+import importlib.metadata as m
+print("versions:", ", ".join(f"{p} {m.version(p)}" for p in ("numpy", "scipy", "pin", "clarabel", "osqp", "casadi", "pydantic", "pyarrow", "pytest", "ruff")))
+endef
+export VERSIONS_PY
+
+versions: $(STAMP)
+	@$(BIN)/python -c "$$VERSIONS_PY"
+
 ## solve benchmark on one core, single-threaded (the conditions of the speed targets in README)
 ONE_CORE := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 RAYON_NUM_THREADS=1 $(shell command -v taskset >/dev/null && echo taskset -c 0)
 
@@ -37,4 +79,4 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_campaign.py
 
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) $(LATEST) $(TOOLS) results
