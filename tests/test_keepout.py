@@ -1,15 +1,16 @@
 """Keep-out geometry (Sec. 4.1, eq. 51-53) against independent computations.
 
-References: dense sampling of the box surface (nearest sample, inside points negative), bounded
-minimisation over the box (L-BFGS-B in box coordinates), a hull from scipy's ConvexHull with the
-true point-to-polytope distance from SLSQP on its half-spaces, and central finite differences.
+References: dense sampling of the box surface (nearest sample, inside points negative), the exact
+Euclidean distance to a convex polytope given by its vertices (scipy's ConvexHull triangulates its
+surface; the distance is the smallest closed-form point-to-triangle distance), used both for one box
+(its 8 corners) and for the target's hull, and central finite differences. No iterative solver is a
+reference, so the tests do not depend on one's incidental behaviour.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
@@ -46,21 +47,40 @@ def brute_signed_distance(p, center, half, rot, per_edge=80):
     return np.where(inside, -d, d), h
 
 
-def outside_distance_by_optimisation(x, center, half, rot):
-    """Distance from an outside point to the solid box: min |c + R l - x| over |l_i| <= half_i."""
-    res = minimize(lambda l: np.sum((center + rot @ l - x) ** 2), np.zeros(3), jac=lambda l: 2 * rot.T @ (center + rot @ l - x),
-                   bounds=[(-h, h) for h in half], method="L-BFGS-B", options={"ftol": 1e-15, "gtol": 1e-12})
-    return float(np.sqrt(res.fun))
+def point_triangle_distance(x, tri):
+    """Distance from the point x [3] to each triangle tri [T x 3 x 3], in closed form: the foot of the
+    perpendicular when it falls inside the triangle, else the nearest point of its three edges."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    h = np.sum((x - a) * n, axis=1)
+    foot = x - h[:, None] * n
+    inside = np.ones(len(tri), dtype=bool)
+    edge = np.full(len(tri), np.inf)
+    for u, v in ((a, b), (b, c), (c, a)):
+        e = v - u
+        inside &= np.sum(np.cross(e, foot - u) * n, axis=1) >= 0  # on the inner side of every edge
+        t = np.clip(np.sum((x - u) * e, axis=1) / np.sum(e * e, axis=1), 0.0, 1.0)
+        edge = np.minimum(edge, np.linalg.norm(x - u - t[:, None] * e, axis=1))
+    return np.where(inside, np.abs(h), edge)
 
 
-def polytope_distance(x, A, b, start):
-    """Euclidean distance from x to {y : A y <= b} by SLSQP (the true distance to a convex hull)."""
-    res = minimize(lambda y: 0.5 * np.sum((y - x) ** 2), start, jac=lambda y: y - x, method="SLSQP",
-                   constraints=[{"type": "ineq", "fun": lambda y: b - A @ y, "jac": lambda y: -A}],
-                   options={"ftol": 1e-12, "maxiter": 500})
-    assert res.success, res.message
-    assert np.max(A @ res.x - b) <= 1e-9  # a hull point, so its distance bounds the true one from above
-    return float(np.linalg.norm(res.x - x))
+def hull_distance(x, vertices):
+    """Euclidean distance from each point of x [k x 3] to the SOLID convex hull of vertices [m x 3]: 0 inside
+    (Qhull's facet inequalities), else the minimum over the hull's surface triangles of the exact
+    point-to-triangle distance (the nearest hull point of an outside point is on the surface)."""
+    ch = ConvexHull(vertices)
+    tri = vertices[ch.simplices]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    tri = tri[area > 1e-12 * area.max()]  # Qhull may emit zero-area triangles on coplanar facets; their edges are others'
+    x = np.atleast_2d(x)
+    inside = np.max(x @ ch.equations[:, :3].T + ch.equations[:, 3], axis=1) <= 0
+    return np.array([0.0 if ins else float(np.min(point_triangle_distance(xi, tri))) for xi, ins in zip(x, inside, strict=True)])
+
+
+def box_corners(center, half, rot):
+    s = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
+    return center + (s * half) @ rot.T
 
 
 def random_box(rng):
@@ -88,13 +108,16 @@ def test_box_signed_distance_against_dense_surface_sampling(trial):
     assert np.all(np.abs(ref) - np.abs(d) <= spacing / np.sqrt(2) + 1e-12)
 
 
-def test_box_signed_distance_outside_equals_constrained_minimum(boxes_rng):
+def test_box_signed_distance_outside_equals_the_distance_to_its_surface(boxes_rng):
+    """Outside, the value is the Euclidean distance to the solid box: the exact distance to the hull of its corners."""
     c, h, R = random_box(boxes_rng)
     p = c + boxes_rng.uniform(-3, 3, (60, 3)) * np.max(h)
     p = p[np.any(np.abs((p - c) @ R) > h, axis=1)]
+    assert len(p) > 40
     d, _ = box_signed_distance(p, c, h, R)
-    ref = np.array([outside_distance_by_optimisation(x, c, h, R) for x in p])
-    np.testing.assert_allclose(d, ref, atol=1e-6)
+    ref = hull_distance(p, box_corners(c, h, R))
+    assert np.all(ref > 0)
+    np.testing.assert_allclose(d, ref, atol=1e-12)
 
 
 def test_box_signed_distance_analytic_regions():
@@ -144,8 +167,8 @@ def test_hull_distance_is_a_lower_bound_of_the_true_distance(hull_case):
     d, n = hull.signed_distance(p)
     out = np.max(p @ A.T - b, axis=1) > 1e-9
     assert out.sum() > 40
-    true = np.array([polytope_distance(x, A, b, pts.mean(axis=0)) for x in p[out]])
-    assert np.all(d[out] <= true + 1e-7)
+    true = hull_distance(p[out], pts)
+    assert np.all(d[out] <= true + 1e-12)
     assert np.all(d[out] > 0)
     np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-12)
     # inside: minus the distance to the nearest facet plane, which for a convex polytope is the exact depth
@@ -166,7 +189,7 @@ def test_hull_distance_is_exact_above_a_facet(hull_case):
         x = w @ tri + s * A[f]
         d, n = hull.signed_distance(x[None, :])
         assert d[0] == pytest.approx(s, abs=1e-9)
-        assert polytope_distance(x, A, b, pts.mean(axis=0)) == pytest.approx(s, abs=1e-6)
+        assert hull_distance(x, pts)[0] == pytest.approx(s, abs=1e-12)
         assert abs(n[0] @ A[f]) == pytest.approx(1.0, abs=1e-9)
         checked += 1
     assert checked == 40
@@ -204,16 +227,15 @@ def test_union_distance_is_the_minimum_over_boxes_at_any_attitude(target):
 
 
 def test_union_distance_outside_is_the_euclidean_distance_to_the_shape(target):
-    """Outside every box the union's value is the true distance to the union (bounded minimisation per box)."""
+    """Outside every box the union's value is the true distance to the union (the smallest exact distance to a box)."""
     rng = np.random.default_rng(11)
     p = rng.uniform(-5, 5, (40, 3))
     R_r = Rotation.random(len(p), random_state=rng).as_matrix()
     u = union_signed_distance(target, p, R_r)
     for x, R, val in zip(p, R_r, u, strict=True):
-        ref = min(outside_distance_by_optimisation(x, R @ bx.center, bx.half_extents, R @ bx.rotation)
-                  for bx in target.boxes)
-        if ref > 1e-6:
-            assert val == pytest.approx(ref, abs=1e-6)
+        ref = min(hull_distance(x, box_corners(R @ bx.center, bx.half_extents, R @ bx.rotation))[0] for bx in target.boxes)
+        if ref > 0:
+            assert val == pytest.approx(ref, abs=1e-12)
         else:
             assert val <= 1e-9  # inside some box: negative
 
@@ -251,8 +273,8 @@ def test_linearised_keepout_never_overestimates_the_distance(target):
     dx, _ = hull.signed_distance(X)
     assert np.all(lin <= dx + 1e-12)
     far = np.max(X @ A.T - b, axis=1) > 1e-6
-    true = np.array([polytope_distance(x, A, b, pts.mean(axis=0)) for x in X[far][:40]])
-    assert np.all(lin[far][:40] <= true + 1e-9)
+    true = hull_distance(X[far], pts)
+    assert np.all(lin[far] <= true + 1e-12)
     # the hull gradient is the facet normal: finite differences of the (piecewise-linear) value
     eps = 1e-7
     fd = np.stack([(hull.signed_distance(P + eps * e)[0] - hull.signed_distance(P - eps * e)[0]) / (2 * eps)
@@ -293,10 +315,10 @@ def test_radial_support_plane_is_a_supporting_plane_below_the_true_distance(hull
     np.testing.assert_allclose(np.max(pts @ u.T, axis=0), offsets, atol=1e-12)  # touches the hull, no vertex beyond
     X = rng.uniform(-6, 6, (40, 3))
     far = np.max(X @ A.T - b, axis=1) > 1e-6
-    true = np.array([polytope_distance(x, A, b, pts.mean(axis=0)) for x in X[far]])
+    true = hull_distance(X[far], pts)
     for i in range(len(P)):
         lin = val[i] + (X - P[i]) @ u[i]
-        assert np.all(lin[far] <= true + 1e-9)
+        assert np.all(lin[far] <= true + 1e-12)
         d_x, _ = hull.signed_distance(X[~far])
         assert np.all(lin[~far] <= d_x + 1e-12)  # inside: below minus the depth as well
 
