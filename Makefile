@@ -10,9 +10,11 @@ TOOLS := .venv-tools
 UV := $(TOOLS)/bin/uv
 LATEST := .venv-latest
 
-# uv uses the machine's interpreter, never downloads one of its own; .venv is the project environment.
+# uv uses the machine's interpreter, never downloads one of its own; .venv is the project environment;
+# TLS is checked against the system's certificate store (where a site's own CA is installed), as pip does.
 export UV_PYTHON_DOWNLOADS := never
 export UV_PROJECT_ENVIRONMENT := $(VENV)
+export UV_SYSTEM_CERTS := 1
 
 .PHONY: venv run test lint bench lock lock-upgrade test-latest versions clean
 
