@@ -206,3 +206,72 @@ def joint_limit_excess(f: SolveFolder, samples_per_row: int = 20) -> float:
         path = th[k] + dth[k] * tau + 0.5 * acc * tau**2
         worst = max(worst, float(np.max(path - hi)), float(np.max(lo - path)))
     return max(worst, 0.0)
+
+
+def _quat_rate_body(q: np.ndarray, w_b: np.ndarray) -> np.ndarray:
+    """dq/dt = 1/2 q (x) [w_b; 0] for a scalar-last quaternion and body rates."""
+    qx, qy, qz, qw = q
+    return 0.5 * np.array([[qw, -qz, qy], [qz, qw, -qx], [-qy, qx, qw], [-qx, -qy, -qz]]) @ w_b
+
+
+def held_flow(f: SolveFolder, k: int, rtol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate the chaser's true dynamics (Pinocchio ABA, free-flying base, gravity off) from row k over
+    [t_k, t_k+1] under row k's held controls: f0 at the base CoM, n0 on the base, tau_i on the joints. Returns the
+    state at t_k+1 as (q_pin [7+n], v_pin [6+n]) and the integral of the lever c_base - r_c over the interval [3]."""
+    model, data, n = f.model, f.data, f.n
+    row = f.tr.iloc[k]
+    dt = f.t[k + 1] - f.t[k]
+    r0 = np.array([row[f"r0_{a}"] for a in "xyz"])
+    q0 = np.array([row[f"q0_{a}"] for a in "xyzw"])
+    th = np.array([row[f"theta_{j}"] for j in range(1, n + 1)])
+    R = Rotation.from_quat(q0).as_matrix()
+    v = np.concatenate([R.T @ np.array([row[f"v0_{a}"] for a in "xyz"]), R.T @ np.array([row[f"w0_{a}"] for a in "xyz"]),
+                        np.array([row[f"dtheta_{j}"] for j in range(1, n + 1)])])
+    f0 = np.array([row[f"f0_{a}"] for a in "xyz"])
+    n0 = np.array([row[f"n0_{a}"] for a in "xyz"])
+    tau_m = np.array([row[f"tau_{j}"] for j in range(1, n + 1)])
+    lever_b = np.asarray(model.inertias[1].lever)  # base CoM in the base frame
+
+    def rhs(_t: float, x: np.ndarray) -> np.ndarray:
+        q = x[: 7 + n].copy()
+        q[3:7] /= np.linalg.norm(q[3:7])
+        vv = x[7 + n : 13 + 2 * n]
+        Rb = Rotation.from_quat(q[3:7]).as_matrix()
+        # the base wrench in Pinocchio's local frame at the base-link origin: force at the base CoM, torque n0
+        f_b = Rb.T @ f0
+        tau = np.concatenate([f_b, np.cross(lever_b, f_b) + Rb.T @ n0, tau_m])
+        a = pin.aba(model, data, q, vv, tau)
+        com = pin.centerOfMass(model, data, q)
+        lever = q[:3] + Rb @ lever_b - com
+        dq = np.concatenate([Rb @ vv[:3], _quat_rate_body(q[3:7], vv[3:6]), vv[6:]])
+        return np.concatenate([dq, a, lever])
+
+    x0 = np.concatenate([r0, q0, th, v, np.zeros(3)])
+    sol = solve_ivp(rhs, (0.0, dt), x0, method="DOP853", rtol=rtol, atol=rtol * 1e-3)
+    x = sol.y[:, -1]
+    q_end = x[: 7 + n].copy()
+    q_end[3:7] /= np.linalg.norm(q_end[3:7])
+    return np.concatenate([q_end, x[7 + n : 13 + 2 * n]]), x[13 + 2 * n :]
+
+
+def angular_momentum_residual_flow(f: SolveFolder) -> tuple[float, float, float]:
+    """The law of :func:`angular_momentum_residual` with the lever integrated along the true flow of each interval
+    under its held controls (:func:`held_flow`): (sum_j |h_j+1 - h_j - impulse_j| in N m s, that / max_k |h_k|,
+    the largest distance between the flow's end state and the next row, max norm over the configuration and
+    velocity in Pinocchio's coordinates)."""
+    t = f.t
+    k_end = int(np.flatnonzero(np.isclose(t, f.s["t_ps"], atol=1e-9))[0])
+    r0, q0, v0, w0 = f.cols("r0", "xyz"), f.cols("q0", "xyzw"), f.cols("v0", "xyz"), f.cols("w0", "xyz")
+    th, dth = f.cols("theta"), f.cols("dtheta")
+    f0, n0 = f.cols("f0", "xyz"), f.cols("n0", "xyz")
+    h = np.array([f.momenta(r0[k], q0[k], th[k], v0[k], w0[k], dth[k])[0] for k in range(k_end + 1)])
+    total, worst_defect = 0.0, 0.0
+    for k in range(k_end):
+        x_end, lever_int = held_flow(f, k)
+        impulse = n0[k] * (t[k + 1] - t[k]) + np.cross(lever_int, f0[k])
+        total += float(np.linalg.norm(h[k + 1] - h[k] - impulse))
+        R1 = Rotation.from_quat(q0[k + 1]).as_matrix()
+        nxt = np.concatenate([r0[k + 1], q0[k + 1] * np.sign(q0[k + 1] @ x_end[3:7]), th[k + 1], R1.T @ v0[k + 1],
+                              R1.T @ w0[k + 1], dth[k + 1]])
+        worst_defect = max(worst_defect, float(np.max(np.abs(nxt - x_end))))
+    return total, total / float(np.max(np.linalg.norm(h, axis=1))), worst_defect

@@ -16,6 +16,7 @@ import pytest
 from file_check import (
     SolveFolder,
     angular_momentum_residual,
+    angular_momentum_residual_flow,
     com_path,
     joint_limit_excess,
     keepout_intrusion,
@@ -92,3 +93,14 @@ def test_verified_is_the_stated_verdict(folder: SolveFolder) -> None:
     expect = (cl["ee_position_error"] <= 0.01 and cl["h_comb_error"] <= 0.01 * cl["h_r_norm"] + 1e-3
               and cl["saturated_fraction"] <= 0.05)
     assert folder.s["verified"] is expect
+
+
+def test_each_row_is_the_true_flow_of_the_one_before(folder: SolveFolder) -> None:
+    """Integrated here with Pinocchio's ABA from each row under its held controls, the true dynamics land on the
+    next row (Step 2's rows up to t_ps), and the summary's accumulated momentum residual is that of the files."""
+    total, rel, defect = angular_momentum_residual_flow(folder)
+    assert defect <= 1e-5  # m, rad, m/s, rad/s (the guidance's defect tolerance is 1e-6 on its own state)
+    s2 = folder.s["steps"]["step2"]
+    assert rel <= 0.01
+    assert abs(total - s2["momentum_residual"]) <= 1e-6 * total / rel  # within 1e-6 of max |h|
+    assert s2["momentum_residual_rel"] == pytest.approx(rel, abs=1e-6)

@@ -328,7 +328,7 @@ def test_solved_maneuver_satisfies_problem_2(solved):
 
 
 def test_momentum_residual_is_the_rows_own_balance(solved):
-    """The reported drift max_k |h_k - h_0 - sum_j<k impulse_j| recomputed from the result's rows: h_c from
+    """The reported residual sum_j |h_j+1 - h_j - impulse_j| recomputed from the result's rows: h_c from
     Pinocchio's centroidal momentum, the lever integrated by composite Simpson on cubic Hermite paths through the
     rows' attitudes, joint angles and rates (2 s rows here, so no slerp); agreement within 0.1 % of max |h_c|, and
     the summary carries the figure."""
@@ -360,9 +360,9 @@ def test_momentum_residual_is_the_rows_own_balance(solved):
                + hermite[3] * rows.ubar[i + 1, 3:])
         lv = lever_batch(model, data, qs, ths)
         imp.append(rows.tau[i, :3] * dt + np.cross(dt / 48 * (simpson[:, None] * lv).sum(axis=0), f[i]))
-    drift = np.linalg.norm(h - h[0] - np.vstack([np.zeros(3), np.cumsum(imp, axis=0)]), axis=1).max()
+    total = np.linalg.norm(np.diff(h, axis=0) - np.array(imp), axis=1).sum()
     scale = np.linalg.norm(h, axis=1).max()
-    assert abs(drift - res.momentum_residual) <= 1e-3 * scale
+    assert abs(total - res.momentum_residual) <= 1e-3 * scale
     assert res.momentum_residual_rel == pytest.approx(res.momentum_residual / scale, rel=1e-9)
     assert res.momentum_residual_rel <= 1e-3
     s2 = result.summary.steps.step2

@@ -150,6 +150,8 @@ def _step_of(row: pd.Series) -> str:
     if row["status"] != "infeasible":
         return row["status"]
     fs = str(row["failed_step"] or "")
+    if fs in ("terminal", "preset"):
+        return f"infeasible_{fs}"
     if "1" in fs or row["step1_status"] == "infeasible":
         return "infeasible_step1"
     if "2" in fs or row["step2_status"] == "infeasible":

@@ -58,7 +58,7 @@ def test_categories_follow_status_and_failed_step(frame: pd.DataFrame) -> None:
     inf = frame["status"] == "infeasible"
     assert (cat[inf & (frame["failed_step"] == "step1")] == "infeasible_step1").all()
     assert (cat[inf & (frame["failed_step"] == "step2")] == "infeasible_step2").all()
-    assert (cat[inf & (frame["failed_step"] == "terminal")] == "infeasible_step?").all()
+    assert (cat[inf & (frame["failed_step"] == "terminal")] == "infeasible_terminal").all()
     assert (cat[~inf] == frame.loc[~inf, "status"]).all()
 
 

@@ -27,7 +27,9 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   ``sim_joint_error`` (rad); the same ``cl_*`` for the closed-loop tracking simulation plus
   ``cl_peak_control_fraction``, ``cl_saturated_fraction``, ``cl_h_comb_error``; ``verified`` (the plan's verdict,
   :func:`capdet_mc.verification.checks.verdict`; null when tracking did not run);
-  ``step2_trust_region_widenings``; ``capture_json`` / ``verification_json`` hold the solver's
+  ``step2_trust_region_widenings``; ``step2_dynamics_residual`` (largest defect of a node against the true flow,
+  rad, rad/s), ``step2_momentum_residual`` (N m s) and ``_rel`` (the angular-momentum balance between Step 2's
+  rows, accumulated; of max |h_c|); ``capture_json`` / ``verification_json`` hold the solver's
   capture and verification blocks verbatim;
 * post-capture simulation (:mod:`capdet_mc.verification.postcapture`; null when it did not run):
   ``pc_start`` ("tracking" | "plan"), ``pc_grasp_force_peak`` (N), ``pc_grasp_torque_peak`` (N m),
@@ -115,6 +117,7 @@ SCHEMA = pa.schema(
         *_fields(_F, "cl_ee_position_error", "cl_ee_velocity_error", "cl_ee_angular_velocity_error", "cl_h_comb_norm",
             "cl_com_position_error", "cl_peak_control_fraction", "cl_saturated_fraction", "cl_h_comb_error"),
         pa.field("verified", pa.bool_()), pa.field("step2_trust_region_widenings", _I),
+        *_fields(_F, "step2_dynamics_residual", "step2_momentum_residual", "step2_momentum_residual_rel"),
         # post-capture simulation (grasp, deceleration, drift), when the solver ran it
         pa.field("pc_start", _S),
         *_fields(_F, "pc_grasp_force_peak", "pc_grasp_torque_peak", "pc_grasp_force_decel", "pc_grasp_torque_decel",
@@ -239,7 +242,11 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
         row[f"{name}_cost_history"] = list(st.cost_history) if st.status is not None else None
         row[f"{name}_solve_time"] = st.solve_time
         row[f"{name}_solver_time"] = st.solver_time
-    row["step2_trust_region_widenings"] = summary.steps.step2.trust_region_widenings if summary.steps.step2.status else None
+    s2 = summary.steps.step2
+    row["step2_trust_region_widenings"] = s2.trust_region_widenings if s2.status else None
+    row["step2_dynamics_residual"] = s2.dynamics_residual
+    row["step2_momentum_residual"] = s2.momentum_residual
+    row["step2_momentum_residual_rel"] = s2.momentum_residual_rel
     cap = summary.capture
     if cap is not None:
         for col in ("u_m_f_norm", "contact_linear_mismatch", "contact_angular_mismatch", "h_r_norm", "h_r_normalized",

@@ -44,9 +44,9 @@ Initial guess (Sec. 4.2): an eigenaxis rotation of the base (blended to the entr
 joint-space path, both with smooth time scaling (plus the decay of a non-zero initial rate), meeting every
 boundary condition; its torques are the inverse dynamics at each interval's midpoint.
 
-The result reports the accumulated angular-momentum drift of its rows, ``max_k |h_k - h_0 - sum_j<k
-(n0_j dt_j + (int (c_base - r_c) dt) x f0_j)|`` (N m s, and relative to max |h_c|), the lever integrated along
-the true flow; the files alone reproduce it (tests).
+The result reports the accumulated angular-momentum residual of its rows, ``sum_j |h_j+1 - h_j - (n0_j dt_j +
+(int (c_base - r_c) dt) x f0_j)|`` (N m s, and relative to max |h_c|), the lever integrated along the true flow;
+the files alone reproduce it (tests).
 """
 
 from __future__ import annotations
@@ -146,8 +146,8 @@ class ReconfigurationResult(SCPResult):
 
     dynamics_residual: the largest defect of the returned nodes against the true flow of the interval before
     (max norm over attitude rad, joint angles rad, rates rad/s); momentum_residual (N m s) and
-    momentum_residual_rel (of max |h_c|): the accumulated angular-momentum drift over the rows (module
-    docstring); quaternion_norm_error: largest | |q0| - 1 |; trust_region_widenings and rho_omega_final
+    momentum_residual_rel (of max |h_c|): the accumulated angular-momentum residual over the rows
+    (:func:`plan_rows`); quaternion_norm_error: largest | |q0| - 1 |; trust_region_widenings and rho_omega_final
     (deg/s, of the last subproblem)."""
 
     trajectory: Trajectory2 | None = None
@@ -538,9 +538,10 @@ class _Problem2:
 # --------------------------------------------------------------------------- rows and their momentum balance
 def plan_rows(model: ChaserModel, data: object, prob: ReconfigurationProblem, tr: Trajectory2,
               grid: StepGrid) -> tuple[Rows2, float, float]:
-    """Rows of a Step 2 trajectory (see :class:`Rows2`) and their accumulated angular-momentum drift
-    ``max_k |h_k - h_0 - sum_j<k impulse_j|`` (N m s, and relative to max_k |h_k|): h_c from each row's state,
-    impulse ``n0 dt + (int (c_base - r_c) dt) x f0`` with the lever integrated along the true flow (RK4 stages)."""
+    """Rows of a Step 2 trajectory (see :class:`Rows2`) and their accumulated angular-momentum residual
+    ``sum_j |h_j+1 - h_j - impulse_j|`` over the row intervals (N m s, and relative to max_k |h_k|; errors of
+    opposite sign may not cancel): h_c from each row's state, impulse ``n0 dt + (int (c_base - r_c) dt) x f0`` with
+    the lever integrated along the true flow (RK4 stages)."""
     ub = tr.ubar
     fl = held_flow(model, data, tr.q0[:-1], tr.theta[:-1], ub[:-1], tr.tau, grid.h, grid.f, lever=True)
     K, M = grid.h.shape
@@ -560,9 +561,8 @@ def plan_rows(model: ChaserModel, data: object, prob: ReconfigurationProblem, tr
     tau = np.vstack([tr.tau[kk], np.full((1, 3 + len(prob.theta_init)), np.nan)])
     rows = Rows2(t_rows, q, th, u, tau, np.concatenate([kk, [K]]))
     h = momentum_batch(model, data, q, th, u)
-    drift = np.linalg.norm(h - h[0] - np.vstack([np.zeros((1, 3)), np.cumsum(imp, axis=0)]), axis=1)
-    worst = float(drift.max())
-    return rows, worst, worst / max(float(np.linalg.norm(h, axis=1).max()), 1e-12)
+    total = float(np.linalg.norm(np.diff(h, axis=0) - imp, axis=1).sum())
+    return rows, total, total / max(float(np.linalg.norm(h, axis=1).max()), 1e-12)
 
 
 # --------------------------------------------------------------------------- SCP

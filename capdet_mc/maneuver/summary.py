@@ -63,10 +63,10 @@ class Step2Summary(StepSummary):
     """Step 2 (Problem 2) plus: dynamics_residual (largest defect between a node and the true multibody flow from
     the node before under its held torque; max norm over attitude rad, joint angles rad, rates rad/s; before
     multiple shooting it was the largest exact-minus-linearised torque at the nodes, N m), momentum_residual
-    (N m s) and momentum_residual_rel (of max |h_c|): the accumulated drift max_k |h_k - h_0 - sum_j<k impulse_j|
-    of the chaser's angular momentum about its CoM over the Step 2 rows, impulse ``n0 dt + (int (c_base - r_c)
-    dt) x f0``; quaternion_norm_error (largest | |q0| - 1 |), trust_region_widenings, rho_omega_final_deg_s (the
-    w0 trust region of the last subproblem)."""
+    (N m s) and momentum_residual_rel (of max |h_c|): the residual of the chaser's angular-momentum balance about its
+    CoM accumulated over the Step 2 rows, sum_j |h_j+1 - h_j - impulse_j| with impulse ``n0 dt + (int (c_base -
+    r_c) dt) x f0`` along the true flow under the held controls; quaternion_norm_error (largest | |q0| - 1 |),
+    trust_region_widenings, rho_omega_final_deg_s (the w0 trust region of the last subproblem)."""
 
     dynamics_residual: float | None = None
     momentum_residual: float | None = None

@@ -24,7 +24,9 @@ STRATEGY_COLORS = {"nowait": "#1f77b4", "wait": "#ff7f0e", "wait/search": "#ff7f
 SERIES_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"]
 CATEGORY_COLORS = {
     "feasible": "#2ca02c",
+    "infeasible_terminal": "#8c564b",
     "infeasible_step1": "#d62728",
+    "infeasible_preset": "#e377c2",
     "infeasible_step2": "#ff9896",
     "infeasible_step?": "#c49c94",
     "not_converged": "#ffbb78",

@@ -3,7 +3,8 @@
 Every function takes the frame of :mod:`capdet_mc.report.data` (one row per job) and
 returns a plain :class:`pandas.DataFrame`: the table printed under the figure it feeds.
 
-Outcome categories (:data:`CATEGORIES`): a job is *feasible*, *infeasible* at step 1 or step 2
+Outcome categories (:data:`CATEGORIES`): a job is *feasible*, *infeasible* at the terminal conditions, at step 1,
+in the pre-set period (``preset``: e.g. a base-rate limit the rotation-floating base breaks) or at step 2
 (``infeasible_step?`` when the dataset does not say which), *not_converged* (iteration cap),
 *timeout*, *error* or *crashed*; a key of the campaign without a row is *missing*.
 
@@ -24,7 +25,9 @@ from scipy.stats import binomtest
 
 CATEGORIES: tuple[str, ...] = (
     "feasible",
+    "infeasible_terminal",
     "infeasible_step1",
+    "infeasible_preset",
     "infeasible_step2",
     "infeasible_step?",
     "not_converged",
@@ -32,7 +35,8 @@ CATEGORIES: tuple[str, ...] = (
     "error",
     "crashed",
 )
-DECIDED = ("feasible", "infeasible_step1", "infeasible_step2", "infeasible_step?", "not_converged")
+DECIDED = ("feasible", "infeasible_terminal", "infeasible_step1", "infeasible_preset", "infeasible_step2", "infeasible_step?",
+           "not_converged")
 RUN_FAILURES = ("timeout", "error", "crashed")
 
 
@@ -60,6 +64,11 @@ def categorize(df: pd.DataFrame) -> pd.Series:
             hit = df[col].astype("string").str.lower().eq("infeasible").fillna(False)
             step = step.mask(step.isna() & hit, k)
     inf = status.eq("infeasible").fillna(False)
+    if "failed_step" in df:
+        for name in ("terminal", "preset"):
+            at = inf & df["failed_step"].astype("string").eq(name).fillna(False)
+            cat[at] = f"infeasible_{name}"
+            inf = inf & ~at
     cat[inf & step.eq(1).fillna(False)] = "infeasible_step1"
     cat[inf & step.eq(2).fillna(False)] = "infeasible_step2"
     cat[inf & step.isna()] = "infeasible_step?"

@@ -71,14 +71,18 @@ def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: flo
     for a, b in zip(knots[:-1], knots[1:], strict=True):
         ev = None if t_eval is None else t_eval[(t_eval > a) & (t_eval <= b)]
         dense = ev is not None and len(ev) > 0  # no t_eval: no dense-output evaluations, keep the end point
-        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, first_step=b - a,
-                        t_eval=ev if dense else None)
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=rtol * 1e-3, first_step=b - a, dense_output=dense)
         if not sol.success:
             raise RuntimeError(f"forward simulation failed at t={a:.3f}: {sol.message}")
+        if dense:  # the requested samples, from the dense output; the segment still continues from its end b
+            assert ev is not None
+            ts.extend(ev.tolist())
+            xs.extend(sol.sol(ev).T)
+        else:
+            ts.append(b)
+            xs.append(sol.y[:, -1].copy())
         x = sol.y[:, -1].copy()
         x[3:7] /= np.linalg.norm(x[3:7])
-        ts.extend(sol.t.tolist() if dense else [b])
-        xs.extend(sol.y.T if dense else [sol.y[:, -1]])
     return np.asarray(ts), np.asarray(xs)
 
 
