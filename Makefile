@@ -16,7 +16,7 @@ export UV_PYTHON_DOWNLOADS := never
 export UV_PROJECT_ENVIRONMENT := $(VENV)
 export UV_SYSTEM_CERTS := 1
 
-.PHONY: venv run test lint bench lock lock-upgrade test-latest versions clean
+.PHONY: venv run test lint bench profile lock lock-upgrade test-latest versions clean
 
 $(UV):
 	$(PY) -m venv $(TOOLS)
@@ -79,6 +79,10 @@ ONE_CORE := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 RAYON_NUM
 bench: $(STAMP)
 	$(ONE_CORE) $(BIN)/python bench/bench_solve.py
 	$(BIN)/python bench/bench_campaign.py
+
+## where a paper-fig7 job's time goes: time per stage per job over 50 paper jobs, one core (README "Speed")
+profile: $(STAMP)
+	$(ONE_CORE) $(BIN)/python bench/profile_stages.py
 
 clean:
 	rm -rf $(VENV) $(LATEST) $(TOOLS) results

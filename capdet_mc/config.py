@@ -330,7 +330,12 @@ class VerifyConfig(_Strict):
     closed_loop: bool = Field(True, description="simulate tracking of the plan with a computed-torque law (saturated)")
     tracking_bandwidth: float = Field(1.0, gt=0, description="closed loop: natural frequency of the tracking law, rad/s")
     control_rate_hz: float = Field(10.0, gt=0, description="closed loop: sample rate of the tracking law, Hz")
-    rtol: float = Field(1e-7, gt=0, description="relative tolerance of the verification integrators")
+    rtol: float = Field(1e-7, gt=0, description="relative tolerance of the verification integrators (open loop; closed loop "
+                        "with tracking_integrator rk45)")
+    tracking_integrator: Literal["rk4", "rk45"] = Field(
+        "rk4", description="closed loop: fixed-step classical RK4 between control samples (and Step 1 knots), or scipy's "
+        "RK45 under error control at rtol")
+    tracking_rk4_steps: int = Field(1, ge=1, description="closed loop, rk4: equal RK4 steps per control interval (0.1 s at 10 Hz)")
     ee_tolerance: float = Field(0.01, gt=0, description="verified: tracking ends within this of the fixture, m")
     momentum_tolerance_rel: float = Field(
         0.01, gt=0, description="verified: simulated h_comb within this fraction of |h_r| of the planned h_comb")

@@ -150,24 +150,27 @@ def forward_batch(model: ChaserModel, data: object, q0: Array, theta: Array, uba
     N = len(q0)
     qn = q0 / np.sqrt(np.einsum("ni,ni->n", q0, q0))[:, None]
     R = cv.quat_to_matrix(qn)
-    Rt = np.swapaxes(R, 1, 2)
-    lb = model.base_lever_body
     cfg = np.zeros((N, 7 + n))
     cfg[:, 3:7] = qn
     cfg[:, 7:] = theta
-    # body-frame w0, f0 and n0 in one batched product
-    body = Rt @ np.stack([ubar[:, :3], f0, tau[:, :3]], axis=2)
+    # body-frame w0, f0 and n0 (rows) in one batched product; every operand of a batched product is contiguous
+    # (numpy's matmul takes a slow path on strided stacks of small matrices)
+    W = np.empty((N, 3, 3))
+    W[:, 0] = ubar[:, :3]
+    W[:, 1] = f0
+    W[:, 2] = tau[:, :3]
+    body = W @ R
     v = np.zeros((N, 6 + n))
-    v[:, 3:6] = body[:, :, 0]
+    v[:, 3:6] = body[:, 0]
     v[:, 6:] = ubar[:, 3:]
     tp = np.empty((N, 6 + n))
-    tp[:, :3] = body[:, :, 1]
-    tp[:, 3:6] = body[:, :, 2] + body[:, :, 1] @ cv.skew(lb).T  # n_b + lever_b x f_b
+    tp[:, :3] = body[:, 1]
+    tp[:, 3:6] = body[:, 2] + body[:, 1] @ model_skew_lever_T(model)  # n_b + lever_b x f_b
     tp[:, 6:] = tau[:, 3:]
     if not derivatives:
         ddq = np.asarray(pin.abaInParallel(1, _pool(model), cfg.T, v.T, tp.T)).reshape(6 + n, N)
         a = ddq[3:].T.copy()
-        a[:, :3] = (R @ a[:, :3, None])[:, :, 0]
+        a[:, :3] = (R @ np.ascontiguousarray(a[:, :3])[:, :, None])[:, :, 0]
         return Forward(a)
     a = np.empty((N, 3 + n))
     Aq = np.empty((N, 3 + n, 6 + n))
@@ -179,18 +182,33 @@ def forward_batch(model: ChaserModel, data: object, q0: Array, theta: Array, uba
         Aq[k] = d_q[3:]
         Av[k] = d_v[3:]
         Mi[k] = m_i[3:]
-    a[:, :3] = np.einsum("nij,nj->ni", R, a[:, :3])
+    a[:, :3] = (R @ np.ascontiguousarray(a[:, :3])[:, :, None])[:, :, 0]
     # rows: a = blkdiag(R, I) ddq[3:]; columns: the paper's inputs in Pinocchio's
+    Rt = np.ascontiguousarray(np.swapaxes(R, 1, 2))
     Sf = Rt @ _skew_batch(f0)
-    dphi = (Aq[:, :, 3:6] @ Rt + Av[:, :, 3:6] @ (Rt @ _skew_batch(ubar[:, :3])) + Mi[:, :, :3] @ Sf
-            + Mi[:, :, 3:6] @ (Rt @ _skew_batch(tau[:, :3]) + cv.skew(lb) @ Sf))
-    Xu = np.concatenate([Av[:, :, 3:6] @ Rt, Av[:, :, 6:]], axis=2)
-    Xt = np.concatenate([Mi[:, :, 3:6] @ Rt, Mi[:, :, 6:]], axis=2)
+    Av_w = np.ascontiguousarray(Av[:, :, 3:6])
+    Mi_w = np.ascontiguousarray(Mi[:, :, 3:6])
+    dphi = (np.ascontiguousarray(Aq[:, :, 3:6]) @ Rt + Av_w @ (Rt @ _skew_batch(ubar[:, :3]))
+            + np.ascontiguousarray(Mi[:, :, :3]) @ Sf + Mi_w @ (Rt @ _skew_batch(tau[:, :3]) + cv.skew(model.base_lever_body) @ Sf))
+    Xu = np.concatenate([Av_w @ Rt, Av[:, :, 6:]], axis=2)
+    Xt = np.concatenate([Mi_w @ Rt, Mi[:, :, 6:]], axis=2)
     Xth = Aq[:, :, 6:].copy()
     for X in (dphi, Xu, Xt, Xth):
         X[:, :3] = R @ X[:, :3]
     dphi[:, :3] -= _skew_batch(a[:, :3])
     return Forward(a, dphi, Xth, Xu, Xt)
+
+
+_SKEW_LEVER_T: dict[int, tuple[object, Array]] = {}
+
+
+def model_skew_lever_T(model: ChaserModel) -> Array:
+    """[lever_b x]^T of the base CoM lever (base frame), cached per model: ``f_b @ it = lever_b x f_b``."""
+    hit = _SKEW_LEVER_T.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = (model, cv.skew(model.base_lever_body).T.copy())
+        _SKEW_LEVER_T[id(model)] = hit
+    return hit[1]
 
 
 def lever_batch(model: ChaserModel, data: object, q0: Array, theta: Array) -> Array:

@@ -123,7 +123,8 @@ def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Pl
                         np.array([s.theta for s in st]), np.array([s.u[6:] for s in st]))  # type: ignore[index]
         _, xs_cl, peak, sat = simulate_tracking(chaser, plan.s_init, ctrl, ref, t_f, sc.limits.base_torque_max,
                                                 chaser.joint_torque_max, sc.verify.tracking_bandwidth,
-                                                sc.verify.control_rate_hz, rtol=sc.verify.rtol, orbit=orbit)
+                                                sc.verify.control_rate_hz, rtol=sc.verify.rtol, orbit=orbit,
+                                                integrator=sc.verify.tracking_integrator, rk4_steps=sc.verify.tracking_rk4_steps)
         tracking_final = chaser_state(xs_cl[-1], chaser.n)
         closed_loop = terminal_errors(chaser, data, target, term, tracking_final, motion, t_capture, peak, sat)
     return Verification(open_loop, closed_loop, tracking_final)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
@@ -102,6 +103,29 @@ class Reference:
     theta: Array
     u_m: Array
 
+    def at_many(self, t: Array) -> tuple[Array, Array, Array, Array, Array]:
+        """:meth:`at` at times t [k], vectorised: (q0 [k x 4], w0 [k x 3], theta [k x n], u_m [k x n], a [k x (3+n)])."""
+        t = np.asarray(t, float)
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
+        h = (self.t[k + 1] - self.t[k])[:, None]
+        tau = np.clip(t[:, None] - self.t[k][:, None], 0.0, h)
+        s = tau / h
+        dw = (self.w0[k + 1] - self.w0[k]) / h
+        w = self.w0[k] + dw * tau
+        th0, th1, u0, u1 = self.theta[k], self.theta[k + 1], self.u_m[k], self.u_m[k + 1]
+        th = (2 * s**3 - 3 * s**2 + 1) * th0 + (s**3 - 2 * s**2 + s) * h * u0 + (-2 * s**3 + 3 * s**2) * th1 + (s**3 - s**2) * h * u1
+        um = ((6 * s**2 - 6 * s) * th0 + (-6 * s**2 + 6 * s) * th1) / h + (3 * s**2 - 4 * s + 1) * u0 + (3 * s**2 - 2 * s) * u1
+        am = ((12 * s - 6) * (th0 - th1)) / h**2 + ((6 * s - 4) * u0 + (6 * s - 2) * u1) / h
+        end = cv.quat_mul(cv.quat_exp(0.25 * (self.w0[k] + self.w0[k + 1]) * h), self.q0[k])
+        miss = cv.quat_mul(self.q0[k + 1], cv.quat_conj(end))
+        miss = np.where(miss[:, 3:] < 0, -miss, miss)
+        vec = miss[:, :3]
+        nv = np.linalg.norm(vec, axis=1, keepdims=True)
+        half = np.arcsin(np.minimum(1.0, nv))
+        axis_half = vec * (half / np.maximum(nv, 1e-300))
+        q = cv.quat_mul(cv.quat_exp(s * axis_half), cv.quat_mul(cv.quat_exp(0.25 * (self.w0[k] + w) * tau), self.q0[k]))
+        return q, w, th, um, np.concatenate([dw, am], axis=1)
+
     def at(self, t: float) -> tuple[Array, Array, Array, Array, Array]:
         """(q0, w0, theta, u_m, a = [dw0; du_m]) at time t."""
         k = min(max(int(np.searchsorted(self.t, t, side="right")) - 1, 0), len(self.t) - 2)
@@ -126,9 +150,119 @@ class Reference:
         return q, w, th, um, np.concatenate([dw, am])
 
 
+def _law_torque(model: ChaserModel, data: object, x: Array, q_r: Array, w_r: Array, th_r: Array, um_r: Array, a_r: Array,
+                f0: Array, kp: float, kd: float) -> Array:
+    """The computed-torque law at an integration state x (:mod:`capdet_mc.model.dynamics`), [3+n]:
+    ``[n0; tau_m] = H_bar a_cmd + c_bar + K f0`` (eq. 59 in the CoM frame, :func:`capdet_mc.model.comframe.reduced_terms`)
+    with ``a_cmd = a_ref + kd (u_ref - u) + kp e`` (e = [attitude error rotation vector; theta_ref - theta]).
+
+    Evaluated without forming the reduction: Pinocchio's RNEA at the commanded ``[dw0; du_m]`` and zero base linear
+    velocity and acceleration (the torques do not depend on the base's translation velocity), then the base linear
+    acceleration that makes the base force Step 1's ``f0`` (``M_rr = m I``), its effect on the other rows added
+    through CRBA's ``M_ur``, and the base torque taken out of the wrench of f0 at the base CoM."""
+    n = model.n
+    pm = model.pin_model
+    q = x[: 7 + n].copy()
+    q[3:7] /= np.sqrt(q[3:7] @ q[3:7])
+    R = cv.quat_to_matrix(q[3:7])
+    v = x[7 + n :].copy()
+    v[:3] = 0.0
+    w0 = R @ v[3:6]
+    dq = cv.quat_mul(q_r, cv.quat_conj(q[3:7]))
+    if dq[3] < 0:
+        dq = -dq
+    a_cmd = a_r + kd * (np.concatenate([w_r - w0, um_r - v[6:]])) + kp * np.concatenate([2.0 * dq[:3], th_r - q[7:]])
+    acc = np.zeros(6 + n)
+    acc[3:6] = a_cmd[:3] @ R
+    acc[6:] = a_cmd[3:]
+    tau0 = pin.rnea(pm, data, q, v, acc)
+    M = pin.crba(pm, data, q)  # upper triangle: M[:3, 3:] = M_ru
+    f_b = f0 @ R
+    a_lin = (f_b - tau0[:3]) / model.mass
+    tau_u = tau0[3:] + a_lin @ M[:3, 3:]
+    n_b = tau_u[:3] - cv.cross(model.base_lever_body, f_b)
+    return np.concatenate([R @ n_b, tau_u[3:]])
+
+
+def _law_torque_reduced(model: ChaserModel, data: object, x: Array, q_r: Array, w_r: Array, th_r: Array, um_r: Array,
+                        a_r: Array, f0: Array, kp: float, kd: float) -> Array:
+    """:func:`_law_torque` through the explicit reduction (:func:`capdet_mc.model.comframe.reduced_terms`); reference."""
+    n = model.n
+    s = chaser_state(x, n)
+    assert s.u is not None
+    dq = cv.quat_mul(q_r, cv.quat_conj(s.q0))
+    if dq[3] < 0:
+        dq = -dq
+    e = np.concatenate([2.0 * dq[:3], th_r - s.theta])
+    de = np.concatenate([w_r, um_r]) - s.u[3:]
+    Hb, cb, K = reduced_terms(model, data, s.q0, s.theta, s.u[3:])
+    return Hb @ (a_r + kd * de + kp * e) + cb + K @ f0
+
+
+class _HeldRk4:
+    """Classical RK4 of eq. 1 (integration state of :mod:`capdet_mc.model.dynamics`) under held controls: a lean
+    right-hand side around Pinocchio's ABA (the same equations as :func:`capdet_mc.model.dynamics.forward_rhs`,
+    without its per-call conversions), the quaternion normalised after each step."""
+
+    def __init__(self, model: ChaserModel, orbit: OrbitField | None) -> None:
+        self.pm, self.data, self.n = model.pin_model, model.new_data(), model.n
+        self.orbit = orbit
+        self.tau = np.empty(6 + model.n)
+        self.q = np.empty(7 + model.n)
+        self.lever = tuple(float(c) for c in model.base_lever_body)
+
+    def rhs(self, t: float, x: Array, f0: tuple[float, float, float], n0: tuple[float, float, float], tm: Array) -> Array:
+        """dx/dt at x under the inertial force f0 (at the base CoM) and torque n0 (3-tuples) and joint torques tm."""
+        n = self.n
+        qx, qy, qz, qw = x[3:7].tolist()
+        k = 1.0 / (qx * qx + qy * qy + qz * qz + qw * qw)
+        # R (body to inertial) of the normalised quaternion, row-major
+        r00, r01, r02 = 1 - 2 * k * (qy * qy + qz * qz), 2 * k * (qx * qy - qz * qw), 2 * k * (qx * qz + qy * qw)
+        r10, r11, r12 = 2 * k * (qx * qy + qz * qw), 1 - 2 * k * (qx * qx + qz * qz), 2 * k * (qy * qz - qx * qw)
+        r20, r21, r22 = 2 * k * (qx * qz - qy * qw), 2 * k * (qy * qz + qx * qw), 1 - 2 * k * (qx * qx + qy * qy)
+        fx, fy, fz = f0
+        nx, ny, nz = n0
+        bx, by, bz = r00 * fx + r10 * fy + r20 * fz, r01 * fx + r11 * fy + r21 * fz, r02 * fx + r12 * fy + r22 * fz
+        lx, ly, lz = self.lever
+        tau = self.tau
+        tau[:6] = (bx, by, bz, r00 * nx + r10 * ny + r20 * nz + ly * bz - lz * by,
+                   r01 * nx + r11 * ny + r21 * nz + lz * bx - lx * bz, r02 * nx + r12 * ny + r22 * nz + lx * by - ly * bx)
+        tau[6:] = tm
+        q = self.q
+        q[:] = x[: 7 + n]
+        s = k**0.5
+        q[3:7] = (qx * s, qy * s, qz * s, qw * s)
+        v = x[7 + n :]
+        a = pin.aba(self.pm, self.data, q, v, tau)
+        vx, vy, vz, wx, wy, wz = v[:6].tolist()
+        dx = np.empty_like(x)
+        dx[:7] = (r00 * vx + r01 * vy + r02 * vz, r10 * vx + r11 * vy + r12 * vz, r20 * vx + r21 * vy + r22 * vz,
+                  0.5 * (qw * wx + qy * wz - qz * wy), 0.5 * (qw * wy - qx * wz + qz * wx),
+                  0.5 * (qw * wz + qx * wy - qy * wx), -0.5 * (qx * wx + qy * wy + qz * wz))
+        dx[7 : 7 + n] = v[6:]
+        dx[7 + n :] = a
+        if self.orbit is not None:  # the uniform field at the CoM, on the base's linear acceleration (body frame)
+            G, b = self.orbit.field(t)
+            g = G @ pin.centerOfMass(self.pm, self.data, q) + b
+            R = np.array([[r00, r01, r02], [r10, r11, r12], [r20, r21, r22]])
+            dx[7 + n : 10 + n] += g @ R
+        return dx
+
+    def step(self, t: float, x: Array, h: float, f0: tuple[float, float, float], n0: tuple[float, float, float],
+             tm: Array) -> Array:
+        k1 = self.rhs(t, x, f0, n0, tm)
+        k2 = self.rhs(t + 0.5 * h, x + (0.5 * h) * k1, f0, n0, tm)
+        k3 = self.rhs(t + 0.5 * h, x + (0.5 * h) * k2, f0, n0, tm)
+        k4 = self.rhs(t + h, x + h * k3, f0, n0, tm)
+        y = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        y[3:7] /= np.sqrt(y[3:7] @ y[3:7])
+        return y
+
+
 def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, ref: Reference, t_end: float,
                       n0_max: float, tau_max: Array, natural_frequency: float = 1.0, rate_hz: float = 10.0,
-                      rtol: float = 1e-8, orbit: OrbitField | None = None) -> tuple[Array, Array, float, float]:
+                      rtol: float = 1e-8, orbit: OrbitField | None = None, integrator: str = "rk4",
+                      rk4_steps: int = 1) -> tuple[Array, Array, float, float]:
     """Forward simulation of eq. 1 with the planned force and a sampled computed-torque tracking law.
 
     Every ``1 / rate_hz`` seconds (a digital controller, zero-order hold in between):
@@ -140,11 +274,15 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     saturated). ``orbit``: the relative orbital dynamics (and drag) on the chaser's CoM, as in :func:`simulate`;
     the tracking law does not know them (they do not act on the internal motion; the CoM is open loop).
 
-    Each control interval (0.1 s of smooth dynamics at 10 Hz) is integrated by scipy's RK45 under error
-    control at ``rtol``: one 6-stage step usually meets it, where DOP853 spends 12 (same results to
-    ~1e-10 on the paper scenario, 25 % less time).
+    The controls are constant between control samples and Step 1 knots, so the motion is integrated piece by piece
+    between them (0.1 s at 10 Hz, shorter where a knot falls inside). ``integrator``:
+
+    * ``rk4`` (default): classical RK4, ``rk4_steps`` equal steps per piece (one: 4 evaluations of the dynamics
+      per 0.1 s). On 38 paper plans (1-10 deg/s) it ends within 2e-7 m of the end effector and 1e-7 rad of the
+      attitude of an RK45 integration at rtol 1e-10 (``tracking_rk4_steps: 2``: 1e-8), against 1e-6 m for RK45
+      at ``rtol`` 1e-7; ~4x faster.
+    * ``rk45``: scipy's RK45 under error control at ``rtol`` per piece (one 6-stage step usually meets it).
     """
-    data = model.new_data()
     n = model.n
     kp, kd = natural_frequency**2, 2.0 * natural_frequency
     peak = 0.0
@@ -152,24 +290,24 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     samples = np.arange(0.0, t_end, 1.0 / rate_hz)
     knots = np.unique(np.concatenate([samples, controls.f_knots[(controls.f_knots > 0) & (controls.f_knots < t_end)],
                                       [t_end]]))
+    refs = ref.at_many(samples)
+    sample_of = np.searchsorted(samples, knots[:-1] + 1e-12, side="right") - 1  # the control sample in force
+    is_sample = np.zeros(len(knots) - 1, bool)
+    is_sample[np.searchsorted(knots, samples)] = True  # every sample is a knot
+    forces = controls.force(0.5 * (knots[:-1] + knots[1:]))  # Step 1's force on each piece (held)
+    f_sample = controls.force(samples)
     x = state_vector(s0)
-    ts, xs = [0.0], [x.copy()]
+    xs = [x.copy()]
     n0 = np.zeros(3)
     tm = np.zeros(n)
-    next_sample = 0
-    for a, b in zip(knots[:-1], knots[1:], strict=True):
-        if next_sample < len(samples) and a >= samples[next_sample] - 1e-12:
-            next_sample += 1
-            s = chaser_state(x, n)
-            assert s.u is not None
-            q_r, w_r, th_r, um_r, a_r = ref.at(a)
-            dq = cv.quat_mul(q_r, cv.quat_conj(s.q0))
-            if dq[3] < 0:
-                dq = -dq
-            e = np.concatenate([2.0 * dq[:3], th_r - s.theta])
-            de = np.concatenate([w_r, um_r]) - s.u[3:]
-            Hb, cb, K = reduced_terms(model, data, s.q0, s.theta, s.u[3:])
-            tau = Hb @ (a_r + kd * de + kp * e) + cb + K @ controls.force(a)
+    data = model.new_data()
+    rk = _HeldRk4(model, orbit) if integrator == "rk4" else None
+    if integrator not in ("rk4", "rk45"):
+        raise ValueError(f"unknown tracking integrator {integrator!r}")
+    for i, (a, b) in enumerate(zip(knots[:-1].tolist(), knots[1:].tolist(), strict=True)):
+        if is_sample[i]:
+            j = int(sample_of[i])
+            tau = _law_torque(model, data, x, refs[0][j], refs[1][j], refs[2][j], refs[3][j], refs[4][j], f_sample[j], kp, kd)
             n0, tm = tau[:3], tau[3:]
             nn = float(np.linalg.norm(n0))
             frac = max(nn / n0_max, float(np.max(np.abs(tm) / tau_max)))
@@ -178,16 +316,20 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
             if nn > n0_max:
                 n0 = n0 * (n0_max / nn)
             tm = np.clip(tm, -tau_max, tau_max)
-        f0 = controls.force(0.5 * (a + b))
+        f0 = forces[i]
+        if rk is not None:
+            h = (b - a) / rk4_steps
+            f_t, n_t = tuple(f0.tolist()), tuple(n0.tolist())
+            for k in range(rk4_steps):
+                x = rk.step(a + k * h, x, h, f_t, n_t, tm)
+        else:
+            def rhs(t: float, y: Array, f0: Array = f0, n0: Array = n0, tm: Array = tm) -> Array:
+                return forward_rhs(model, data, y, f0, n0, tm, None if orbit is None else orbit.field(t))
 
-        def rhs(t: float, y: Array, f0: Array = f0, n0: Array = n0, tm: Array = tm) -> Array:
-            return forward_rhs(model, data, y, f0, n0, tm, None if orbit is None else orbit.field(t))
-
-        sol = solve_ivp(rhs, (a, b), x, method="RK45", rtol=rtol, atol=rtol * 1e-3, first_step=b - a)
-        if not sol.success:
-            raise RuntimeError(f"tracking simulation failed at t={a:.3f}: {sol.message}")
-        x = sol.y[:, -1].copy()
-        x[3:7] /= np.linalg.norm(x[3:7])
-        ts.append(b)
+            sol = solve_ivp(rhs, (a, b), x, method="RK45", rtol=rtol, atol=rtol * 1e-3, first_step=b - a)
+            if not sol.success:
+                raise RuntimeError(f"tracking simulation failed at t={a:.3f}: {sol.message}")
+            x = sol.y[:, -1].copy()
+            x[3:7] /= np.linalg.norm(x[3:7])
         xs.append(x.copy())
-    return np.asarray(ts), np.asarray(xs), peak, saturated / max(len(samples), 1)
+    return knots, np.asarray(xs), peak, saturated / max(len(samples), 1)
