@@ -64,11 +64,15 @@ def test_keys_are_a_pure_function_of_axis_values_and_sample(tmp_path: Path) -> N
 
 
 def test_shards_partition_the_jobs() -> None:
+    """Shards partition the jobs, balanced to within one pair (a nowait job and its wait job: never split)."""
     camp = load_campaign(PAPER)
     every = camp.all_keys()
     parts = [[j.key for j in camp.jobs((i, 7))] for i in range(7)]
     assert sorted(k for p in parts for k in p) == sorted(every)
-    assert max(map(len, parts)) - min(map(len, parts)) <= 1
+    assert max(map(len, parts)) - min(map(len, parts)) <= 2
+    for p in parts:
+        have = set(p)
+        assert all(k.replace("strategy=nowait", "strategy=wait") in have for k in p if "strategy=nowait" in k)
 
 
 def test_sample_i_is_the_same_target_state_in_every_cell() -> None:

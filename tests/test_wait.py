@@ -14,10 +14,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from capdet_mc.campaign.schema import DETERMINISTIC_COLUMNS, summary_to_row
 from capdet_mc.config import load_scenario, with_overrides
 from capdet_mc.guidance import wait as wait_mod
 from capdet_mc.guidance.pipeline import build_chaser, capture_window
 from capdet_mc.guidance.terminal import TerminalGeometry, capture_com_velocity
+from capdet_mc.maneuver import solve as maneuver_solve
 from capdet_mc.maneuver.solve import solve_maneuver
 from capdet_mc.model.target import TargetModel, TargetMotion, initial_state
 
@@ -26,18 +28,51 @@ BASE = {"target.rate_deg_s": 7.0, "maneuver.seed": 2019, "maneuver.t_f": 90.0, "
         "guidance.step2.nodes": 41, "guidance.wait.samples": 13, "verify.forward_simulation": False}
 
 
+@pytest.fixture(autouse=True)
+def _no_shared_nowait(monkeypatch):
+    """Every test starts as a fresh solver process: no nowait maneuver of an earlier test to take as candidate 0."""
+    monkeypatch.setattr(maneuver_solve, "_LAST_NOWAIT", None)
+
+
 def scenario(sample: int, **extra):
     return with_overrides(load_scenario(), {**BASE, "maneuver.sample": sample, **extra})
 
 
-def test_search_is_the_nowait_maneuver_when_that_solves():
-    """t_start = 0 is tried first and is exactly the nowait maneuver: same status and costs, one attempt."""
+def test_search_is_the_nowait_maneuver_when_that_solves(monkeypatch):
+    """t_start = 0 is tried first and is exactly the nowait maneuver: same status and costs, one attempt (computed
+    again here: the process's record of the last nowait maneuver is cleared)."""
     now = solve_maneuver(scenario(1, **{"maneuver.strategy": "nowait"})).summary
+    monkeypatch.setattr(maneuver_solve, "_LAST_NOWAIT", None)
     wait = solve_maneuver(scenario(1, **{"maneuver.strategy": "wait"})).summary
     assert now.status == "feasible" and wait.status == "feasible"
     assert wait.t_start == 0.0 and wait.wait is not None and len(wait.wait.candidates) == 1
     assert wait.steps.step1.cost == now.steps.step1.cost and wait.steps.step2.cost == now.steps.step2.cost
     assert now.wait is None
+
+
+@pytest.mark.parametrize("sample", [1, 0])
+def test_a_search_after_its_nowait_maneuver_takes_it_and_gives_the_same_row(sample, monkeypatch):
+    """A process that has just solved a scenario's nowait maneuver (a campaign runs a nowait job and its wait job one
+    after the other) takes it as the wait search's candidate 0, with its tracking check and post-capture simulation,
+    instead of solving it again: the wait job's row is, column for column, the one computed from scratch (sample 1:
+    candidate 0 solves; sample 0: it is infeasible and the search goes on); its timings count the reused work."""
+    extra = {"verify.forward_simulation": True, "verify.open_loop": False}
+    wait_sc = scenario(sample, **{"maneuver.strategy": "wait", **extra})
+    monkeypatch.setattr(maneuver_solve, "_LAST_NOWAIT", None)
+    alone = solve_maneuver(wait_sc).summary
+    solve_maneuver(scenario(sample, **{"maneuver.strategy": "nowait", **extra}))
+    calls = []
+    real = wait_mod.plan_maneuver
+    monkeypatch.setattr(wait_mod, "plan_maneuver", lambda *a, **k: calls.append(k.get("start")) or real(*a, **k))
+    shared = solve_maneuver(wait_sc).summary
+    assert None not in calls  # candidate 0 (no start given: the nowait maneuver) was not solved again
+    a, b = summary_to_row({}, alone), summary_to_row({}, shared)
+    for col in DETERMINISTIC_COLUMNS:
+        if col in a or col in b:
+            assert a.get(col) == b.get(col), col
+    assert shared.wait is not None and (shared.wait.candidates[0].status == "feasible") == (sample == 1)
+    assert shared.verified is not None  # both searches end in a feasible plan, tracking-checked
+    assert shared.timing["total"] >= shared.timing["wait"] > 0
 
 
 def test_search_finds_a_later_start_time_when_nowait_fails():

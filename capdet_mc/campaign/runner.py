@@ -62,20 +62,32 @@ def run_job(jp: JobProcess, payload: dict[str, Any]) -> dict[str, Any]:
     return sch.finish_row(row, host=socket.gethostname(), wall_time=time.perf_counter() - t0)
 
 
+def run_task(jp: JobProcess, task: dict[str, Any]) -> list[dict[str, Any]]:
+    """One task on ``jp`` -> its rows: a job payload, or ``{"group": [payloads]}`` run one after the other on the same
+    solver process (a nowait job and its wait jobs: the wait search reuses the nowait maneuver as its candidate 0;
+    every job keeps its own time limit and row)."""
+    return [run_job(jp, p) for p in task["group"]] if "group" in task else [run_job(jp, task)]
+
+
+def _members(task: dict[str, Any]) -> list[dict[str, Any]]:
+    return task["group"] if "group" in task else [task]
+
+
 _DASK_THREAD = threading.local()
 
 
-def run_on_dask_worker(payload: dict[str, Any]) -> dict[str, Any]:
-    """A Dask task: :func:`run_job` on the solver process of this Dask worker thread."""
+def run_on_dask_worker(payload: dict[str, Any]) -> list[dict[str, Any]]:
+    """A Dask task: :func:`run_task` on the solver process of this Dask worker thread."""
     if not hasattr(_DASK_THREAD, "jp"):
         _DASK_THREAD.jp = JobProcess()
-    return run_job(_DASK_THREAD.jp, payload)
+    return run_task(_DASK_THREAD.jp, payload)
 
 
 def in_flight(submit: Callable[[dict[str, Any]], Any], wait_first: Callable[[list[Any]], Any], payloads: Iterable[dict[str, Any]],
               limit: int, lost: tuple[type[BaseException], ...] = ()) -> Iterator[dict[str, Any]]:
-    """Rows of ``payloads`` in completion order, at most ``limit`` submitted at a time. ``wait_first(futures)``
-    returns (done, not done); a future that raises one of ``lost`` gives a ``crashed`` row."""
+    """Rows of ``payloads`` (tasks: see :func:`run_task`; a future's result is the list of its rows) in completion
+    order, at most ``limit`` tasks submitted at a time. ``wait_first(futures)`` returns (done, not done); a future
+    that raises one of ``lost`` gives a ``crashed`` row for each of its jobs."""
     todo = iter(payloads)
     futures: dict[Any, dict[str, Any]] = {}
     for p in todo:
@@ -87,10 +99,12 @@ def in_flight(submit: Callable[[dict[str, Any]], Any], wait_first: Callable[[lis
         for f in done:
             p = futures.pop(f)
             try:
-                yield f.result()
+                rows = f.result()
             except lost as e:
-                row = sch.failure_row(dict(p["row"]), "crashed", f"the worker died while running this job ({type(e).__name__})")
-                yield sch.finish_row(row, host=socket.gethostname(), wall_time=float("nan"))
+                rows = [sch.finish_row(sch.failure_row(dict(m["row"]), "crashed",
+                                                       f"the worker died while running this job ({type(e).__name__})"),
+                                       host=socket.gethostname(), wall_time=float("nan")) for m in _members(p)]
+            yield from rows
             nxt = next(todo, None)
             if nxt is not None:
                 futures[submit(nxt)] = nxt
@@ -202,20 +216,34 @@ class CampaignRunner:
             "max_jobs": self.max_jobs_per_process,
         }
 
+    def groups(self, todo: list[tuple[Job, int]]) -> list[list[tuple[Job, int]]]:
+        """The jobs to run as tasks: the jobs of one pair (:meth:`Campaign.pair_label`, the nowait job first) together,
+        in the order of each pair's first job."""
+        camp = self.campaign
+        pairs: dict[str, list[tuple[Job, int]]] = {}
+        for ja in todo:
+            pairs.setdefault(camp.pair_label(ja[0]), []).append(ja)
+        return [sorted(g, key=lambda ja: ja[0].axes.get("maneuver.strategy") != "nowait") for g in pairs.values()]
+
+    def task(self, group: list[tuple[Job, int]]) -> dict[str, Any]:
+        """The payload of one task (:func:`run_task`): a job, or a group of them."""
+        members = [self.payload(job, attempt) for job, attempt in group]
+        return members[0] if len(members) == 1 else {"group": members}
+
     # ---- execution
     def _local(self, payloads: Iterator[dict[str, Any]]) -> Iterator[dict[str, Any]]:
         """``workers`` threads, each with its own solver process."""
         idle: queue.SimpleQueue[JobProcess] = queue.SimpleQueue()
         procs: list[JobProcess] = []
 
-        def work(payload: dict[str, Any]) -> dict[str, Any]:
+        def work(payload: dict[str, Any]) -> list[dict[str, Any]]:
             try:
                 jp = idle.get_nowait()
             except queue.Empty:
                 jp = JobProcess()
                 procs.append(jp)
             try:
-                return run_job(jp, payload)
+                return run_task(jp, payload)
             finally:
                 idle.put(jp)
 
@@ -253,7 +281,7 @@ class CampaignRunner:
         t0 = time.monotonic()
         prog.start()
         counts: Counter[str] = Counter()
-        payloads = (self.payload(job, attempt) for job, attempt in todo)
+        payloads = (self.task(group) for group in self.groups(todo))
         with ExitStack() as stack:
             self._install_sigterm(stack)
             if self.backend == "dask" and todo:

@@ -262,13 +262,29 @@ class Campaign:
     def job_key(cell_label: str, sample: int) -> str:
         return f"{cell_label}|sample={sample}" if cell_label else f"sample={sample}"
 
+    @cached_property
+    def _strategy_axis(self) -> int | None:
+        """Index of the ``maneuver.strategy`` axis (a plain one), or None."""
+        return next((i for i, a in enumerate(self.axes) if a.path == "maneuver.strategy"), None)
+
+    def pair_label(self, job: Job) -> str:
+        """The job's key without its ``maneuver.strategy`` component: jobs that differ only in the start rule share it
+        (a wait search's candidate 0 is its nowait job's maneuver, which a solver process computes once when the two
+        run one after the other: :mod:`capdet_mc.maneuver.solve`). The key itself when there is no such axis."""
+        i = self._strategy_axis
+        if i is None:
+            return job.key
+        parts = job.key.split("|")
+        return "|".join(parts[:i] + parts[i + 1 :])
+
     def jobs(self, shard: tuple[int, int] | None = None) -> Iterator[Job]:
         """All jobs, sample-major (every cell's sample 0 first), optionally one shard's share.
 
-        Shard ``(i, n)`` holds the jobs ranked ``i, i + n, i + 2n, ...`` when all jobs are sorted
-        by the SHA-256 of their key: shard sizes differ by at most one, every shard gets a
-        well-mixed share of the cells (cheap and expensive ones alike), and membership depends
-        on nothing but the keys.
+        Shard ``(i, n)`` holds the jobs whose pair (:meth:`pair_label`: the key without the strategy, so a nowait job
+        and its wait job are in the same shard) is ranked ``i, i + n, i + 2n, ...`` when all pairs are sorted by the
+        SHA-256 of their label: shard sizes differ by at most the number of strategies, every shard gets a
+        well-mixed share of the cells (cheap and expensive ones alike), and membership depends on nothing but the
+        keys.
         """
         labels = self.cell_labels
         member = self._shard_members(*shard) if shard is not None and shard[1] > 1 else None
@@ -279,8 +295,13 @@ class Campaign:
 
     def _shard_members(self, i_shard: int, n_shard: int) -> set[int]:
         labels = self.cell_labels
-        digest = lambda idx: hashlib.sha256(self.job_key(labels[idx % len(labels)], idx // len(labels)).encode()).digest()  # noqa: E731
-        return set(sorted(range(self.n_jobs), key=digest)[i_shard::n_shard])
+        by_pair: dict[str, list[int]] = {}
+        for idx in range(self.n_jobs):
+            c, s = idx % len(labels), idx // len(labels)
+            job = Job(idx, self.job_key(labels[c], s), labels[c], c, {}, s)
+            by_pair.setdefault(self.pair_label(job), []).append(idx)
+        ranked = sorted(by_pair, key=lambda label: hashlib.sha256(label.encode()).digest())
+        return {idx for label in ranked[i_shard::n_shard] for idx in by_pair[label]}
 
     def all_keys(self) -> list[str]:
         return [j.key for j in self.jobs()]

@@ -85,9 +85,14 @@ def ranked_start_times(sc: Scenario, chaser: ChaserModel, target: TargetModel, g
 
 
 def search_start(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: Array,
-                 w_init: Array) -> tuple[Plan, WaitOutcome]:
+                 w_init: Array, first: tuple[Plan, float] | None = None) -> tuple[Plan, WaitOutcome]:
     """The wait search of the module docstring: (the chosen plan, or the last candidate's when none is feasible;
-    what was tried)."""
+    what was tried).
+
+    ``first``: the nowait maneuver of ``sc`` already solved (its plan and the seconds it took), which is candidate 0
+    exactly; it is then taken as it is instead of being solved again (its recorded seconds count as the candidate's).
+    The caller must pass the plan of exactly this scenario's nowait maneuver (``capdet_mc.maneuver.solve`` keys it by
+    the whole scenario)."""
     cfg = sc.guidance.wait
     window = capture_window(sc, float(np.linalg.norm(w_init)))
     outcome = WaitOutcome("search", cfg.select, window)
@@ -101,8 +106,11 @@ def search_start(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetM
     last: Plan | None = None  # the last candidate that did not raise (else the last one)
     for ts, vc in zip(times[: cfg.max_attempts], vcs[: cfg.max_attempts], strict=True):
         tic = time.perf_counter()
+        spent = None
         try:
-            if ts == 0.0:  # exactly the nowait maneuver
+            if ts == 0.0 and first is not None:  # the nowait maneuver, solved already
+                plan, spent = first
+            elif ts == 0.0:  # exactly the nowait maneuver
                 plan = plan_maneuver(nowait, chaser, r_ko, target, q_init, w_init)
             else:
                 plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init, start=(float(ts), motion))
@@ -112,7 +120,7 @@ def search_start(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetM
         s1 = plan.step1
         outcome.candidates.append(Candidate(
             float(ts), float(vc), plan.status, plan.failed_step, s1.status if s1 else None,
-            s1.cost if s1 else None, time.perf_counter() - tic, plan.message))
+            s1.cost if s1 else None, time.perf_counter() - tic if spent is None else spent, plan.message))
         if last is None or plan.status != "error" or last.status == "error":
             last = plan
         if plan.status == "feasible":

@@ -120,26 +120,65 @@ def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> Non
     summary.timing.update(plan.timing)
 
 
+# --------------------------------------------------------------------------- the nowait maneuver, shared
+@dataclass
+class _Solved:
+    """A nowait maneuver solved in this process (:func:`solve_maneuver`): what a wait search of the same scenario
+    reuses as its candidate 0. key: :func:`nowait_key`; plan and the seconds its guidance took; the feasible plan's
+    trajectory, disturbance budget, verification (and verdict, tracking end state) and post-capture, each with its
+    seconds (None where it did not run)."""
+
+    key: str
+    plan: Plan
+    plan_seconds: float
+    trajectory: pd.DataFrame | None = None
+    budget: DisturbanceBudget | None = None
+    verification: VerificationSummary | None = None
+    verified: bool | None = None
+    verify_seconds: float | None = None
+    post_capture: PostCaptureSummary | None = None
+    post_capture_frame: pd.DataFrame | None = None
+    post_capture_seconds: float | None = None
+
+
+_LAST_NOWAIT: _Solved | None = None  # one entry: the last nowait maneuver this process solved
+
+
+def nowait_key(sc: Scenario) -> str:
+    """The nowait maneuver of a scenario as a string: equal for two scenarios exactly when their nowait maneuvers are
+    (every field but the name and the start rule). A wait search's candidate 0 is its scenario's nowait maneuver
+    (:func:`capdet_mc.guidance.wait.search_start`), so a campaign's paired nowait and wait jobs share it."""
+    man = sc.maneuver.model_copy(update={"strategy": "nowait"})
+    return sc.model_copy(update={"name": "", "maneuver": man}).model_dump_json()
+
+
 def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: np.ndarray,
-          w_init: np.ndarray) -> tuple[Plan, WaitOutcome | None]:
-    """The guidance, and for the wait strategy what it tried (Sec. 4.4)."""
+          w_init: np.ndarray) -> tuple[Plan, WaitOutcome | None, float, _Solved | None]:
+    """The guidance, and for the wait strategy what it tried (Sec. 4.4); the seconds the guidance took; for a
+    search whose candidate 0 came from the last nowait maneuver of this process, that maneuver (else None)."""
     m = sc.maneuver
     if m.strategy == "wait" and m.wait_criterion == "search":
         tic = time.perf_counter()
-        plan, outcome = search_start(sc, chaser, r_ko, target, q_init, w_init)
-        plan.timing["wait"] = time.perf_counter() - tic
-        return plan, outcome
+        shared = _LAST_NOWAIT if _LAST_NOWAIT is not None and _LAST_NOWAIT.key == nowait_key(sc) else None
+        first = None
+        if shared is not None:  # its own copy of the timing (the search adds to the chosen plan's)
+            first = (dataclasses.replace(shared.plan, timing=dict(shared.plan.timing)), shared.plan_seconds)
+        plan, outcome = search_start(sc, chaser, r_ko, target, q_init, w_init, first)
+        reused = shared is not None and first is not None and plan is first[0]
+        # the search's time; a candidate 0 taken from the nowait maneuver counts with the seconds it took there
+        plan.timing["wait"] = time.perf_counter() - tic + (shared.plan_seconds if shared is not None else 0.0)
+        return plan, outcome, plan.timing["wait"], shared if reused else None
     tic = time.perf_counter()
     plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init)
     if m.strategy == "nowait":
-        return plan, None
+        return plan, None, time.perf_counter() - tic, None
     assert plan.terminal is not None and plan.t_start is not None
     window = capture_window(sc, float(np.linalg.norm(w_init)))
     s1 = plan.step1
     tried = Candidate(plan.t_start, float(np.linalg.norm(plan.terminal.v_c)), plan.status, plan.failed_step,
                       s1.status if s1 else None, s1.cost if s1 else None, time.perf_counter() - tic, plan.message)
     return plan, WaitOutcome("u_m_f", sc.guidance.wait.select, window, [tried],
-                             plan.t_start if plan.status == "feasible" else None)
+                             plan.t_start if plan.status == "feasible" else None), time.perf_counter() - tic, None
 
 
 def solve_maneuver(sc: Scenario) -> ManeuverResult:
@@ -150,10 +189,27 @@ def solve_maneuver(sc: Scenario) -> ManeuverResult:
     q_init, w_init = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
     summary = _base_summary(sc, chaser, target, q_init, w_init)
     traj = pc_hist = None
+    reused = 0.0  # seconds of work taken from the last nowait maneuver (counted in the timings, not spent here)
+    global _LAST_NOWAIT
     try:
-        plan, summary.wait = _plan(sc, chaser, r_ko, target, q_init, w_init)
+        plan, summary.wait, plan_seconds, shared = _plan(sc, chaser, r_ko, target, q_init, w_init)
         _fill(summary, plan, chaser, r_ko)
-        if plan.rows is not None:
+        solved = None
+        if sc.maneuver.strategy == "nowait":
+            _LAST_NOWAIT = solved = _Solved(nowait_key(sc), plan, plan_seconds)
+        if shared is not None:  # the wait search took the nowait maneuver: so are its checks, computed there
+            reused = shared.plan_seconds + (shared.verify_seconds or 0.0) + (shared.post_capture_seconds or 0.0)
+            traj = shared.trajectory
+            summary.disturbance_budget = shared.budget.model_copy(deep=True) if shared.budget is not None else None
+            if shared.verification is not None:
+                summary.verification = shared.verification.model_copy(deep=True)
+                summary.verified = shared.verified
+                summary.timing["verify"] = shared.verify_seconds  # type: ignore[assignment]
+            if shared.post_capture is not None:
+                summary.post_capture = shared.post_capture.model_copy(deep=True)
+                pc_hist = shared.post_capture_frame
+                summary.timing["post_capture"] = shared.post_capture_seconds  # type: ignore[assignment]
+        elif plan.rows is not None:
             traj = trajectory_table(chaser, plan.rows)
             tracking_final = None
             r_c, v_c = (traj[[f"{p}_{a}" for a in "xyz"]].to_numpy() for p in ("rc", "vc"))
@@ -172,8 +228,19 @@ def solve_maneuver(sc: Scenario) -> ManeuverResult:
                 summary.post_capture = PostCaptureSummary.from_result(pc)
                 pc_hist = pc.history.to_frame()
                 summary.timing["post_capture"] = time.perf_counter() - tic
+            if solved is not None:
+                solved.trajectory, solved.post_capture_frame = traj, pc_hist
+                solved.budget = summary.disturbance_budget.model_copy(deep=True) if summary.disturbance_budget else None
+                if summary.verification is not None:
+                    solved.verification = summary.verification.model_copy(deep=True)
+                    solved.verified, solved.verify_seconds = summary.verified, summary.timing.get("verify")
+                if summary.post_capture is not None:
+                    solved.post_capture = summary.post_capture.model_copy(deep=True)
+                    solved.post_capture_seconds = summary.timing.get("post_capture")
     except Exception as e:  # an unexpected failure is a visible 'error' status, never a crash
         summary.status = "error"
         summary.message = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-600:]
-    summary.timing["total"] = time.perf_counter() - t_all
+        if sc.maneuver.strategy == "nowait":
+            _LAST_NOWAIT = None  # a nowait maneuver that raised is never shared
+    summary.timing["total"] = time.perf_counter() - t_all + reused
     return ManeuverResult(summary, traj, chaser.urdf_path, pc_hist)
