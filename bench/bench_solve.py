@@ -1,13 +1,13 @@
 """Benchmark of `capdet-mc solve --strategy nowait` (guidance only) on the paper scenario.
 
 Prints, measured in one run on the same maneuvers (N1 = N2 = 101 unless --nodes):
-  1. median wall time per maneuver with the default backend (clarabel),
-  2. ipopt / clarabel time ratio (target >= 5x),
-  3. total guidance time / time inside the conic solver for clarabel (target <= 1.5x),
+  1. median wall time per maneuver with the default backend (clarabel; target <= 0.2 s),
+  2. ipopt / clarabel time ratio (target >= 10x),
+  3. total guidance time / time inside the conic solver for clarabel (target <= 1.3x),
   4. wait by search against nowait on the same targets: median and 90th percentile of the time ratio,
-and the forward-simulation (verification) and post-capture simulation times separately (both off in the
-guidance-only runs). Single process; pin it to one core with
-`taskset -c 0` for the issue's "one core" figure.
+and the tracking check (the closed-loop simulation alone, as paper-fig7 runs it; target <= 0.1 s median) and the
+post-capture simulation times separately (both off in the guidance-only runs). Single process; pin it to one
+core with `taskset -c 0` for the issue's "one core" figure (`make bench` does).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import statistics
 import time
 
 from capdet_mc.config import load_scenario, with_overrides
+from capdet_mc.maneuver import solve as msolve
 from capdet_mc.maneuver.solve import solve_maneuver
 
 
@@ -27,9 +28,10 @@ def run(backend: str, samples: int, nodes: int, rate: float, verify: bool = Fals
     for i in range(samples):
         sc = with_overrides(base, {"guidance.backend": backend, "maneuver.sample": i, "target.rate_deg_s": rate,
                                    "guidance.step1.nodes": nodes, "guidance.step2.nodes": nodes,
-                                   "verify.forward_simulation": verify, "post_capture.enabled": verify,
-                                   "maneuver.strategy": strategy,
+                                   "verify.forward_simulation": verify, "verify.open_loop": False,
+                                   "post_capture.enabled": verify, "maneuver.strategy": strategy,
                                    "maneuver.seed": seed, "maneuver.t_f": t_fs[i % len(t_fs)]})
+        msolve._LAST_NOWAIT = None  # every maneuver from scratch (no candidate 0 taken from a nowait maneuver)
         t0 = time.perf_counter()
         r = solve_maneuver(sc)
         wall = time.perf_counter() - t0
@@ -55,15 +57,17 @@ def main() -> None:
     med_cl = statistics.median(r["wall"] for r in cl)
     med_ip = statistics.median(r["wall"] for r in ip)
     ratio_solver = statistics.median(r["wall"] / max(r["solver"], 1e-9) for r in cl)
-    ver = run("clarabel", min(2, args.samples), args.nodes, args.rate, verify=True)
+    ver = run("clarabel", args.samples, args.nodes, args.rate, verify=True)
     print(f"maneuvers: {args.samples} per backend, N1 = N2 = {args.nodes}, rate {args.rate} deg/s, nowait")
     print("statuses clarabel:", [r["status"] for r in cl], " ipopt:", [r["status"] for r in ip])
     feas = [r["wall"] for r in cl if r["status"] == "feasible"]
-    print(f"1. median solve (clarabel, guidance only): {med_cl:.3f} s per maneuver (target < 0.5 s); "
+    print(f"1. median solve (clarabel, guidance only): {med_cl:.3f} s per maneuver (target <= 0.2 s); "
           f"feasible ones only: {statistics.median(feas) if feas else float('nan'):.3f} s")
-    print(f"2. ipopt / clarabel: {med_ip / med_cl:.2f}x (target >= 5x)")
-    print(f"3. clarabel total / inside the conic solver: {ratio_solver:.2f}x (target <= 1.5x)")
-    print(f"   verification (open + closed-loop simulation): median {statistics.median(r['verify'] for r in ver):.2f} s")
+    print(f"2. ipopt / clarabel: {med_ip / med_cl:.2f}x (target >= 10x)")
+    print(f"3. clarabel total / inside the conic solver: {ratio_solver:.2f}x (target <= 1.3x)")
+    tracked = [r["verify"] for r in ver if r["status"] == "feasible"]
+    print(f"   tracking check (closed-loop simulation, feasible plans): median {statistics.median(tracked):.3f} s "
+          "(target <= 0.1 s)")
     pc = [r["post_capture"] for r in ver if r["status"] == "feasible"]
     if pc:
         print(f"   post-capture simulation (grasp, deceleration, drift): median {statistics.median(pc):.2f} s")

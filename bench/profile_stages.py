@@ -1,14 +1,17 @@
 """Where a paper-fig7 job's time goes: a table of time per stage per job over 50 paper jobs (`make profile`).
 
-    python bench/profile_stages.py                # 50 jobs of paper-fig7 (shard 0/484), its settings
+    python bench/profile_stages.py                # 50 jobs of paper-fig7 (25 nowait/wait pairs), its settings
     python bench/profile_stages.py --jobs 50 --post-capture off --cprofile 25
 
-The jobs are one key-hash shard of campaigns/paper-fig7.yaml (every cell and both strategies mixed), each
+The jobs are 25 nowait/wait pairs of campaigns/paper-fig7.yaml picked by key hash (every cell mixed), each
 solved in this process exactly as a campaign worker does (:func:`capdet_mc.maneuver.solve.solve_maneuver` on the
 job's scenario: N1 = N2 = 101, tracking check on, open loop off, ``wait`` by search). The stages are timed (CPU
 seconds of this process, so that other load on a shared machine counts less) by wrapping the package's own
 functions for the run (no timer lives in the package; the wrappers cost ~1 us per
 call), nested where one stage calls another (the indented rows are parts of the row above them):
+
+A wait job right after its nowait job takes that maneuver as its candidate 0 (as a campaign runs them;
+``--no-share`` solves every job from scratch). Stages:
 
 * terminal (the phi scan and the wait criterion's ranking), Step 1 (problem set-up, structure builds, conic
   solves, keep-out linearisation, per iteration), the pre-set integration, Step 2 (structure build, initial
@@ -25,6 +28,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import functools
+import hashlib
 import io
 import json
 import pstats
@@ -178,21 +182,31 @@ ROWS = [
 
 
 def jobs_of(n: int, post_capture: str) -> list[tuple[str, Any]]:
+    """n jobs of paper-fig7: n / 2 (nowait, wait) pairs of the same cell and sample, every (24200 / n)-th pair in the
+    order of the SHA-256 of its key without the strategy (the selection does not depend on the code's shard rule);
+    each pair's nowait job first, as the campaign runs them."""
     camp = load_campaign(PAPER)
-    shard = (0, max(1, round(camp.n_jobs / n)))
+    pairs: dict[str, list[Any]] = defaultdict(list)
+    for job in camp.jobs():
+        pairs[job.key.replace("|strategy=wait|", "|").replace("|strategy=nowait|", "|")].append(job)
+    ranked = sorted(pairs, key=lambda label: hashlib.sha256(label.encode()).digest())
+    step = max(1, round(len(ranked) / max(n // 2, 1)))
     out = []
-    for job in camp.jobs(shard):
-        sc = camp.scenario(job)
-        if post_capture != "campaign":
-            sc = with_overrides(sc, {"post_capture.enabled": post_capture == "on"})
-        out.append((job.key, sc))
+    for label in ranked[::step][: max(n // 2, 1)]:
+        for job in sorted(pairs[label], key=lambda j: j.axes["maneuver.strategy"] != "nowait"):
+            sc = camp.scenario(job)
+            if post_capture != "campaign":
+                sc = with_overrides(sc, {"post_capture.enabled": post_capture == "on"})
+            out.append((job.key, sc))
     return out[:n]
 
 
-def run(jobs: list[tuple[str, Any]]) -> list[dict[str, Any]]:
+def run(jobs: list[tuple[str, Any]], share: bool = True) -> list[dict[str, Any]]:
     rows = []
     for key, sc in jobs:
         CLOCK.reset()
+        if not share:
+            msolve._LAST_NOWAIT = None
         t0, c0 = time.perf_counter(), time.process_time()
         res = msolve.solve_maneuver(sc)
         total, wall = time.process_time() - c0, time.perf_counter() - t0
@@ -279,6 +293,8 @@ def main() -> None:
     ap.add_argument("--post-capture", choices=("campaign", "on", "off"), default="campaign",
                     help="post-capture simulation: as paper-fig7.yaml says (default), or forced on / off")
     ap.add_argument("--cprofile", type=int, default=0, help="also print cProfile's top K functions by own time")
+    ap.add_argument("--no-share", action="store_true", help="solve every job from scratch (a campaign's wait job takes its "
+                    "nowait job's maneuver as candidate 0 when the two run one after the other, as here by default)")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "profile")
     args = ap.parse_args()
     jobs = jobs_of(args.jobs, args.post_capture)
@@ -287,9 +303,10 @@ def main() -> None:
     if args.cprofile:
         top = cprofile_top(jobs, args.cprofile)
     install()
-    rows = run(jobs)
-    head = (f"paper-fig7, {len(jobs)} jobs (shard 0/{round(load_campaign(PAPER).n_jobs / args.jobs)}): N1 = N2 = 101, "
-            f"tracking check on, open loop off, wait = search, post-capture {'on' if pc else 'off'}; one process")
+    rows = run(jobs, share=not args.no_share)
+    head = (f"paper-fig7, {len(jobs)} jobs ({len(jobs) // 2} nowait/wait pairs): N1 = N2 = 101, "
+            f"tracking check on, open loop off, wait = search, post-capture {'on' if pc else 'off'}; one process"
+            + ("" if args.no_share else "; a wait job takes its nowait job's maneuver as candidate 0 (run one after the other)"))
     text = "\n".join([head, "", *summary_lines(rows), "", table(rows)])
     print(text)
     if args.cprofile:

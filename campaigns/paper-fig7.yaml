@@ -21,6 +21,10 @@ overrides:
   verify.forward_simulation: true
   verify.open_loop: false
   verify.closed_loop: true
+  # The post-capture simulation (grasp, deceleration, drift; pc_* columns) is not part of the paper's campaign
+  # (Figs. 7-10 are about the plans) and cost ~0.15 s per feasible maneuver, a third of this campaign's time once
+  # the rest got faster: off here (README "Speed"). `capdet-mc solve` and other campaigns run it (the default).
+  post_capture.enabled: false
 sweep:
   maneuver.t_f: {start: 80, stop: 100, step: 2}          # 80, 82, ..., 100 s
   target.rate_deg_s: {start: 0, stop: 10, step: 1}       # 0, 1, ..., 10 deg/s

@@ -250,8 +250,14 @@ class ChaserModel:
         return r_c
 
     def reach(self, data: pin.Data, theta: Array) -> float:
-        """Distance from the chaser CoM to the end-effector point at joint angles theta, m."""
-        return float(np.linalg.norm(self.ee_from_com_body(data, theta)))
+        """Distance from the chaser CoM to the end-effector point at joint angles theta, m (lean path: the same
+        Pinocchio quantities as :meth:`ee_from_com_body`, one forward kinematics pass)."""
+        q = np.zeros(7 + self.n)
+        q[6] = 1.0
+        q[7:] = theta
+        r_c = pin.centerOfMass(self.pin_model, data, q, False)
+        r_e = pin.updateFramePlacement(self.pin_model, data, self.ee_frame).translation
+        return float(np.linalg.norm(r_e - r_c))
 
     def max_reach(self, samples: int = 4000, seed: int = 0) -> float:
         """R_KO: the largest CoM to end-effector distance over the joint ranges (Sec. 4.1, Fig. 3B).
