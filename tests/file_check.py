@@ -93,10 +93,18 @@ def angular_momentum_residual(f: SolveFolder) -> tuple[float, float]:
     return total, total / float(np.max(np.linalg.norm(h, axis=1)))
 
 
+def step1_knots(f: SolveFolder) -> np.ndarray:
+    """Step 1's nodes (README): N1 uniform over [0, t_f]; for a re-plan at ``elapsed`` > 0 the nodes after it, a
+    node closer than a quarter interval dropped, preceded by ``elapsed``."""
+    full = np.linspace(0.0, f.s["t_f"], f.s["n1"])
+    te = f.s.get("elapsed", 0.0)
+    return full if te <= 0 else np.concatenate([[te], full[full > te + 0.25 * (full[1] - full[0])]])
+
+
 def step1_force(f: SolveFolder, t: np.ndarray) -> np.ndarray:
-    """Step 1's held force at times t, from the rows: knots linspace(0, t_f, N1); each interval's value read from a
-    row inside it (the rows' f0 column is that held force)."""
-    knots = np.linspace(0.0, f.s["t_f"], f.s["n1"])
+    """Step 1's held force at times t, from the rows: each interval's value read from a row inside it (the rows' f0
+    column is that held force)."""
+    knots = step1_knots(f)
     rows_t, rows_f = f.t, f.cols("f0", "xyz")
     k_rows = np.clip(np.searchsorted(knots, rows_t, side="right") - 1, 0, len(knots) - 2)
     per_interval = np.full((len(knots) - 1, 3), np.nan)
@@ -108,7 +116,7 @@ def step1_force(f: SolveFolder, t: np.ndarray) -> np.ndarray:
 def com_path(f: SolveFolder, samples_per_row: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The CoM between rows by Newton's law under Step 1's held force, from the first row: (t, r_c, v_c) on a grid
     that contains every row and every Step 1 knot (exact piecewise-quadratic integration)."""
-    knots = np.linspace(0.0, f.s["t_f"], f.s["n1"])
+    knots = step1_knots(f)
     fine = np.unique(np.concatenate([np.linspace(a, b, samples_per_row + 1) for a, b in zip(f.t[:-1], f.t[1:], strict=True)]
                                     + [knots]))
     m = f.s["chaser_mass"]
@@ -174,7 +182,7 @@ def keepout_intrusion(f: SolveFolder, samples_per_row: int = 20) -> float:
     the fixture at t_f by design). Returns the largest intrusion, m (0 when none)."""
     t, rc, _ = com_path(f, samples_per_row)
     t_ps, t_f = f.s["t_ps"], f.s["t_f"]
-    knots = np.linspace(0.0, t_f, f.s["n1"])
+    knots = step1_knots(f)
     keep = t < knots[-2] - 1e-9  # up to the last Step 1 interval (its end is the capture itself)
     t, rc = t[keep], rc[keep]
     R = target_attitudes(f, t)

@@ -257,8 +257,8 @@ def solve_capturing(sc):
     seen = {}
     real = pipeline.solve_reconfiguration
 
-    def spy(model, prob, cfg, backend, facets=32, spin_inertia=None):
-        res = real(model, prob, cfg, backend, facets, spin_inertia)
+    def spy(model, prob, cfg, backend, facets=32, spin_inertia=None, guess=None):
+        res = real(model, prob, cfg, backend, facets, spin_inertia, guess)
         seen.update(model=model, prob=prob, cfg=cfg, res=res, spin_inertia=spin_inertia, backend=backend)
         return res
 

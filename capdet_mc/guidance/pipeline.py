@@ -21,7 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from ..config import ChaserConfig, LimitsConfig, Scenario
 from ..model import conventions as cv
@@ -29,7 +29,7 @@ from ..model.chaser import ChaserModel, ChaserState, wrap_to_range
 from ..model.dynamics import chaser_state, zoh, zoh_index
 from ..model.target import TargetModel, TargetMotion
 from .preset import PresetMotion, PresetProfile, integrate_preset, preset_duration
-from .reconfiguration import ReconfigurationProblem, ReconfigurationResult, solve_reconfiguration
+from .reconfiguration import ReconfigurationProblem, ReconfigurationResult, Trajectory2, solve_reconfiguration
 from .terminal import TerminalGeometry, TerminalState, grid_joint_rate, select_terminal
 from .translation import KeepoutSchedule, TranslationProblem, TranslationResult, solve_translation
 
@@ -113,11 +113,12 @@ def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Target
 
 def step1_problem(sc: Scenario, chaser: ChaserModel, data: object, r_ko: float, target: TargetModel, motion: TargetMotion,
                   t_start: float, s_init: ChaserState, term: TerminalState, profile: PresetProfile) -> TranslationProblem:
-    """Problem 1's data: N1 uniform nodes over [0, t_f], keep-out radius R_KO before t_ps and the reach of the
-    pre-set configuration from t_ps on (eq. 51), the target's attitude at each node, the keep-out schedule
-    (``guidance.step1.keepout``), rest start and eq. 21/23 end."""
-    t1 = np.linspace(0.0, sc.maneuver.t_f, sc.guidance.step1.nodes)
-    r_c0 = chaser.positions(data, s_init)[0]
+    """Problem 1's data: the nodes (:func:`node_grid`: N1 uniform over [0, t_f], those after ``maneuver.elapsed``
+    for a maneuver under way), keep-out radius R_KO before t_ps and the reach of the pre-set configuration from
+    t_ps on (eq. 51), the target's attitude at each node, the keep-out schedule (``guidance.step1.keepout``), the
+    chaser CoM's state at the first node (at rest at t = 0, Table 1) and eq. 21/23 at the last."""
+    t1 = node_grid(sc.maneuver.elapsed, sc.maneuver.t_f, sc.guidance.step1.nodes)
+    r_c0, v_c0 = chaser.com_motion(data, s_init)
 
     def radius_at(t: Array) -> Array:
         return keepout_radius(chaser, data, r_ko, profile, t)
@@ -127,8 +128,19 @@ def step1_problem(sc: Scenario, chaser: ChaserModel, data: object, r_ko: float, 
 
     s1 = sc.guidance.step1
     schedule = KeepoutSchedule.build(t1, profile.t_ps, radius_at, attitude_at, s1.keepout, s1.keepout_substeps)
-    return TranslationProblem(chaser.mass, t1, np.concatenate([r_c0, np.zeros(3)]), np.concatenate([term.r_c, term.v_c]),
+    return TranslationProblem(chaser.mass, t1, np.concatenate([r_c0, v_c0]), np.concatenate([term.r_c, term.v_c]),
                               sc.limits.force_max, radius_at(t1), attitude_at(t1), target, schedule)
+
+
+def node_grid(t_from: float, t_to: float, nodes: int) -> Array:
+    """Nodes of a step (s) [k]: ``nodes`` uniform over [0, t_to], and for a maneuver under way (``t_from`` > 0) the
+    same grid's nodes after t_from, preceded by t_from itself (a node closer than a quarter interval to t_from is
+    dropped). Re-planning at t_from therefore keeps the original plan's later nodes, so its remainder is a solution
+    of the re-planned problem."""
+    full = np.linspace(0.0, t_to, nodes)
+    if t_from <= 0.0:
+        return full
+    return np.concatenate([[t_from], full[full > t_from + 0.25 * (full[1] - full[0])]])
 
 
 def keepout_radius(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, t: Array) -> Array:
@@ -176,14 +188,19 @@ class Plan:
     step1: TranslationResult | None = None
     preset: PresetMotion | None = None
     step2: ReconfigurationResult | None = None
+    step2_nodes: Array | None = None
     rows: PlanRows | None = None
     preset_com_drift: float | None = None
     timing: dict[str, float] = field(default_factory=dict)
 
 
 def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: Array,
-                  w_init: Array, start: tuple[float, TargetMotion] | None = None) -> Plan:
+                  w_init: Array, start: tuple[float, TargetMotion] | None = None, warm: Plan | None = None) -> Plan:
     """The guidance of Sec. 3-4 for one maneuver; the target's state (q_init, w_init) is at window time 0.
+
+    ``warm``: the plan in force when re-planning a maneuver under way (``maneuver.elapsed`` > 0, Sec. 6.2): both
+    SCPs start from it (:func:`warm_step1`, :func:`warm_step2`) instead of their cold initial guesses, so a re-plan
+    from a state on that plan reproduces its remainder, and a re-plan from a nearby state stays near it.
 
     ``start = (t_start, motion)`` fixes the start time (window time, s) and the target's motion over the window
     (the wait search, :mod:`capdet_mc.guidance.wait`, tries several); otherwise :func:`choose_start` decides."""
@@ -212,6 +229,11 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
         return plan
     t_ps = m.t_f - dt_ps
     plan.t_ps = t_ps
+    if m.elapsed > t_ps - 0.5 * t_ps / (g.step2.nodes - 1):
+        plan.status, plan.failed_step = "infeasible", "preset"
+        plan.message = (f"re-planning at {m.elapsed:g} s: the maneuver's pre-set period starts at t_ps = {t_ps:.3g} s, "
+                        "and a maneuver is re-planned only before it (Sec. 6.2: the pre-set motion is followed as planned)")
+        return plan
     profile = PresetProfile(t_ps, m.t_f, theta_f, term.u_m)
     plan.profile = profile
 
@@ -219,7 +241,8 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     tic = time.perf_counter()
     prob1 = step1_problem(sc, chaser, data, r_ko, target, motion, t_start, s_init, term, profile)
     t1 = prob1.t
-    step1 = solve_translation(prob1, g.step1, g.backend, g.polyhedron_facets)
+    ref1 = warm_step1(warm, chaser.mass, prob1.t) if warm is not None else None
+    step1 = solve_translation(prob1, g.step1, g.backend, g.polyhedron_facets, ref1)
     plan.step1 = step1
     timing["step1"] = time.perf_counter() - tic
     if step1.status != "optimal":
@@ -255,7 +278,7 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
 
     # ---------------- Step 2
     tic = time.perf_counter()
-    t2 = np.linspace(0.0, t_ps, g.step2.nodes)
+    t2 = node_grid(m.elapsed, t_ps, g.step2.nodes)
     prob2 = ReconfigurationProblem(
         t=t2, q_init=s_init.q0, theta_init=s_init.theta, q_ps=s_ps.q0, w_ps=s_ps.u[3:6], theta_ps=profile.theta(t_ps),
         joint_min=chaser.joint_min, joint_max=chaser.joint_max, continuous=chaser.continuous,
@@ -264,7 +287,9 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     D_ps = chaser.dynamics(data, ChaserState(np.zeros(3), s_ps.q0, s_ps.theta))
     w_hat = s_ps.u[3:6] / max(np.linalg.norm(s_ps.u[3:6]), 1e-12)
     spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis
-    step2 = solve_reconfiguration(chaser, prob2, g.step2, g.backend, g.polyhedron_facets, spin_inertia)
+    plan.step2_nodes = t2
+    guess2 = warm_step2(warm, prob2) if warm is not None else None
+    step2 = solve_reconfiguration(chaser, prob2, g.step2, g.backend, g.polyhedron_facets, spin_inertia, guess2)
     plan.step2 = step2
     timing["step2"] = time.perf_counter() - tic
     if step2.status != "optimal":
@@ -277,6 +302,42 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     rc_step1, _ = com_at(step1, chaser.mass, plan.rows.t[plan.rows.n_held:])
     plan.preset_com_drift = float(np.max(np.linalg.norm(rc_pre - rc_step1, axis=1))) if len(rc_pre) else 0.0
     return plan
+
+
+def warm_step1(warm: Plan, mass: float, t: Array) -> tuple[Array, Array, Array] | None:
+    """Step 1's reference from the plan in force at the nodes t [N]: (r_c, v_c [N x 3], f0 [N-1 x 3]) of its exact
+    zero-order-hold CoM path (None when that plan has no Step 1 solution)."""
+    s1 = warm.step1
+    if s1 is None or s1.status != "optimal" or s1.t is None or s1.f0 is None:
+        return None
+    r_c, v_c = com_at(s1, mass, t)
+    return r_c, v_c, zoh(s1.t, s1.f0, t[:-1])
+
+
+def warm_step2(warm: Plan, prob: ReconfigurationProblem) -> Trajectory2 | None:
+    """Step 2's initial guess from the plan in force at the problem's nodes: the new start state at the first node,
+    the plan's node states after it (joint angles and rates linearly, attitudes by slerp where the nodes differ) and
+    its held torques (None when that plan has no Step 2 solution or ends before these nodes)."""
+    s2 = warm.step2
+    if s2 is None or s2.trajectory is None or s2.status != "optimal":
+        return None
+    tr, nodes_old, t = s2.trajectory, warm.step2_nodes, prob.t
+    if nodes_old is None or len(nodes_old) != len(tr.w0) or t[-1] > nodes_old[-1] + 1e-9:
+        return None
+    inner = t[1:]
+
+    def lin(x: Array) -> Array:
+        return np.stack([np.interp(inner, nodes_old, x[:, j]) for j in range(x.shape[1])], axis=1)
+
+    q = np.vstack([prob.q_init, Slerp(nodes_old, Rotation.from_quat(tr.q0))(inner).as_quat()])
+    for i in range(1, len(q)):  # one hemisphere along the path
+        if q[i] @ q[i - 1] < 0:
+            q[i] = -q[i]
+    w0 = np.vstack([prob.ubar_init[:3], lin(tr.w0)])
+    u_m = np.vstack([prob.ubar_init[3:], lin(tr.u_m)])
+    theta = np.vstack([prob.theta_init, lin(tr.theta)])
+    k = np.clip(np.searchsorted(nodes_old, t[:-1], side="right") - 1, 0, len(tr.tau) - 1)
+    return Trajectory2(w0, u_m, theta, q, tr.tau[k].copy())
 
 
 def _plan_rows(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, step1: TranslationResult,

@@ -567,8 +567,10 @@ def plan_rows(model: ChaserModel, data: object, prob: ReconfigurationProblem, tr
 
 # --------------------------------------------------------------------------- SCP
 def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg: Step2Config, backend: str,
-                          facets: int = 32, spin_inertia: float | None = None) -> ReconfigurationResult:
-    """Solve Problem 2 by SCP.
+                          facets: int = 32, spin_inertia: float | None = None,
+                          guess: Trajectory2 | None = None) -> ReconfigurationResult:
+    """Solve Problem 2 by SCP, from the initial guess of Sec. 4.2 or from ``guess`` (at this problem's nodes, with
+    its torques: a re-plan's previous plan).
 
     The SCP proper (at most ``max_iter`` subproblems) runs until the cost changes by at most ``eps_rel`` (eq. 44)
     and the last subproblem had no widened w0 trust region (after a widening every iteration shrinks it back by
@@ -582,8 +584,11 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
     data = model.new_data()
     res = ReconfigurationResult(status="error", iterations=0)
     p2 = _Problem2(prob, cfg, backend, facets)
-    ref = initial_guess(prob, spin_inertia)
-    ref.tau = guess_torques(model, data, prob, ref)
+    if guess is None:
+        ref = initial_guess(prob, spin_inertia)
+        ref.tau = guess_torques(model, data, prob, ref)
+    else:
+        ref = Trajectory2(guess.w0.copy(), guess.u_m.copy(), guess.theta.copy(), guess.q0.copy(), guess.tau.copy())
     p2.update(model, data, ref)
     rho_max = np.deg2rad(cfg.rho_omega_max_deg_s)
     prev = None

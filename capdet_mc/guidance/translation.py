@@ -336,8 +336,13 @@ class _Stage:
         return X[:, :3].copy(), X[:, 3:].copy(), F.copy()
 
 
-def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, facets: int = 32) -> TranslationResult:
-    """Solve Problem 1 by SCP. Never raises for an ordinary outcome (see TranslationResult.status)."""
+def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, facets: int = 32,
+                      reference: tuple[Array, Array, Array] | None = None) -> TranslationResult:
+    """Solve Problem 1 by SCP. Never raises for an ordinary outcome (see TranslationResult.status).
+
+    ``reference = (r_c [N x 3], v_c [N x 3], f0 [N-1 x 3])`` at this problem's nodes (a re-plan's previous plan):
+    the SCP starts with the box keep-out linearised about it, skipping the seed and hull iterations, which exist to
+    find an admissible point (Virgili-Llop et al. 2019) that the plan in force already is."""
     t_start = time.perf_counter()
     res = TranslationResult(status="error", iterations=0, t=prob.t)
     hull = Hull.of(prob.target)
@@ -358,9 +363,15 @@ def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, 
 
     t, m = prob.t, prob.mass
     r_ref = delta = None
+    first = 1
+    if reference is not None:
+        r_ref = zoh_positions(t, *reference, m, sched.t)
+        delta = chord_inflation(sched, t, *reference, m)
+        first = 3
     prev_cost = None
     for k in range(1, cfg.max_iter + 1):
-        name = "none" if k == 1 else ("hull" if k == 2 else "pieces")
+        j = k + first - 1  # 1: seed, 2: hull, from 3: boxes
+        name = "none" if j == 1 else ("hull" if j == 2 else "pieces")
         stg = stage(name)
         if name != "none":
             assert r_ref is not None and delta is not None
@@ -374,13 +385,13 @@ def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, 
         res.r_c, res.v_c, res.f0 = r_c, v_c, f0
         r_ref = zoh_positions(t, r_c, v_c, f0, m, sched.t)
         delta = chord_inflation(sched, t, r_c, v_c, f0, m)
-        if k == 1:
+        if name == "none":
             margin = union_signed_distance(prob.target, r_ref, sched.R_r) - sched.radius_in_force(delta)
             if margin.size == 0 or margin.min() >= 0.0:
                 res.status = "optimal"
                 res.message = "seed clears the keep-out zone: unconstrained optimum"
                 break
-        if k >= 4 and prev_cost is not None and abs(out.cost - prev_cost) <= cfg.eps_rel * abs(prev_cost):
+        if prev_cost is not None and abs(out.cost - prev_cost) <= cfg.eps_rel * abs(prev_cost):  # two box iterations
             res.status = "optimal"
             break
         prev_cost = out.cost if name == "pieces" else None

@@ -51,12 +51,14 @@ from .summary import (
 class ManeuverResult:
     """summary: the typed summary.json; trajectory: the plan's table (None unless feasible); chaser_urdf: the model;
     post_capture: the post-capture simulation's time histories
-    (:meth:`capdet_mc.verification.postcapture.PostCaptureHistory.to_frame`; None when it did not run)."""
+    (:meth:`capdet_mc.verification.postcapture.PostCaptureHistory.to_frame`; None when it did not run); plan: the
+    guidance's own outcome (the warm start of a later re-plan; None when the guidance raised)."""
 
     summary: Summary
     trajectory: pd.DataFrame | None
     chaser_urdf: Path
     post_capture: pd.DataFrame | None = None
+    plan: Plan | None = None
 
 
 def _step(res: SCPResult | None, cls: type[StepSummary], **extra: object) -> StepSummary:
@@ -71,7 +73,7 @@ def _base_summary(sc: Scenario, chaser: ChaserModel, target: TargetModel, q_init
     cont = [bool(c) for c in chaser.continuous]
     return Summary(
         scenario=sc.name, maneuver=m.kind, strategy=m.strategy, terminal_velocity=m.terminal_velocity,
-        backend=sc.guidance.backend, seed=m.seed, sample=m.sample, rate_deg_s=sc.target.rate_deg_s, t_f=m.t_f,
+        backend=sc.guidance.backend, seed=m.seed, sample=m.sample, rate_deg_s=sc.target.rate_deg_s, t_f=m.t_f, elapsed=m.elapsed,
         n1=sc.guidance.step1.nodes, n2=sc.guidance.step2.nodes, end_effector_link=chaser.ee_link,
         joint_names=list(chaser.joint_names), chaser_mass=chaser.mass,
         target=TargetSummary(
@@ -121,7 +123,7 @@ def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> Non
 
 
 def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: np.ndarray,
-          w_init: np.ndarray) -> tuple[Plan, WaitOutcome | None]:
+          w_init: np.ndarray, warm: Plan | None = None) -> tuple[Plan, WaitOutcome | None]:
     """The guidance, and for the wait strategy what it tried (Sec. 4.4)."""
     m = sc.maneuver
     if m.strategy == "wait" and m.wait_criterion == "search":
@@ -130,7 +132,7 @@ def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q
         plan.timing["wait"] = time.perf_counter() - tic
         return plan, outcome
     tic = time.perf_counter()
-    plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init)
+    plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init, warm=warm)
     if m.strategy == "nowait":
         return plan, None
     assert plan.terminal is not None and plan.t_start is not None
@@ -142,16 +144,19 @@ def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q
                              plan.t_start if plan.status == "feasible" else None)
 
 
-def solve_maneuver(sc: Scenario) -> ManeuverResult:
-    """Solve one maneuver, verify a feasible plan as ``sc.verify`` asks; never raises for ordinary outcomes."""
+def solve_maneuver(sc: Scenario, warm_start: Plan | None = None) -> ManeuverResult:
+    """Solve one maneuver, verify a feasible plan as ``sc.verify`` asks; never raises for ordinary outcomes.
+
+    ``warm_start``: the plan in force (``ManeuverResult.plan`` of an earlier solve) when re-planning a maneuver
+    under way from ``maneuver.elapsed`` (see :func:`capdet_mc.guidance.pipeline.plan_maneuver`)."""
     t_all = time.perf_counter()
     chaser, r_ko = build_chaser(sc)
     target = TargetModel.from_config(sc.target)
     q_init, w_init = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
     summary = _base_summary(sc, chaser, target, q_init, w_init)
-    traj = pc_hist = None
+    traj = pc_hist = plan = None
     try:
-        plan, summary.wait = _plan(sc, chaser, r_ko, target, q_init, w_init)
+        plan, summary.wait = _plan(sc, chaser, r_ko, target, q_init, w_init, warm_start)
         _fill(summary, plan, chaser, r_ko)
         if plan.rows is not None:
             traj = trajectory_table(chaser, plan.rows)
@@ -176,4 +181,4 @@ def solve_maneuver(sc: Scenario) -> ManeuverResult:
         summary.status = "error"
         summary.message = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-600:]
     summary.timing["total"] = time.perf_counter() - t_all
-    return ManeuverResult(summary, traj, chaser.urdf_path, pc_hist)
+    return ManeuverResult(summary, traj, chaser.urdf_path, pc_hist, plan)

@@ -247,6 +247,7 @@ class Summary(_Model):
     sample: int
     rate_deg_s: float
     t_start: float | None = None
+    elapsed: float = 0.0
     t_f: float
     t_ps: float | None = None
     n1: int

@@ -115,7 +115,7 @@ def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Pl
     open_loop = closed_loop = None
     tracking_final = None
     if sc.verify.open_loop:
-        _, xs = simulate(chaser, plan.s_init, ctrl, t_f, rtol=sc.verify.rtol, orbit=orbit)
+        _, xs = simulate(chaser, plan.s_init, ctrl, t_f, rtol=sc.verify.rtol, orbit=orbit, t_begin=sc.maneuver.elapsed)
         open_loop = terminal_errors(chaser, data, target, term, chaser_state(xs[-1], chaser.n), motion, t_capture)
     if sc.verify.closed_loop:
         st = rows.states
@@ -123,7 +123,8 @@ def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Pl
                         np.array([s.theta for s in st]), np.array([s.u[6:] for s in st]))  # type: ignore[index]
         _, xs_cl, peak, sat = simulate_tracking(chaser, plan.s_init, ctrl, ref, t_f, sc.limits.base_torque_max,
                                                 chaser.joint_torque_max, sc.verify.tracking_bandwidth,
-                                                sc.verify.control_rate_hz, rtol=sc.verify.rtol, orbit=orbit)
+                                                sc.verify.control_rate_hz, rtol=sc.verify.rtol, orbit=orbit,
+                                                t_begin=sc.maneuver.elapsed)
         tracking_final = chaser_state(xs_cl[-1], chaser.n)
         closed_loop = terminal_errors(chaser, data, target, term, tracking_final, motion, t_capture, peak, sat)
     return Verification(open_loop, closed_loop, tracking_final)

@@ -51,8 +51,8 @@ class Controls:
 
 
 def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: float, rtol: float = 1e-9,
-             t_eval: Array | None = None, orbit: OrbitField | None = None) -> tuple[Array, Array]:
-    """Open-loop forward simulation of eq. 1 from s0 over [0, t_end]; returns (t [k], x [k x dim]).
+             t_eval: Array | None = None, orbit: OrbitField | None = None, t_begin: float = 0.0) -> tuple[Array, Array]:
+    """Open-loop forward simulation of eq. 1 from s0 at maneuver time t_begin to t_end; returns (t [k], x [k x dim]).
 
     Integrates piecewise between control knots so no zero-order-hold step is straddled. ``orbit``: the relative
     orbital dynamics (and drag) acting on the chaser's CoM (:mod:`capdet_mc.verification.orbit`); None = none.
@@ -66,8 +66,8 @@ def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: flo
 
     hold = controls.t_tau[controls.t_tau <= controls.t_hold_end]
     inner = np.concatenate([controls.f_knots, hold])
-    knots = np.unique(np.concatenate([[0.0], inner[(inner > 0) & (inner < t_end)], [t_end]]))
-    ts, xs = [0.0], [x.copy()]
+    knots = np.unique(np.concatenate([[t_begin], inner[(inner > t_begin) & (inner < t_end)], [t_end]]))
+    ts, xs = [t_begin], [x.copy()]
     for a, b in zip(knots[:-1], knots[1:], strict=True):
         ev = None if t_eval is None else t_eval[(t_eval > a) & (t_eval <= b)]
         dense = ev is not None and len(ev) > 0  # no t_eval: no dense-output evaluations, keep the end point
@@ -128,7 +128,8 @@ class Reference:
 
 def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, ref: Reference, t_end: float,
                       n0_max: float, tau_max: Array, natural_frequency: float = 1.0, rate_hz: float = 10.0,
-                      rtol: float = 1e-8, orbit: OrbitField | None = None) -> tuple[Array, Array, float, float]:
+                      rtol: float = 1e-8, orbit: OrbitField | None = None,
+                      t_begin: float = 0.0) -> tuple[Array, Array, float, float]:
     """Forward simulation of eq. 1 with the planned force and a sampled computed-torque tracking law.
 
     Every ``1 / rate_hz`` seconds (a digital controller, zero-order hold in between):
@@ -137,8 +138,9 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     the limits; the force is Step 1's, open loop. It shows whether the plan can be *followed* on the real
     dynamics within the actuator limits. Returns (t [k], x [k x dim], largest commanded control as a
     fraction of its limit, before saturation, and the share of control samples at which a command was
-    saturated). ``orbit``: the relative orbital dynamics (and drag) on the chaser's CoM, as in :func:`simulate`;
-    the tracking law does not know them (they do not act on the internal motion; the CoM is open loop).
+    saturated). It starts from s0 at maneuver time ``t_begin``. ``orbit``: the relative orbital dynamics (and
+    drag) on the chaser's CoM, as in :func:`simulate`; the tracking law does not know them (they do not act on the
+    internal motion; the CoM is open loop).
 
     Each control interval (0.1 s of smooth dynamics at 10 Hz) is integrated by scipy's RK45 under error
     control at ``rtol``: one 6-stage step usually meets it, where DOP853 spends 12 (same results to
@@ -149,11 +151,11 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     kp, kd = natural_frequency**2, 2.0 * natural_frequency
     peak = 0.0
     saturated = 0
-    samples = np.arange(0.0, t_end, 1.0 / rate_hz)
-    knots = np.unique(np.concatenate([samples, controls.f_knots[(controls.f_knots > 0) & (controls.f_knots < t_end)],
-                                      [t_end]]))
+    samples = np.arange(t_begin, t_end, 1.0 / rate_hz)
+    inner = controls.f_knots[(controls.f_knots > t_begin) & (controls.f_knots < t_end)]
+    knots = np.unique(np.concatenate([samples, inner, [t_end]]))
     x = state_vector(s0)
-    ts, xs = [0.0], [x.copy()]
+    ts, xs = [t_begin], [x.copy()]
     n0 = np.zeros(3)
     tm = np.zeros(n)
     next_sample = 0
