@@ -7,7 +7,7 @@ Prints, measured in one run on the same maneuvers (N1 = N2 = 101 unless --nodes)
   4. wait by search against nowait on the same targets: median and 90th percentile of the time ratio,
 and the forward-simulation (verification) and post-capture simulation times separately (both off in the
 guidance-only runs). Single process; pin it to one core with
-`taskset -c 0` for the issue's "one core" figure.
+`taskset -c 0` for the one-core figures of the README.
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def main() -> None:
     pc = [r["post_capture"] for r in ver if r["status"] == "feasible"]
     if pc:
         print(f"   post-capture simulation (grasp, deceleration, drift): median {statistics.median(pc):.2f} s")
-    # the wait search against nowait on the same targets (issue figures: median <= 2x, 90th percentile <= 5x)
+    # the wait search against nowait on the same targets (targets: median <= 2x, 90th percentile <= 5x)
     n_wait = args.wait_samples
     if n_wait:
         kw = {"seed": 2019, "t_fs": (80.0, 90.0, 100.0)}

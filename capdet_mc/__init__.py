@@ -5,4 +5,9 @@ by a Free-Flying Spacecraft-Manipulator System", Front. Robot. AI 6:14 (2019). C
 stated once in :mod:`capdet_mc.model.conventions`.
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:  # one version string: pyproject.toml's, as installed
+    __version__ = version("capdet-mc")
+except PackageNotFoundError:  # pragma: no cover - a source tree that was never installed
+    __version__ = "0+unknown"

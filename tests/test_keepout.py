@@ -290,7 +290,7 @@ def test_signed_distances_rotate_with_the_target(target):
     hull = Hull.of(target)
     p = rng.uniform(-5, 5, (50, 3))
     R_r = Rotation.random(len(p), random_state=rng).as_matrix()
-    d, n = signed_distances(target, hull, "hull", p, R_r)
+    d, n = signed_distances(target, hull, "hull", p, R_r, interior="nearest")
     for j in range(len(p)):
         dj, nj = hull.signed_distance((R_r[j].T @ p[j])[None, :])
         assert d[j, 0] == pytest.approx(dj[0], abs=1e-12)
@@ -328,7 +328,7 @@ def test_interior_option_changes_only_points_inside_the_hull(target):
     hull = Hull.of(target)
     R_r = Rotation.random(200, random_state=rng).as_matrix()
     p = np.einsum("kij,kj->ki", R_r, rng.uniform(-1, 1, (200, 3)) * np.array([1.5, 4.5, 1.5]))  # around the target
-    d0, n0 = signed_distances(target, hull, "hull", p, R_r)
+    d0, n0 = signed_distances(target, hull, "hull", p, R_r, interior="nearest")
     d1, n1 = signed_distances(target, hull, "hull", p, R_r, interior="radial")
     out = d0[:, 0] >= 0
     assert out.sum() > 50 and (~out).sum() > 20

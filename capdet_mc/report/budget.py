@@ -1,4 +1,4 @@
-"""The disturbance budget section of the campaign report (Sec. 5.2, assumption A.2, issue 9 item 6): the dynamics
+"""The disturbance budget section of the campaign report (Sec. 5.2, assumption A.2): the dynamics
 the plan neglects as shares of the chaser's largest acceleration F_max / m_c (``budget_*`` columns,
 :mod:`capdet_mc.verification.orbit`), and, when verification ran with ``verify.orbit``, the verified share with the
 orbit on (column ``orbit`` of the report frame, :func:`capdet_mc.report.data.orbit_label`)."""

@@ -1,4 +1,4 @@
-"""The post-capture section of the campaign report (Sec. 3.3, issue 11): per rate and terminal-velocity formulation,
+"""The post-capture section of the campaign report (Sec. 3.3): per rate and terminal-velocity formulation,
 the distributions of the peak grasp force, the combined body's residual rate relative to the target's initial rate,
 and the joint torque needed (over its limit) at closing and for the deceleration alone
 (:mod:`capdet_mc.verification.postcapture`, ``pc_*`` columns)."""

@@ -1,4 +1,4 @@
-"""Statistics of the wait strategies (Sec. 4.4, issue 10): attempts, paired solve-time ratios, the candidates the
+"""Statistics of the wait strategies (Sec. 4.4): attempts, paired solve-time ratios, the candidates the
 search tried and which one it chose. Inputs are report frames (:mod:`.data`): ``behaviour`` is the start rule
 (``nowait``, ``wait/u_m_f``, ``wait/search``), ``wait_json`` the search's record (every candidate tried, in order:
 ``t_start``, ``v_c_f_norm``, ``status``, ``failed_step``, ``step1_status``, ``step1_cost``; the chosen ``t_start``,

@@ -1,4 +1,4 @@
-"""Sections of the campaign report on the forward simulations of the plans (issue 9): feasibility against
+"""Sections of the campaign report on the forward simulations of the plans: feasibility against
 feasible-and-verified (the closed-loop tracking check's verdict, column ``verified``), why plans fail the verdict,
 the open loop's end-effector error at capture, and the terminal errors of both simulations."""
 

@@ -1,4 +1,4 @@
-"""The wait strategies section of the campaign report (Sec. 4.4, issue 10): Fig. 7A for every start rule of the
+"""The wait strategies section of the campaign report (Sec. 4.4): Fig. 7A for every start rule of the
 campaign side by side (nowait, wait by |u_m^f|, wait by search), the attempts per maneuver, the extra solve time
 waiting costs on paired jobs, and what the search tried and chose (its ranking proxy |v_c^f| per outcome)."""
 
