@@ -51,12 +51,14 @@ from .summary import (
 class ManeuverResult:
     """summary: the typed summary.json; trajectory: the plan's table (None unless feasible); chaser_urdf: the model;
     post_capture: the post-capture simulation's time histories
-    (:meth:`capdet_mc.verification.postcapture.PostCaptureHistory.to_frame`; None when it did not run)."""
+    (:meth:`capdet_mc.verification.postcapture.PostCaptureHistory.to_frame`; None when it did not run); plan: the
+    guidance's own outcome (the warm start of a later re-plan; None when the guidance raised)."""
 
     summary: Summary
     trajectory: pd.DataFrame | None
     chaser_urdf: Path
     post_capture: pd.DataFrame | None = None
+    plan: Plan | None = None
 
 
 def _step(res: SCPResult | None, cls: type[StepSummary], **extra: object) -> StepSummary:
@@ -71,7 +73,7 @@ def _base_summary(sc: Scenario, chaser: ChaserModel, target: TargetModel, q_init
     cont = [bool(c) for c in chaser.continuous]
     return Summary(
         scenario=sc.name, maneuver=m.kind, strategy=m.strategy, terminal_velocity=m.terminal_velocity,
-        backend=sc.guidance.backend, seed=m.seed, sample=m.sample, rate_deg_s=sc.target.rate_deg_s, t_f=m.t_f,
+        backend=sc.guidance.backend, seed=m.seed, sample=m.sample, rate_deg_s=sc.target.rate_deg_s, t_f=m.t_f, elapsed=m.elapsed,
         n1=sc.guidance.step1.nodes, n2=sc.guidance.step2.nodes, end_effector_link=chaser.ee_link,
         joint_names=list(chaser.joint_names), chaser_mass=chaser.mass,
         target=TargetSummary(
@@ -153,7 +155,7 @@ def nowait_key(sc: Scenario) -> str:
 
 
 def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: np.ndarray,
-          w_init: np.ndarray) -> tuple[Plan, WaitOutcome | None, float, _Solved | None]:
+          w_init: np.ndarray, warm: Plan | None = None) -> tuple[Plan, WaitOutcome | None, float, _Solved | None]:
     """The guidance, and for the wait strategy what it tried (Sec. 4.4); the seconds the guidance took; for a
     search whose candidate 0 came from the last nowait maneuver of this process, that maneuver (else None)."""
     m = sc.maneuver
@@ -169,7 +171,7 @@ def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q
         plan.timing["wait"] = time.perf_counter() - tic + (shared.plan_seconds if shared is not None else 0.0)
         return plan, outcome, plan.timing["wait"], shared if reused else None
     tic = time.perf_counter()
-    plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init)
+    plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init, warm=warm)
     if m.strategy == "nowait":
         return plan, None, time.perf_counter() - tic, None
     assert plan.terminal is not None and plan.t_start is not None
@@ -181,22 +183,25 @@ def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q
                              plan.t_start if plan.status == "feasible" else None), time.perf_counter() - tic, None
 
 
-def solve_maneuver(sc: Scenario) -> ManeuverResult:
-    """Solve one maneuver, verify a feasible plan as ``sc.verify`` asks; never raises for ordinary outcomes."""
+def solve_maneuver(sc: Scenario, warm_start: Plan | None = None) -> ManeuverResult:
+    """Solve one maneuver, verify a feasible plan as ``sc.verify`` asks; never raises for ordinary outcomes.
+
+    ``warm_start``: the plan in force (``ManeuverResult.plan`` of an earlier solve) when re-planning a maneuver
+    under way from ``maneuver.elapsed`` (see :func:`capdet_mc.guidance.pipeline.plan_maneuver`)."""
     t_all = time.perf_counter()
     chaser, r_ko = build_chaser(sc)
     target = TargetModel.from_config(sc.target)
     q_init, w_init = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
     summary = _base_summary(sc, chaser, target, q_init, w_init)
-    traj = pc_hist = None
+    traj = pc_hist = plan = None
     reused = 0.0  # seconds of work taken from the last nowait maneuver (counted in the timings, not spent here)
     global _LAST_NOWAIT
     try:
-        plan, summary.wait, plan_seconds, shared = _plan(sc, chaser, r_ko, target, q_init, w_init)
+        plan, summary.wait, plan_seconds, shared = _plan(sc, chaser, r_ko, target, q_init, w_init, warm_start)
         _fill(summary, plan, chaser, r_ko)
         solved = None
-        if sc.maneuver.strategy == "nowait":
-            _LAST_NOWAIT = solved = _Solved(nowait_key(sc), plan, plan_seconds)
+        if sc.maneuver.strategy == "nowait":  # shared unless warm-started (its plan then depends on the warm start)
+            _LAST_NOWAIT = solved = _Solved(nowait_key(sc), plan, plan_seconds) if warm_start is None else None
         if shared is not None:  # the wait search took the nowait maneuver: so are its checks, computed there
             reused = shared.plan_seconds + (shared.verify_seconds or 0.0) + (shared.post_capture_seconds or 0.0)
             traj = shared.trajectory
@@ -243,4 +248,4 @@ def solve_maneuver(sc: Scenario) -> ManeuverResult:
         if sc.maneuver.strategy == "nowait":
             _LAST_NOWAIT = None  # a nowait maneuver that raised is never shared
     summary.timing["total"] = time.perf_counter() - t_all + reused
-    return ManeuverResult(summary, traj, chaser.urdf_path, pc_hist)
+    return ManeuverResult(summary, traj, chaser.urdf_path, pc_hist, plan)
