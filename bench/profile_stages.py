@@ -258,7 +258,7 @@ def summary_lines(rows: list[dict[str, Any]]) -> list[str]:
     it2 = [r["step2_iterations"] for r in rows if r["step2_iterations"]]
     s1 = [r["sec"].get("step1", 0.0) / r["calls"]["step1"] for r in rows if r["calls"].get("step1")]
     tot = [r["sec"]["total"] for r in rows]
-    solver = sum(r["solver_time"] for r in rows)
+    solver = sum(r["sec"].get(k, 0.0) for r in rows for k in ("step1.solve", "step2.solve"))
     guidance = sum(r["sec"].get(k, 0.0) for r in rows for k in ("terminal", "step1", "preset", "step2"))
     feas = [r for r in rows if r["status"] == "feasible"]
     lines = [
@@ -270,8 +270,8 @@ def summary_lines(rows: list[dict[str, Any]]) -> list[str]:
         f"Step 1: {statistics.mean(it1) if it1 else 0:.1f} iterations per solve (mean), "
         f"{1e3 * sum(s1) / max(sum(it1), 1):.1f} ms per iteration; Step 2: "
         f"{statistics.mean(it2) if it2 else 0:.1f} subproblems per solve (mean)",
-        f"guidance (terminal + Step 1 + pre-set + Step 2, every candidate) / time inside the conic solver: "
-        f"{guidance / max(solver, 1e-9):.2f}x (chosen plans' solver time only)",
+        f"guidance (terminal + Step 1 + pre-set + Step 2, every candidate solved) / its conic solves: "
+        f"{guidance / max(solver, 1e-9):.2f}x",
     ]
     return lines
 

@@ -257,18 +257,22 @@ def _quat_rate(w: Array, q: Array) -> Array:
                            -(a * x + b * y + c * z)], axis=1)
 
 
-def _expm(Z: Array) -> Array:
-    """exp(Z) for a batch of square matrices [N x W x W] of moderate norm (degree-4 Taylor of Z/4, squared twice:
-    relative error below 1e-4 for |Z| <= 1.6, ample for a linearisation)."""
-    N, W, _ = Z.shape
-    X = Z / 4.0
-    term = np.broadcast_to(np.eye(W), (N, W, W)).copy()
-    out = term.copy()
-    for k in range(1, 5):
-        term = term @ X / k
-        out += term
-    out = out @ out
-    return out @ out
+def _expm_upper(a: Array, b: Array) -> tuple[Array, Array]:
+    """(E, F) with ``exp([[a, b], [0, 0]]) = [[E, F], [0, I]]`` for batches a [N x D x D], b [N x D x m] of moderate
+    norm: degree-4 Taylor of the augmented matrix over 4, squared twice (relative error below 1e-4 for a norm up to
+    1.6, ample for a linearisation), worked on the blocks (the augmented matrix's powers keep a zero bottom row):
+    ``X^k = [[x^k, x^(k-1) y], [0, 0]]`` with ``x = a / 4``, ``y = b / 4``, and ``[[E, F], [0, I]]^2 = [[E E, E F + F],
+    [0, I]]``."""
+    x, y = a / 4.0, b / 4.0
+    x2 = x @ x
+    x3 = x2 @ x
+    E = x + x2 / 2.0 + x3 / 6.0 + (x3 @ x) / 24.0
+    E[:, range(E.shape[1]), range(E.shape[1])] += 1.0
+    F = y + (x @ y) / 2.0 + (x2 @ y) / 6.0 + (x3 @ y) / 24.0
+    for _ in range(2):
+        F = E @ F + F
+        E = E @ E
+    return E, F
 
 
 GAUSS = (0.5 - np.sqrt(3) / 6, 0.5 + np.sqrt(3) / 6)  # two-point Gauss-Legendre nodes on [0, 1]
@@ -277,15 +281,16 @@ GAUSS = (0.5 - np.sqrt(3) / 6, 0.5 + np.sqrt(3) / 6)  # two-point Gauss-Legendre
 def magnus4(J1: Array, J2: Array, dt: Array) -> tuple[Array, Array]:
     """(Phi [N x D x D], Gamma [N x D x m]) of ``d/dt x = A(t) x + B(t) u`` with u held over [0, dt], from [A B] at
     the two Gauss points (J1, J2 [N x D x (D+m)]): fourth-order Magnus on the augmented system
-    ``Z = [[A, B], [0, 0]]``, ``Omega = dt/2 (Z1 + Z2) + sqrt(3)/12 dt^2 [Z2, Z1]``."""
+    ``Z = [[A, B], [0, 0]]``, ``Omega = dt/2 (Z1 + Z2) + sqrt(3)/12 dt^2 [Z2, Z1]`` (its bottom row zero too, so the
+    commutator and the exponential are formed on the blocks)."""
     N, D, W = J1.shape
-    Z1 = np.zeros((N, W, W))
-    Z2 = np.zeros((N, W, W))
-    Z1[:, :D] = J1
-    Z2[:, :D] = J2
+    A1, B1 = np.ascontiguousarray(J1[:, :, :D]), np.ascontiguousarray(J1[:, :, D:])
+    A2, B2 = np.ascontiguousarray(J2[:, :, :D]), np.ascontiguousarray(J2[:, :, D:])
     d = dt[:, None, None]
-    E = _expm(0.5 * d * (Z1 + Z2) + (np.sqrt(3) / 12) * d**2 * (Z2 @ Z1 - Z1 @ Z2))
-    return E[:, :D, :D], E[:, :D, D:]
+    c = (np.sqrt(3) / 12) * d**2
+    A = 0.5 * d * (A1 + A2) + c * (A2 @ A1 - A1 @ A2)
+    B = 0.5 * d * (B1 + B2) + c * (A2 @ B1 - A1 @ B2)
+    return _expm_upper(A, B)
 
 
 @dataclass
