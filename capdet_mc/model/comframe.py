@@ -332,67 +332,64 @@ def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0:
     ``c_base - r_c`` over each step is formed from the stages.
     """
     K_, M = h.shape
-    m = ubar0.shape[1]
-    q, th, ub = q0.copy(), theta0.copy(), ubar0.copy()
-    Q, TH, UB = [q], [th], [ub]
+    n, m = theta0.shape[1], ubar0.shape[1]
+    W = 4 + n + m  # the state y = [q; theta; u_bar] of every interval in one array
+    y = np.concatenate([q0, theta0, ubar0], axis=1)
+    traj = np.empty((K_, M + 1, W))
+    traj[:, 0] = y
     lev = np.zeros((K_, M, 3)) if lever else np.full((K_, M, 3), np.nan)
     a_min = np.full((K_, m), np.inf)
     a_max = np.full((K_, m), -np.inf)
-    t_rel = np.cumsum(np.concatenate([np.zeros((K_, 1)), h[:, :-1]], axis=1), axis=1)
-    dt = h.sum(axis=1)
-    gauss_t = dt[:, None] * np.asarray(GAUSS)[None, :]
-    gs = [(np.empty((K_, 4)), np.empty_like(theta0), np.empty_like(ubar0), np.empty((K_, 3))) for _ in GAUSS]
-
+    if jacobians:  # per step: the slopes k1 (start) and k4 (end) and the end state before normalisation (dense output)
+        slope0, slope1, end = np.zeros((K_, M, W)), np.zeros((K_, M, W)), np.zeros((K_, M, W))
     for j in range(M):
         act = np.nonzero(h[:, j] > 0)[0]
-        q, th, ub = q.copy(), th.copy(), ub.copy()
         if len(act):
             sel: slice | Array = slice(None) if len(act) == K_ else act
-            qa, tha, uba = q[sel], th[sel], ub[sel]
+            ya = y[sel]
             hj = h[sel, j][:, None]
             fj = f[sel, j]
             ta = tau[sel]
 
-            def rhs(qs: Array, ths: Array, ubs: Array, ta: Array = ta, fj: Array = fj,
-                    sel: slice | Array = sel) -> tuple[Array, Array, Array, Array | None]:
+            def rhs(ys: Array, ta: Array = ta, fj: Array = fj, sel: slice | Array = sel) -> tuple[Array, Array | None]:
+                qs, ths, ubs = ys[:, :4], ys[:, 4 : 4 + n], ys[:, 4 + n :]
                 fw = forward_batch(model, data, qs, ths, ubs, ta, fj)
-                dq = _quat_rate(ubs[:, :3], qs)
-                lv = lever_batch(model, data, qs, ths) if lever else None
+                dy = np.empty_like(ys)
+                dy[:, :4] = _quat_rate(ubs[:, :3], qs)
+                dy[:, 4 : 4 + n] = ubs[:, 3:]
+                dy[:, 4 + n :] = fw.a
                 a_min[sel] = np.minimum(a_min[sel], fw.a)
                 a_max[sel] = np.maximum(a_max[sel], fw.a)
-                return dq, ubs[:, 3:], fw.a, lv
+                return dy, (lever_batch(model, data, qs, ths) if lever else None)
 
-            k1 = rhs(qa, tha, uba)
-            k2 = rhs(qa + 0.5 * hj * k1[0], tha + 0.5 * hj * k1[1], uba + 0.5 * hj * k1[2])
-            k3 = rhs(qa + 0.5 * hj * k2[0], tha + 0.5 * hj * k2[1], uba + 0.5 * hj * k2[2])
-            k4 = rhs(qa + hj * k3[0], tha + hj * k3[1], uba + hj * k3[2])
-            y1 = (qa + hj / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]), tha + hj / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
-                  uba + hj / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]))
-            if jacobians:  # Gauss points inside this step: cubic Hermite between its ends (end slope: k4)
-                rows = np.arange(K_)[sel]
-                for i, store in enumerate(gs):
-                    s_ = (gauss_t[rows, i] - t_rel[rows, j]) / hj[:, 0]
-                    hit = (s_ >= 0) & ((s_ < 1) | (j == M - 1) | (h[rows, min(j + 1, M - 1)] <= 0))
-                    if not np.any(hit):
-                        continue
-                    sh = np.clip(s_[hit], 0.0, 1.0)[:, None]
-                    w = (2 * sh**3 - 3 * sh**2 + 1, (sh**3 - 2 * sh**2 + sh) * hj[hit], 3 * sh**2 - 2 * sh**3,
-                         (sh**3 - sh**2) * hj[hit])
-                    for dst, y0, d0, y_1, d1 in zip(store[:3], (qa, tha, uba), k1[:3], y1, k4[:3], strict=True):
-                        dst[rows[hit]] = w[0] * y0[hit] + w[1] * d0[hit] + w[2] * y_1[hit] + w[3] * d1[hit]
-                    store[3][rows[hit]] = fj[hit]
-            q[sel] = y1[0] / np.linalg.norm(y1[0], axis=1, keepdims=True)
-            th[sel] = y1[1]
-            ub[sel] = y1[2]
+            k1, l1 = rhs(ya)
+            k2, l2 = rhs(ya + 0.5 * hj * k1)
+            k3, l3 = rhs(ya + 0.5 * hj * k2)
+            k4, l4 = rhs(ya + hj * k3)
+            y1 = ya + hj / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            if jacobians:
+                slope0[sel, j], slope1[sel, j], end[sel, j] = k1, k4, y1
+            y1[:, :4] /= np.linalg.norm(y1[:, :4], axis=1, keepdims=True)
+            y = y.copy()
+            y[sel] = y1
             if lever:
-                lev[sel, j] = hj / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])  # type: ignore[operator]
-        Q.append(q)
-        TH.append(th)
-        UB.append(ub)
-    out = HeldFlow(np.stack(Q, 1), np.stack(TH, 1), np.stack(UB, 1), lev, a_min, a_max)
-    if jacobians:  # one batch for both Gauss points
-        qs, ths, ubs, fs = (np.concatenate([gs[0][i], gs[1][i]]) for i in range(4))
-        fw = forward_batch(model, data, qs, ths, ubs, np.concatenate([tau, tau]), fs, derivatives=True)
-        J = tangent_jacobian(fw, ubs)
+                lev[sel, j] = hj / 6 * (l1 + 2 * l2 + 2 * l3 + l4)  # type: ignore[operator]
+        traj[:, j + 1] = y
+    out = HeldFlow(np.ascontiguousarray(traj[:, :, :4]), np.ascontiguousarray(traj[:, :, 4 : 4 + n]),
+                   np.ascontiguousarray(traj[:, :, 4 + n :]), lev, a_min, a_max)
+    if jacobians:  # the Gauss points: cubic Hermite on the step holding each (end slope k4); one batch for both points
+        t_rel = np.cumsum(np.concatenate([np.zeros((K_, 1)), h[:, :-1]], axis=1), axis=1)
+        dt = h.sum(axis=1)
+        g_t = np.concatenate([dt * GAUSS[0], dt * GAUSS[1]])  # [2K]: every interval's first point, then its second
+        rows = np.concatenate([np.arange(K_), np.arange(K_)])
+        holds = (h[rows] > 0) & (t_rel[rows] <= g_t[:, None])  # steps that start at or before the point
+        js = M - 1 - np.argmax(holds[:, ::-1], axis=1)  # the last of them
+        hk = h[rows, js][:, None]
+        sh = np.clip((g_t - t_rel[rows, js])[:, None] / hk, 0.0, 1.0)
+        ys = ((2 * sh**3 - 3 * sh**2 + 1) * traj[rows, js] + (sh**3 - 2 * sh**2 + sh) * hk * slope0[rows, js]
+              + (3 * sh**2 - 2 * sh**3) * end[rows, js] + (sh**3 - sh**2) * hk * slope1[rows, js])
+        fw = forward_batch(model, data, ys[:, :4], ys[:, 4 : 4 + n], ys[:, 4 + n :], np.concatenate([tau, tau]),
+                           f[rows, js], derivatives=True)
+        J = tangent_jacobian(fw, np.ascontiguousarray(ys[:, 4 + n :]))
         out.Phi, out.Gamma = magnus4(J[:K_], J[K_:], dt)
     return out
