@@ -77,8 +77,8 @@ def ranked_start_times(sc: Scenario, chaser: ChaserModel, target: TargetModel, g
     grid = np.linspace(0.0, window, sc.guidance.wait.samples) if window > 0 else np.zeros(1)
     t_f = sc.maneuver.t_f
     vc = np.empty(len(grid))
-    for i, ts in enumerate(grid):
-        q_r, w_r = motion.state(ts + t_f)
+    q_all, w_all = motion.state(grid + t_f)
+    for i, (q_r, w_r) in enumerate(zip(q_all, w_all, strict=True)):
         vc[i] = float(np.linalg.norm(capture_com_velocity(chaser, target, geom, q_r, w_r, sc.maneuver.kind)))
     order = np.concatenate([[0], 1 + np.argsort(vc[1:], kind="stable")])
     return grid[order], vc[order]

@@ -99,6 +99,19 @@ def initial_state(cfg: TargetConfig, root_seed: int, sample: int) -> tuple[Array
     return q, w
 
 
+def _dense_table(sol: object) -> tuple[Array, Array, Array, Array, Array, str] | None:
+    """The DOP853 dense output of an ascending ``OdeSolution`` as arrays (segment boundaries, each segment's t_old, h,
+    y_old and coefficients F [S x 7 x n], the search side), or None when it is not laid out so (another scipy)."""
+    try:
+        parts = sol.interpolants  # type: ignore[attr-defined]
+        if not sol.ascending or not all(type(p).__name__ == "Dop853DenseOutput" for p in parts):  # type: ignore[attr-defined]
+            return None
+        return (np.asarray(sol.ts_sorted, float), np.array([p.t_old for p in parts]), np.array([p.h for p in parts]),  # type: ignore[attr-defined]
+                np.array([p.y_old for p in parts]), np.array([p.F for p in parts]), str(sol.side))  # type: ignore[attr-defined]
+    except (AttributeError, TypeError, ValueError):
+        return None
+
+
 @dataclass(frozen=True)
 class TargetMotion:
     """Torque-free motion of the target over [0, t_end], from its state at t = 0.
@@ -111,6 +124,7 @@ class TargetMotion:
     w_init: Array
     t_end: float
     _sol: object
+    _dense: tuple[Array, Array, Array, Array, Array, str] | None = None  # see _dense_table
 
     @classmethod
     def propagate(cls, model: TargetModel, q0: Array, w0: Array, t_end: float, rtol: float = 1e-12) -> TargetMotion:
@@ -128,11 +142,29 @@ class TargetMotion:
         R = cv.quat_to_matrix(q0)
         x0 = np.concatenate([q0 / np.linalg.norm(q0), R.T @ w0])
         sol = solve_ivp(rhs, (0.0, max(t_end, 1e-9)), x0, method="DOP853", rtol=rtol, atol=rtol * 1e-2, dense_output=True)
-        return cls(model, np.asarray(q0, float), np.asarray(w0, float), float(t_end), sol.sol)
+        return cls(model, np.asarray(q0, float), np.asarray(w0, float), float(t_end), sol.sol, _dense_table(sol.sol))
+
+    def _evaluate(self, t: Array) -> Array:
+        """The dense output at times t [k] (inside [0, t_end]) -> [k x 7]: scipy's DOP853 interpolants evaluated for
+        every time at once (the same segment choice and the same arithmetic as ``OdeSolution``'s, which loops over
+        the segments), or through ``OdeSolution`` itself where its layout is not the one expected."""
+        if self._dense is None:
+            return self._sol(t).T  # type: ignore[operator]
+        ts, t_old, h, y_old, F, side = self._dense
+        seg = np.clip(np.searchsorted(ts, t, side=side) - 1, 0, len(h) - 1)
+        x = ((t - t_old[seg]) / h[seg])[:, None]
+        y = np.zeros((len(t), y_old.shape[1]))
+        for i in range(F.shape[1]):
+            y += F[seg, F.shape[1] - 1 - i]
+            if i % 2 == 0:
+                y *= x
+            else:
+                y *= 1 - x
+        return y + y_old[seg]
 
     def state(self, t: float | Array) -> tuple[Array, Array]:
         t_arr = np.atleast_1d(np.asarray(t, float))
-        x = self._sol(np.clip(t_arr, 0.0, self.t_end)).T  # type: ignore[operator]
+        x = self._evaluate(np.clip(t_arr, 0.0, self.t_end))
         q = x[:, :4] / np.linalg.norm(x[:, :4], axis=1, keepdims=True)
         R = cv.quat_to_matrix(q)
         w = np.einsum("kij,kj->ki", R, x[:, 4:])
