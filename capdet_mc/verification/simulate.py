@@ -279,9 +279,9 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
     between them (0.1 s at 10 Hz, shorter where a knot falls inside). ``integrator``:
 
     * ``rk4`` (default): classical RK4, ``rk4_steps`` equal steps per piece (one: 4 evaluations of the dynamics
-      per 0.1 s). On 38 paper plans (1-10 deg/s) it ends within 2e-7 m of the end effector and 1e-7 rad of the
-      attitude of an RK45 integration at rtol 1e-10 (``tracking_rk4_steps: 2``: 1e-8), against 1e-6 m for RK45
-      at ``rtol`` 1e-7; ~4x faster.
+      per 0.1 s). On 20 paper plans (1-8 deg/s, t_f 90 s) its end state is within 1.1e-6 (max over the state's
+      components, SI) of an RK45 integration at rtol 1e-10 and its end-effector error within 7e-7 m of that one's
+      (``rk4_steps: 2``: 16x smaller; RK45 at rtol 1e-7: 2e-9), ~3x faster than RK45 with the same law.
     * ``rk45``: scipy's RK45 under error control at ``rtol`` per piece (one 6-stage step usually meets it).
     """
     n = model.n
