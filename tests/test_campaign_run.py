@@ -118,6 +118,21 @@ def test_same_rows_with_one_worker_any_order_and_fresh_solver_processes(camp_fil
     assert_same_results(_table(out, latest_only=False), reference)
 
 
+def test_a_wait_job_resumed_without_its_nowait_job_gives_the_row_of_a_paired_run(camp_file: Path, reference: dict[str, dict]) -> None:
+    """The reference runs each nowait job and its wait job as one task on one solver process, so the wait search
+    takes the nowait maneuver as its candidate 0. Here every wait job fails first, then --retry-failed runs the wait
+    jobs alone (their nowait jobs committed, nothing to share): every row, column for column, as in the reference."""
+    out = camp_file.parent / "wait-alone"
+    camp = load_campaign(camp_file)
+    res = run_campaign(camp, workers=2, out_dir=out, progress="none", faults="raise:*strategy=wait*")
+    assert res.finished == 8 and sum(r["status"] == "error" for r in _table(out).values()) == 4
+    res = run_campaign(camp, workers=1, out_dir=out, progress="none", retry_failed=True)
+    assert res.todo == 4
+    got = _table(out)
+    assert {k for k, r in got.items() if r["attempt"] == 2} == {k for k in reference if "strategy=wait" in k}
+    assert_same_results(got, reference)
+
+
 def test_kill9_mid_run_then_resume_equals_an_uninterrupted_run(camp_file: Path, reference: dict[str, dict]) -> None:
     out = camp_file.parent / "killed"
     cmd = [sys.executable, "-m", "capdet_mc.cli.campaign", "run", str(camp_file), "--out", str(out)]
@@ -176,6 +191,18 @@ def test_hang_raise_crash_become_rows_while_the_rest_finish(camp_file: Path, ref
     assert {k for k, r in got.items() if r["attempt"] == 2} == set(faults)
     assert_same_results(got, reference)
     assert len(store.read_results(out, latest_only=False)) == 12  # history kept, superseded rows hidden
+
+
+def test_plan_extrapolates_from_the_mean_measured_job(camp_file: Path, reference: dict[str, dict]) -> None:
+    """Once results exist, plan's estimate is their mean wall time per job (a campaign's time is the sum of its
+    jobs'), divided over the workers, for what remains and for the whole campaign."""
+    from capdet_mc.campaign.progress import hms
+
+    r = CliRunner().invoke(make_app(), ["plan", str(camp_file), "--out", str(camp_file.parent / "ref"), "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    mean = float(np.mean([v["wall_time"] for v in reference.values()]))
+    assert f"estimate: {mean:.2f} s per job (mean wall time of 8 measured jobs)" in r.stdout
+    assert f"(the whole campaign, 8 jobs: ~{hms(8 * mean / 2)})" in r.stdout
 
 
 def test_status_and_changed_campaign_cli(camp_file: Path, reference: dict[str, dict]) -> None:

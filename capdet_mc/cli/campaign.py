@@ -115,12 +115,14 @@ def cmd_plan(
             committed = len(got)
             measured = [x for x in t.column("wall_time").to_pylist() if x is not None and math.isfinite(x)]
             if measured:
-                t_job, source = statistics.median(measured), f"median of {t.num_rows} measured jobs"
+                # the mean, not the median: a campaign's time is the sum of its jobs', and their times are skewed
+                # (an infeasible Step 1 takes 0.05 s, a wait search with its tracking checks seconds)
+                t_job, source = statistics.fmean(measured), f"mean wall time of {len(measured)} measured jobs"
     remaining = camp.n_jobs - committed
     typer.echo(f"output: {out_dir} ({committed} committed, {remaining} to run)")
     cpu = remaining * t_job
     typer.echo(f"estimate: {t_job:.2f} s per job ({source}) -> {hms(cpu)} CPU")
-    typer.echo(f"  local, {w} worker(s): ~{hms(cpu / w)}")
+    typer.echo(f"  local, {w} worker(s): ~{hms(cpu / w)} (the whole campaign, {camp.n_jobs} jobs: ~{hms(camp.n_jobs * t_job / w)})")
     par = min(k, cfg.slurm.parallelism or k)
     slots = par * cfg.slurm.cpus_per_task
     typer.echo(

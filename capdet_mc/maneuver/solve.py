@@ -204,7 +204,7 @@ def solve_maneuver(sc: Scenario, warm_start: Plan | None = None) -> ManeuverResu
             _LAST_NOWAIT = solved = _Solved(nowait_key(sc), plan, plan_seconds) if warm_start is None else None
         if shared is not None:  # the wait search took the nowait maneuver: so are its checks, computed there
             reused = shared.plan_seconds + (shared.verify_seconds or 0.0) + (shared.post_capture_seconds or 0.0)
-            traj = shared.trajectory
+            traj = shared.trajectory.copy() if shared.trajectory is not None else None  # each result its own tables
             summary.disturbance_budget = shared.budget.model_copy(deep=True) if shared.budget is not None else None
             if shared.verification is not None:
                 summary.verification = shared.verification.model_copy(deep=True)
@@ -212,7 +212,7 @@ def solve_maneuver(sc: Scenario, warm_start: Plan | None = None) -> ManeuverResu
                 summary.timing["verify"] = shared.verify_seconds  # type: ignore[assignment]
             if shared.post_capture is not None:
                 summary.post_capture = shared.post_capture.model_copy(deep=True)
-                pc_hist = shared.post_capture_frame
+                pc_hist = shared.post_capture_frame.copy() if shared.post_capture_frame is not None else None
                 summary.timing["post_capture"] = shared.post_capture_seconds  # type: ignore[assignment]
         elif plan.rows is not None:
             traj = trajectory_table(chaser, plan.rows)
