@@ -32,9 +32,9 @@ def _register_subcommands() -> None:
 def main() -> None:
     """Entry point. Usage errors (unknown option, a value of the wrong type) are one line, exit 2."""
     try:  # typer >= 0.25 vendors click
-        from typer._click import exceptions as click_exc  # type: ignore[import-not-found]
+        from typer._click import exceptions as click_exc
     except ImportError:  # pragma: no cover
-        from click import exceptions as click_exc
+        from click import exceptions as click_exc  # type: ignore[no-redef,import-not-found,unused-ignore]
 
     _register_subcommands()
     try:

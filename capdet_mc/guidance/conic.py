@@ -31,9 +31,11 @@ from typing import Any, Protocol
 
 import numpy as np
 import scipy.sparse as sp
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
+#: integer index arrays (sparse structure: rows, columns, value positions)
+Index = NDArray[np.int64]
 
 
 @dataclass
@@ -77,14 +79,21 @@ class SolveOutcome:
     solver_time: float
     detail: str = ""
 
+    @property
+    def solution(self) -> Array:
+        """z of an optimal outcome (the SCP loops read it only after :meth:`SCPResult.record` accepted it)."""
+        if self.z is None:
+            raise ValueError(f"no solution in a {self.status} outcome")
+        return self.z
+
 
 class Builder:
     """Collects sparse entries of a matrix with a fixed pattern; values are filled per iteration."""
 
     def __init__(self, n_cols: int) -> None:
         self.n_cols = n_cols
-        self.rows: list[Array] = []
-        self.cols: list[Array] = []
+        self.rows: list[Index] = []
+        self.cols: list[Index] = []
         self.count = 0
         self.n_rows = 0
 
@@ -93,26 +102,25 @@ class Builder:
         self.n_rows += k
         return first
 
-    def block(self, rows: Array, cols: Array) -> slice:
+    def block(self, rows: ArrayLike, cols: ArrayLike) -> slice:
         """Register entries (rows, cols); returns the slice of the value vector they own."""
-        rows = np.asarray(rows, dtype=np.int64).ravel()
-        cols = np.asarray(cols, dtype=np.int64).ravel()
-        s = slice(self.count, self.count + rows.size)
-        self.rows.append(rows)
-        self.cols.append(cols)
-        self.count += rows.size
+        r = np.asarray(rows, dtype=np.int64).ravel()
+        c = np.asarray(cols, dtype=np.int64).ravel()
+        s = slice(self.count, self.count + r.size)
+        self.rows.append(r)
+        self.cols.append(c)
+        self.count += r.size
         return s
 
-    def dense(self, rows: Array, cols: Array) -> Array:
+    def dense(self, rows: ArrayLike, cols: ArrayLike) -> Index:
         """Register dense blocks rows[k] x cols[k] for each k (rows [K x r], cols [K x c], or one block as
         1-D arrays); returns the value positions [K x r*c] (row-major within each block; 1-D for one block)."""
-        rows = np.asarray(rows, dtype=np.int64)
-        cols = np.asarray(cols, dtype=np.int64)
-        one = rows.ndim == 1
-        rows, cols = np.atleast_2d(rows), np.atleast_2d(cols)
-        r, c = rows.shape[1], cols.shape[1]
-        s = self.block(np.repeat(rows, c, axis=1), np.tile(cols, (1, r)))
-        idx = np.arange(s.start, s.stop).reshape(len(rows), r * c)
+        rr, cc = np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
+        one = rr.ndim == 1
+        rr, cc = np.atleast_2d(rr), np.atleast_2d(cc)
+        r, c = rr.shape[1], cc.shape[1]
+        s = self.block(np.repeat(rr, c, axis=1), np.tile(cc, (1, r)))
+        idx = np.arange(s.start, s.stop, dtype=np.int64).reshape(len(rr), r * c)
         return idx[0] if one else idx
 
     def pattern(self) -> tuple[sp.csc_matrix, Array]:
@@ -422,7 +430,7 @@ class IpoptSubproblem(_Numbers):
             ubg += [np.inf, np.inf]
             off += k
         nlp = {"x": z, "p": ca.vertcat(pa, pb, pq, pP), "f": f, "g": ca.vertcat(*g)}
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-9,
+        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-9,
                 "ipopt.max_iter": 3000, "ipopt.sb": "yes"}
         self._solver = ca.nlpsol("subproblem", "ipopt", nlp, opts)
         self._lbg, self._ubg = np.asarray(lbg), np.asarray(ubg)

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
@@ -50,7 +51,7 @@ def build_chaser(sc: Scenario) -> tuple[ChaserModel, float]:
     return ch, (sc.chaser.keep_out_radius or rko)
 
 
-def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: object) -> ChaserState:
+def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: pin.Data) -> ChaserState:
     """The chaser's state at maneuver time ``maneuver.elapsed`` (0: the start) from ``sc.chaser``: CoM at
     initial_distance along initial_direction, base attitude initial_attitude (default: base +z pointing at the
     target, Table 1), joints initial_joints; velocities initial_com_velocity (CoM), initial_base_rate and
@@ -85,7 +86,7 @@ def capture_window(sc: Scenario, rate: float) -> float:
     return min(2 * np.pi / rate, sc.maneuver.capture_window_max) if rate > 0 else 0.0
 
 
-def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
+def choose_start(sc: Scenario, chaser: ChaserModel, data: pin.Data, target: TargetModel, geom: TerminalGeometry,
                  q_init: Array, w_init: Array, q0_chaser: Array) -> tuple[float, TargetMotion, TerminalState]:
     """Sec. 4.4: nowait starts at once; wait by ``u_m_f`` (the paper's rule) scans the capture window (one tumbling
     period, capped) for the smallest |u_m^f| on the phi grid. (Wait by ``search``: :mod:`capdet_mc.guidance.wait`.)
@@ -111,7 +112,7 @@ def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Target
     return t_start, motion, term
 
 
-def step1_problem(sc: Scenario, chaser: ChaserModel, data: object, r_ko: float, target: TargetModel, motion: TargetMotion,
+def step1_problem(sc: Scenario, chaser: ChaserModel, data: pin.Data, r_ko: float, target: TargetModel, motion: TargetMotion,
                   t_start: float, s_init: ChaserState, term: TerminalState, profile: PresetProfile) -> TranslationProblem:
     """Problem 1's data: the nodes (:func:`node_grid`: N1 uniform over [0, t_f], those after ``maneuver.elapsed``
     for a maneuver under way), keep-out radius R_KO before t_ps and the reach of the pre-set configuration from
@@ -143,7 +144,7 @@ def node_grid(t_from: float, t_to: float, nodes: int) -> Array:
     return np.concatenate([[t_from], full[full > t_from + 0.25 * (full[1] - full[0])]])
 
 
-def keepout_radius(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, t: Array) -> Array:
+def keepout_radius(chaser: ChaserModel, data: pin.Data, r_ko: float, profile: PresetProfile, t: Array) -> Array:
     """Radius of the chaser's keep-out sphere in force at times t (eq. 51), m [k]: R_KO before t_ps and
     R_KO^PS(t), the reach of the pre-set configuration, from t_ps on."""
     radius = np.full(len(t), r_ko)
@@ -264,7 +265,7 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     pre = integrate_preset(chaser, term, profile, force, t1, t_ps_samples)
     plan.preset = pre
     s_ps = chaser_state(pre.x[0], chaser.n)
-    assert s_ps.u is not None
+    assert s_ps.u is not None and s_init.u is not None  # states built from full state vectors
     timing["preset"] = time.perf_counter() - tic
     rate_max = None if sc.limits.base_rate_max_deg_s is None else float(np.deg2rad(sc.limits.base_rate_max_deg_s))
     if rate_max is not None:
@@ -285,7 +286,7 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
         tau_max=chaser.joint_torque_max, n0_max=sc.limits.base_torque_max, f_knots=t1, f_values=f1,
         w_init=s_init.u[3:6], u_init=s_init.u[6:], base_rate_max=rate_max)
     D_ps = chaser.dynamics(data, ChaserState(np.zeros(3), s_ps.q0, s_ps.theta))
-    w_hat = s_ps.u[3:6] / max(np.linalg.norm(s_ps.u[3:6]), 1e-12)
+    w_hat = s_ps.u[3:6] / max(float(np.linalg.norm(s_ps.u[3:6])), 1e-12)
     spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis
     plan.step2_nodes = t2
     guess2 = warm_step2(warm, prob2) if warm is not None else None
@@ -340,7 +341,7 @@ def warm_step2(warm: Plan, prob: ReconfigurationProblem) -> Trajectory2 | None:
     return Trajectory2(w0, u_m, theta, q, tr.tau[k].copy())
 
 
-def _plan_rows(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, step1: TranslationResult,
+def _plan_rows(chaser: ChaserModel, data: pin.Data, r_ko: float, profile: PresetProfile, step1: TranslationResult,
                step2: ReconfigurationResult, pre: PresetMotion, motion: TargetMotion, t_start: float) -> PlanRows:
     """The feasible plan's rows: Step 2's rows (its nodes and the Step 1 knots inside its intervals, each with the
     state of the true flow and the torque held until the next row), then the pre-set samples (continuous controls).

@@ -55,8 +55,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 import scipy.sparse as sp
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from ..config import Step2Config
@@ -64,7 +65,7 @@ from ..model import conventions as cv
 from ..model.chaser import ChaserModel
 from ..model.comframe import HeldFlow, held_flow, momentum_batch, reduced_terms_batch
 from ..model.dynamics import zoh
-from .conic import Builder, SCPResult, Structure, make_subproblem
+from .conic import Builder, Index, SCPResult, Structure, make_subproblem
 
 Array = NDArray[np.float64]
 
@@ -309,7 +310,7 @@ def initial_guess(prob: ReconfigurationProblem, spin_inertia: float | None = Non
     return Trajectory2(w, u_m, theta, q, np.zeros((len(t) - 1, 3 + len(prob.theta_init))))
 
 
-def guess_torques(model: ChaserModel, data: object, prob: ReconfigurationProblem, tr: Trajectory2) -> Array:
+def guess_torques(model: ChaserModel, data: pin.Data, prob: ReconfigurationProblem, tr: Trajectory2) -> Array:
     """Held torques [(N-1) x (3+n)] for a guessed trajectory: the inverse dynamics (eq. 59) at each interval's
     midpoint state with its mean acceleration and mean force (what the old midpoint transcription imposed)."""
     qn = tr.q0 / np.linalg.norm(tr.q0, axis=1, keepdims=True)
@@ -337,7 +338,7 @@ class _Layout:
         self.D = 3 + n + m
         off = 0
 
-        def take(rows: int, width: int) -> Array:
+        def take(rows: int, width: int) -> Index:
             nonlocal off
             idx = off + np.arange(rows * width).reshape(rows, width)
             off += rows * width
@@ -368,17 +369,17 @@ class _Problem2:
         B = Builder(L.size)
         vals: list[Array] = []
         K = N - 1
-        rhs: list[tuple[Array, Array | float]] = []
+        rhs: list[tuple[Index, Array | float]] = []
 
-        def rows_of(count: int, width: int) -> Array:
+        def rows_of(count: int, width: int) -> Index:
             return B.add_rows(count * width) + np.arange(count * width).reshape(count, width)
 
-        def eye(rows: Array, cols: Array, value: float | Array, rhs_value: Array | float) -> None:
+        def eye(rows: Index, cols: ArrayLike, value: float | Array, rhs_value: Array | float) -> None:
             B.block(rows, cols)
             vals.append(np.broadcast_to(np.asarray(value, float), np.shape(rows)).ravel().copy())
             rhs.append((rows, rhs_value))
 
-        def dense(rows: Array, cols: Array, value: Array | float = 0.0) -> Array:
+        def dense(rows: ArrayLike, cols: ArrayLike, value: Array | float = 0.0) -> Index:
             idx = B.dense(rows, cols)
             vals.append(np.broadcast_to(np.asarray(value, float), idx.shape).ravel().copy())
             return idx
@@ -459,7 +460,7 @@ class _Problem2:
         self.flow: HeldFlow | None = None
         self.counts = np.full(N - 1, -1)
 
-    def update(self, model: ChaserModel, data: object, ref: Trajectory2) -> float:
+    def update(self, model: ChaserModel, data: pin.Data, ref: Trajectory2) -> float:
         """Re-linearise about the reference (its true flow and derivatives), move the trust regions; returns the
         reference's largest flow defect (max norm: attitude rad, joint angles rad, rates rad/s)."""
         L, prob = self.L, self.prob
@@ -502,7 +503,7 @@ class _Problem2:
         self.b[self.tr_th] += rho - self.rho_th
         self.rho_th = rho
 
-    def integration_error(self, model: ChaserModel, data: object, ref: Trajectory2) -> Array:
+    def integration_error(self, model: ChaserModel, data: pin.Data, ref: Trajectory2) -> Array:
         """RK4's error estimate per interval [K] (max norm, as the defect): how far the flow with every step halved
         ends from the current one (the flow of :meth:`update` must be the reference's)."""
         assert self.flow is not None
@@ -536,7 +537,7 @@ class _Problem2:
 
 
 # --------------------------------------------------------------------------- rows and their momentum balance
-def plan_rows(model: ChaserModel, data: object, prob: ReconfigurationProblem, tr: Trajectory2,
+def plan_rows(model: ChaserModel, data: pin.Data, prob: ReconfigurationProblem, tr: Trajectory2,
               grid: StepGrid) -> tuple[Rows2, float, float]:
     """Rows of a Step 2 trajectory (see :class:`Rows2`) and their accumulated angular-momentum residual
     ``sum_j |h_j+1 - h_j - impulse_j|`` over the row intervals (N m s, and relative to max_k |h_k|; errors of
@@ -624,7 +625,7 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
         if not res.record(out, k, f"step 2 iteration {k}"):
             break
         widened = p2.rho_w > p2.rho_nominal * (1 + 1e-12)
-        ref = p2.unpack(out.z, ref)
+        ref = p2.unpack(out.solution, ref)
         defect = p2.update(model, data, ref)
         res.trajectory = ref
         res.dynamics_residual = defect

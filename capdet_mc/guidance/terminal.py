@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 from scipy.spatial.transform import Rotation
@@ -99,9 +100,9 @@ class TerminalGeometry:
         return float(np.linalg.norm(self.d_b))
 
     @classmethod
-    def build(cls, chaser: ChaserModel, data: object, theta_f: Array) -> TerminalGeometry:
+    def build(cls, chaser: ChaserModel, data: pin.Data, theta_f: Array) -> TerminalGeometry:
         th = np.asarray(theta_f, float)
-        D = chaser.dynamics(data, ChaserState(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), th))  # type: ignore[arg-type]
+        D = chaser.dynamics(data, ChaserState(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), th))
         return cls(th, D.r_e - D.r_c, D.r_c.copy(), D.A.copy(), D.J_e.copy())
 
     def rotated(self, R: Array) -> tuple[Array, Array]:
@@ -213,7 +214,7 @@ def capture_com_velocity(chaser: ChaserModel, target: TargetModel, geom: Termina
     return _capture_inputs(chaser.mass, target.mass, r_c, v_g, w_r, h_r)[0]
 
 
-def terminal_state(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
+def terminal_state(chaser: ChaserModel, data: pin.Data, target: TargetModel, geom: TerminalGeometry,
                    q_r: Array, w_r: Array, kind: str, formulation: str, phi: float) -> TerminalState:
     """The terminal state for target attitude q_r (xyzw) and angular velocity w_r (inertial) at t_f."""
     r_g, axis, v_g, h_r, r_c = _target_at_capture(target, geom, q_r, w_r)
@@ -308,7 +309,7 @@ def grid_joint_rate(chaser: ChaserModel, target: TargetModel, geom: TerminalGeom
     return float(_phi_scores(chaser, target, geom, q_r, w_r, kind, formulation, samples, q0_initial)[1].min())
 
 
-def select_terminal(chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
+def select_terminal(chaser: ChaserModel, data: pin.Data, target: TargetModel, geom: TerminalGeometry,
                     q_r: Array, w_r: Array, kind: str, formulation: str, samples: int,
                     q0_initial: Array, align: tuple[Array, Array] | None = None) -> TerminalState:
     """Terminal state with phi chosen on a grid of `samples` angles, then refined (Sec. 4.3); with ``align``

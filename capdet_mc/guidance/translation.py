@@ -307,8 +307,8 @@ class _Stage:
         b.append(np.zeros(len(self.ko_rows)))
         n_nonneg = B.n_rows - n_zero
         # --- second-order cones |f0[n]| <= f_max
-        r = B.add_rows(4 * K) + 4 * ks[:, None]
-        B.block(r + 1 + np.arange(3), nx + 3 * ks[:, None] + np.arange(3))
+        rc = B.add_rows(4 * K) + 4 * ks[:, None]
+        B.block(rc + 1 + np.arange(3), nx + 3 * ks[:, None] + np.arange(3))
         vals.append(-np.ones(3 * K))
         b.append(np.tile([prob.force_max, 0.0, 0.0, 0.0], K))
         A_pat, perm = B.pattern()
@@ -381,7 +381,7 @@ def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, 
         out = stg.sub.solve(stg.values, stg.b, stg.q)
         if not res.record(out, k, f"step 1 iteration {k} ({name} keep-out)"):
             break
-        r_c, v_c, f0 = stg.unpack(out.z)
+        r_c, v_c, f0 = stg.unpack(out.solution)
         res.r_c, res.v_c, res.f0 = r_c, v_c, f0
         r_ref = zoh_positions(t, r_c, v_c, f0, m, sched.t)
         delta = chord_inflation(sched, t, r_c, v_c, f0, m)

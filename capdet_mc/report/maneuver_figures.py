@@ -42,7 +42,7 @@ _HAS_AXLIM_CLIP = tuple(int(x) for x in matplotlib.__version__.split(".")[:2]) >
 def _zoom_box(H: Histories) -> tuple[np.ndarray, float]:
     """Centre and half-size of the close-up at capture: the chaser CoM and the grapple fixture."""
     a, b = H.rc[-1], H.grapple[-1]
-    return (a + b) / 2, float(max(2.2, 0.5 * np.linalg.norm(a - b) + 1.6))
+    return (a + b) / 2, max(2.2, 0.5 * float(np.linalg.norm(a - b)) + 1.6)
 
 
 def _side_view(H: Histories) -> tuple[float, float]:
@@ -189,24 +189,24 @@ def fig_controls(sol: Solve, path: Path) -> Path:
         ax = axes[1][0]
         for i in range(n):
             ax.plot(t, sol.traj[f"tau_{i + 1}"], color=colors[i % 7], label=f"$\\tau_{i + 1}$")
-        lims = {v for v in jt if v is not None}
+        lims = {tau for tau in jt if tau is not None}
         if len(lims) == 1:
-            v = lims.pop()
-            _limit_lines(ax, -v, v)
+            tau_max = lims.pop()
+            _limit_lines(ax, -tau_max, tau_max)
         else:
-            for i, v in enumerate(jt):
-                if v is not None:
-                    _limit_lines(ax, -v, v, color=colors[i % 7], label=None)
+            for i, lim_i in enumerate(jt):
+                if lim_i is not None:
+                    _limit_lines(ax, -lim_i, lim_i, color=colors[i % 7], label=None)
         ax.set_ylabel("joint torque [N m]")
         ax.set_title("Joint torques")
         ax = axes[1][1]
         th = sol.joints("theta")
         for i in range(n):
             ax.plot(t, th[:, i] * RAD2DEG, color=colors[i % 7], label=f"$\\theta_{i + 1}$")
-            for j, v in enumerate((jmin[i], jmax[i])):
-                if v is not None and np.isfinite(v):
+            for j, stop in enumerate((jmin[i], jmax[i])):
+                if stop is not None and np.isfinite(stop):
                     ax.axhline(
-                        v * RAD2DEG,
+                        stop * RAD2DEG,
                         color=colors[i % 7],
                         ls="--",
                         lw=0.9,
