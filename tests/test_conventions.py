@@ -90,6 +90,16 @@ def test_quat_exp_matches_rotvec(rng, scale):
     assert np.array_equal(cv.quat_exp(np.zeros(3)), [0.0, 0.0, 0.0, 1.0])
 
 
+def test_quat_log_inverts_quat_exp_up_to_sign(rng):
+    """log then exp of half of it is the same rotation (q or -q), batched, the angle at most pi."""
+    q = np.array([random_quat(rng) for _ in range(50)])
+    v = cv.quat_log(q)
+    assert v.shape == (50, 3) and np.all(np.linalg.norm(v, axis=1) <= np.pi + 1e-12)
+    back = cv.quat_exp(0.5 * v)
+    assert np.max(np.minimum(np.abs(back - q).max(axis=1), np.abs(back + q).max(axis=1))) < 1e-12
+    assert cv.quat_log(q[0]).shape == (3,)
+
+
 def test_quat_exp_is_eq5_increment(rng):
     """exp(w dt / 2) (x) q solves dq/dt = 1/2 w (x) q (eq. 5) exactly for constant inertial w."""
     q, w = random_quat(rng), rng.normal(size=3)

@@ -17,12 +17,8 @@ from scipy.spatial.transform import Rotation
 
 from capdet_mc.config import Step2Config, load_scenario, with_overrides
 from capdet_mc.guidance import pipeline
-from capdet_mc.guidance.reconfiguration import (
-    ReconfigurationProblem,
-    initial_guess,
-    solve_reconfiguration,
-    step_grid,
-)
+from capdet_mc.guidance.reconfiguration import solve_reconfiguration
+from capdet_mc.guidance.reconfiguration_problem import ReconfigurationProblem, initial_guess, step_grid
 from capdet_mc.maneuver.solve import solve_maneuver
 from capdet_mc.model import conventions as cv
 from capdet_mc.model.chaser import ChaserState

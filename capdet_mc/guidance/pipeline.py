@@ -30,7 +30,8 @@ from ..model.chaser import ChaserModel, ChaserState, wrap_to_range
 from ..model.dynamics import chaser_state, zoh, zoh_index
 from ..model.target import TargetModel, TargetMotion
 from .preset import PresetMotion, PresetProfile, integrate_preset, preset_duration
-from .reconfiguration import ReconfigurationProblem, ReconfigurationResult, Trajectory2, solve_reconfiguration
+from .reconfiguration import ReconfigurationResult, solve_reconfiguration
+from .reconfiguration_problem import ReconfigurationProblem, Trajectory2
 from .terminal import TerminalGeometry, TerminalState, grid_joint_rate, select_terminal
 from .translation import KeepoutSchedule, TranslationProblem, TranslationResult, solve_translation
 

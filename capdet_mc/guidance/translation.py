@@ -235,14 +235,6 @@ class TranslationResult(SCPResult):
     keepout_inflation: float | None = None
 
 
-def _transition(dt: float, mass: float) -> tuple[Array, Array]:
-    """Phi [6 x 6], Psi [6 x 3] of eq. 47."""
-    I3 = np.eye(3)
-    Phi = np.block([[I3, dt * I3], [np.zeros((3, 3)), I3]])
-    Psi = np.vstack([0.5 * dt**2 * I3, dt * I3]) / mass
-    return Phi, Psi
-
-
 class _Stage:
     """Structure of Problem 1 for one keep-out stage ('none', 'hull', 'pieces'), built once."""
 

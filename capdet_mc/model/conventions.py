@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 Array = NDArray[np.float64]
 
@@ -100,6 +101,12 @@ def quat_exp(half_rotvec: Array) -> Array:
     ang = np.linalg.norm(a, axis=-1, keepdims=True)
     sinc = np.where(ang > 1e-12, np.sin(ang) / np.where(ang > 1e-12, ang, 1.0), 1.0 - ang**2 / 6.0)
     return np.concatenate([a * sinc, np.cos(ang)], axis=-1)
+
+
+def quat_log(q: Array) -> Array:
+    """Rotation vector of unit quaternions (the inverse of ``quat_exp`` of half of it), [..., 4] -> [..., 3]; the
+    shortest rotation (angle <= pi)."""
+    return Rotation.from_quat(np.asarray(q, dtype=float).reshape(-1, 4)).as_rotvec().reshape(np.shape(q)[:-1] + (3,))
 
 
 def quat_exp_jacobian(half_rotvec: Array) -> Array:
