@@ -1,4 +1,4 @@
-"""One conic formulation, three backends (capdet_mc.guidance.conic) against exact answers.
+"""One conic formulation (capdet_mc.guidance.conic), three backends (capdet_mc.guidance.backends) against exact answers.
 
 Test problems are stated twice: once in the module's standard form (``A z + s = b``, ``s`` in
 zero x non-negative x second-order cones) and once solved exactly here: the projection problem's
@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from capdet_mc.guidance.conic import CLARABEL_SETTINGS, Builder, Structure, inscribed_directions, make_subproblem
+from capdet_mc.guidance.backends import CLARABEL_SETTINGS, inscribed_directions, make_subproblem
+from capdet_mc.guidance.conic import Builder, Structure
 
 BACKENDS = ["clarabel", "osqp", "ipopt"]
 E3 = np.array([0.0, 0.0, 1.0])
@@ -286,7 +287,7 @@ def test_inscribed_directions_cover_the_sphere(count):
         worst = min(worst, float(np.min(np.max(x @ d.T, axis=1))))
     assert worst >= cosg - 1e-12
     assert worst - cosg <= 0.05 * (1 - cosg)  # not a loose bound: random directions nearly reach it
-    # the give-away stated in capdet_mc.guidance.conic: 22 % (16 facets), 5.8 % (64)
+    # the give-away stated in capdet_mc.guidance.backends: 22 % (16 facets), 5.8 % (64)
     assert 1 - cosg == pytest.approx({16: 0.22, 32: 0.114, 64: 0.058, 128: 1 - cosg}[count], abs=0.006)
 
 
@@ -314,11 +315,11 @@ def test_osqp_solutions_never_violate_the_true_cone():
 def test_clarabel_fast_path_that_falls_short_is_repeated_with_clarabels_defaults(monkeypatch):
     """A fast-path solve that ends short of 'Solved' (here: an iteration cap of 2) is solved again with
     Clarabel's own defaults, giving the exact optimum; the fast path is restored afterwards."""
-    import capdet_mc.guidance.conic as conic
+    import capdet_mc.guidance.backends as backends
 
     c, a, beta, x3 = CASES[0]
     st, vals, b, q, const = projection_problem(c, a, beta, x3)
-    monkeypatch.setitem(conic.CLARABEL_SETTINGS, "max_iter", 2)
+    monkeypatch.setitem(backends.CLARABEL_SETTINGS, "max_iter", 2)
     sub = make_subproblem(st, "clarabel")
     out = sub.solve(vals, b, q)
     assert out.status == "optimal" and out.detail == "Solved"

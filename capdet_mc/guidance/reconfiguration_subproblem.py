@@ -14,7 +14,8 @@ from ..config import Step2Config
 from ..model import conventions as cv
 from ..model.chaser import ChaserModel
 from ..model.comframe import HeldFlow, held_flow
-from .conic import Builder, Index, Structure, make_subproblem
+from .backends import make_subproblem
+from .conic import Builder, Index, Structure
 from .reconfiguration_problem import ReconfigurationProblem, StepLayout, Trajectory2, steps_needed
 
 Array = NDArray[np.float64]

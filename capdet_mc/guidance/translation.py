@@ -78,7 +78,8 @@ from numpy.typing import NDArray
 from ..config import Step1Config
 from ..model.keepout import Hull, signed_distances, union_signed_distance
 from ..model.target import TargetModel
-from .conic import Builder, SCPResult, Structure, make_subproblem
+from .backends import make_subproblem
+from .conic import Builder, SCPResult, Structure
 
 Array = NDArray[np.float64]
 
