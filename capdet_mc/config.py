@@ -197,7 +197,7 @@ class Step1Config(_Strict):
     interior_separation: Literal["radial", "nearest"] = Field(
         "radial", description="hull iteration: separating plane for seed nodes inside the hull (see keepout.py)")
     keepout: Literal["continuous", "nodes"] = Field(
-        "continuous", description="keep-out between nodes too (extra times, t_ps, chord inflation; guidance/translation.py) "
+        "continuous", description="keep-out between nodes too (extra times, t_ps, chord inflation; guidance/keepout_schedule.py) "
         "or at the nodes only (the paper)")
     keepout_substeps: int = Field(3, ge=0, description="continuous keep-out: extra constraint times inside each node interval")
 

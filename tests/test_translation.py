@@ -20,10 +20,11 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from capdet_mc.config import load_scenario, with_overrides
+from capdet_mc.guidance.keepout_schedule import KeepoutSchedule, chord_inflation
 from capdet_mc.guidance.pipeline import build_chaser, choose_start, initial_chaser_state, step1_problem
 from capdet_mc.guidance.preset import PresetProfile, preset_duration
 from capdet_mc.guidance.terminal import TerminalGeometry
-from capdet_mc.guidance.translation import KeepoutSchedule, chord_inflation, solve_translation
+from capdet_mc.guidance.translation import solve_translation
 from capdet_mc.model.chaser import wrap_to_range
 from capdet_mc.model.keepout import union_signed_distance
 from capdet_mc.model.target import Box, TargetModel, initial_state

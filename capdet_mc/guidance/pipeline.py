@@ -29,11 +29,12 @@ from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState, wrap_to_range
 from ..model.dynamics import chaser_state, zoh, zoh_index
 from ..model.target import TargetModel, TargetMotion
+from .keepout_schedule import KeepoutSchedule
 from .preset import PresetMotion, PresetProfile, integrate_preset, preset_duration
 from .reconfiguration import ReconfigurationResult, solve_reconfiguration
 from .reconfiguration_problem import ReconfigurationProblem, Trajectory2
 from .terminal import TerminalGeometry, TerminalState, grid_joint_rate, select_terminal
-from .translation import KeepoutSchedule, TranslationProblem, TranslationResult, solve_translation
+from .translation import TranslationProblem, TranslationResult, solve_translation
 
 Array = NDArray[np.float64]
 
