@@ -12,13 +12,25 @@ import copy
 import math
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
 
 Vec3 = tuple[float, float, float]
+
+
+def _normalised(v: Vec3) -> Vec3:
+    """The unit vector along v (a field that states a direction); v must be non-zero."""
+    n = float(np.linalg.norm(v))
+    if n < 1e-9:
+        raise ValueError("must be a non-zero 3-vector")
+    return (v[0] / n, v[1] / n, v[2] / n)
+
+
+#: a direction: any non-zero 3-vector in the YAML, stored normalised
+UnitVec3 = Annotated[Vec3, AfterValidator(_normalised)]
 
 
 class ConfigError(Exception):
@@ -33,7 +45,7 @@ class ChaserConfig(_Strict):
     urdf: str | None = Field(None, description="URDF path; None = the shipped paper chaser")
     end_effector_link: str = "Link_EE"
     initial_distance: float = Field(10.0, gt=0, description="chaser CoM to target CoM at t = 0, m")
-    initial_direction: Vec3 = Field((1.0, 0.0, 0.0), description="unit vector target CoM -> chaser CoM")
+    initial_direction: UnitVec3 = Field((1.0, 0.0, 0.0), description="unit vector target CoM -> chaser CoM")
     initial_joints: list[float] = [math.pi, math.pi / 2, math.pi / 2]
     grasp_joints: list[float] = [-math.pi, math.pi / 4, -math.pi / 4]
     initial_attitude: tuple[float, float, float, float] | None = Field(
@@ -51,14 +63,6 @@ class ChaserConfig(_Strict):
         if v is not None and abs(float(np.linalg.norm(v)) - 1.0) > 1e-6:
             raise ValueError("must be a unit quaternion (x, y, z, w)")
         return v
-
-    @field_validator("initial_direction")
-    @classmethod
-    def _unit(cls, v: Vec3) -> Vec3:
-        n = float(np.linalg.norm(v))
-        if n < 1e-9:
-            raise ValueError("must be a non-zero 3-vector")
-        return tuple(float(x) / n for x in v)  # type: ignore[return-value]
 
 
 class BoxConfig(_Strict):
@@ -258,16 +262,8 @@ class PhiAlignConfig(_Strict):
     to an inertial direction, instead of the paper's smallest |u_m^f| (a planar arm's joint axis along a test
     table's normal: the smallest |u_m^f| of a planar arm stands its plane vertical)."""
 
-    base_axis: Vec3 = Field(description="base-frame axis, unit")
-    inertial_axis: Vec3 = Field(description="inertial direction, unit")
-
-    @field_validator("base_axis", "inertial_axis")
-    @classmethod
-    def _unit3(cls, v: Vec3) -> Vec3:
-        n = float(np.linalg.norm(v))
-        if n < 1e-9:
-            raise ValueError("must be a non-zero 3-vector")
-        return tuple(float(x) / n for x in v)  # type: ignore[return-value]
+    base_axis: UnitVec3 = Field(description="base-frame axis, unit")
+    inertial_axis: UnitVec3 = Field(description="inertial direction, unit")
 
     def vectors(self) -> tuple[np.ndarray, np.ndarray]:
         return np.asarray(self.base_axis, float), np.asarray(self.inertial_axis, float)
@@ -298,18 +294,10 @@ class OrbitConfig(_Strict):
     relative motion in the plan's inertial axes (capdet_mc/verification/orbit.py), optionally differential drag."""
 
     altitude_km: float = Field(gt=0, description="circular orbit altitude above the Earth's equatorial radius, km")
-    normal: Vec3 = Field((0.0, 0.0, 1.0), description="orbit normal in the plan's inertial axes")
+    normal: UnitVec3 = Field((0.0, 0.0, 1.0), description="orbit normal in the plan's inertial axes")
     radial: Vec3 = Field((1.0, 0.0, 0.0), description="radial (zenith) direction at maneuver start, plan axes; "
                          "its component along the normal is removed")
     drag: DragConfig | None = Field(None, description="differential drag; None = none")
-
-    @field_validator("normal")
-    @classmethod
-    def _unit_normal(cls, v: Vec3) -> Vec3:
-        n = float(np.linalg.norm(v))
-        if n < 1e-9:
-            raise ValueError("must be a non-zero 3-vector")
-        return tuple(float(x) / n for x in v)  # type: ignore[return-value]
 
     @field_validator("radial")
     @classmethod

@@ -29,6 +29,7 @@ from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState, wrap_to_range
 from ..model.dynamics import chaser_state, zoh, zoh_index
 from ..model.target import TargetModel, TargetMotion
+from .conic import SCPResult
 from .keepout_schedule import KeepoutSchedule
 from .preset import PresetMotion, PresetProfile, integrate_preset, preset_duration
 from .reconfiguration import ReconfigurationResult, solve_reconfiguration
@@ -248,9 +249,7 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     step1 = solve_translation(prob1, g.step1, g.backend, g.polyhedron_facets, ref1)
     plan.step1 = step1
     timing["step1"] = time.perf_counter() - tic
-    if step1.status != "optimal":
-        plan.status = "infeasible" if step1.status == "infeasible" else step1.status
-        plan.failed_step, plan.message = "step1", step1.message
+    if _failed(plan, "step1", step1):
         return plan
     assert step1.f0 is not None
 
@@ -295,9 +294,7 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     step2 = solve_reconfiguration(chaser, prob2, g.step2, g.backend, g.polyhedron_facets, spin_inertia, guess2)
     plan.step2 = step2
     timing["step2"] = time.perf_counter() - tic
-    if step2.status != "optimal":
-        plan.status = "infeasible" if step2.status == "infeasible" else step2.status
-        plan.failed_step, plan.message = "step2", step2.message
+    if _failed(plan, "step2", step2):
         return plan
     plan.status, plan.failed_step, plan.message = "feasible", None, ""
     plan.rows = _plan_rows(chaser, data, r_ko, profile, step1, step2, pre, motion, t_start)
@@ -305,6 +302,16 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     rc_step1, _ = com_at(step1, chaser.mass, plan.rows.t[plan.rows.n_held:])
     plan.preset_com_drift = float(np.max(np.linalg.norm(rc_pre - rc_step1, axis=1))) if len(rc_pre) else 0.0
     return plan
+
+
+def _failed(plan: Plan, step: str, res: SCPResult) -> bool:
+    """Whether an SCP step failed; if so the plan takes its status (infeasible, not_converged or error), the step
+    and its message."""
+    if res.status == "optimal":
+        return False
+    plan.status = "infeasible" if res.status == "infeasible" else res.status
+    plan.failed_step, plan.message = step, res.message
+    return True
 
 
 def warm_step1(warm: Plan, mass: float, t: Array) -> tuple[Array, Array, Array] | None:
