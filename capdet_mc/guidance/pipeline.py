@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
@@ -28,10 +29,13 @@ from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState, wrap_to_range
 from ..model.dynamics import chaser_state, zoh, zoh_index
 from ..model.target import TargetModel, TargetMotion
+from .conic import SCPResult
+from .keepout_schedule import KeepoutSchedule
 from .preset import PresetMotion, PresetProfile, integrate_preset, preset_duration
-from .reconfiguration import ReconfigurationProblem, ReconfigurationResult, Trajectory2, solve_reconfiguration
+from .reconfiguration import ReconfigurationResult, solve_reconfiguration
+from .reconfiguration_problem import ReconfigurationProblem, Trajectory2
 from .terminal import TerminalGeometry, TerminalState, grid_joint_rate, select_terminal
-from .translation import KeepoutSchedule, TranslationProblem, TranslationResult, solve_translation
+from .translation import TranslationProblem, TranslationResult, solve_translation
 
 Array = NDArray[np.float64]
 
@@ -50,7 +54,7 @@ def build_chaser(sc: Scenario) -> tuple[ChaserModel, float]:
     return ch, (sc.chaser.keep_out_radius or rko)
 
 
-def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: object) -> ChaserState:
+def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: pin.Data) -> ChaserState:
     """The chaser's state at maneuver time ``maneuver.elapsed`` (0: the start) from ``sc.chaser``: CoM at
     initial_distance along initial_direction, base attitude initial_attitude (default: base +z pointing at the
     target, Table 1), joints initial_joints; velocities initial_com_velocity (CoM), initial_base_rate and
@@ -85,7 +89,7 @@ def capture_window(sc: Scenario, rate: float) -> float:
     return min(2 * np.pi / rate, sc.maneuver.capture_window_max) if rate > 0 else 0.0
 
 
-def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: TargetModel, geom: TerminalGeometry,
+def choose_start(sc: Scenario, chaser: ChaserModel, data: pin.Data, target: TargetModel, geom: TerminalGeometry,
                  q_init: Array, w_init: Array, q0_chaser: Array) -> tuple[float, TargetMotion, TerminalState]:
     """Sec. 4.4: nowait starts at once; wait by ``u_m_f`` (the paper's rule) scans the capture window (one tumbling
     period, capped) for the smallest |u_m^f| on the phi grid. (Wait by ``search``: :mod:`capdet_mc.guidance.wait`.)
@@ -111,7 +115,7 @@ def choose_start(sc: Scenario, chaser: ChaserModel, data: object, target: Target
     return t_start, motion, term
 
 
-def step1_problem(sc: Scenario, chaser: ChaserModel, data: object, r_ko: float, target: TargetModel, motion: TargetMotion,
+def step1_problem(sc: Scenario, chaser: ChaserModel, data: pin.Data, r_ko: float, target: TargetModel, motion: TargetMotion,
                   t_start: float, s_init: ChaserState, term: TerminalState, profile: PresetProfile) -> TranslationProblem:
     """Problem 1's data: the nodes (:func:`node_grid`: N1 uniform over [0, t_f], those after ``maneuver.elapsed``
     for a maneuver under way), keep-out radius R_KO before t_ps and the reach of the pre-set configuration from
@@ -143,7 +147,7 @@ def node_grid(t_from: float, t_to: float, nodes: int) -> Array:
     return np.concatenate([[t_from], full[full > t_from + 0.25 * (full[1] - full[0])]])
 
 
-def keepout_radius(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, t: Array) -> Array:
+def keepout_radius(chaser: ChaserModel, data: pin.Data, r_ko: float, profile: PresetProfile, t: Array) -> Array:
     """Radius of the chaser's keep-out sphere in force at times t (eq. 51), m [k]: R_KO before t_ps and
     R_KO^PS(t), the reach of the pre-set configuration, from t_ps on."""
     radius = np.full(len(t), r_ko)
@@ -245,9 +249,7 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     step1 = solve_translation(prob1, g.step1, g.backend, g.polyhedron_facets, ref1)
     plan.step1 = step1
     timing["step1"] = time.perf_counter() - tic
-    if step1.status != "optimal":
-        plan.status = "infeasible" if step1.status == "infeasible" else step1.status
-        plan.failed_step, plan.message = "step1", step1.message
+    if _failed(plan, "step1", step1):
         return plan
     assert step1.f0 is not None
 
@@ -264,7 +266,7 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     pre = integrate_preset(chaser, term, profile, force, t1, t_ps_samples)
     plan.preset = pre
     s_ps = chaser_state(pre.x[0], chaser.n)
-    assert s_ps.u is not None
+    assert s_ps.u is not None and s_init.u is not None  # states built from full state vectors
     timing["preset"] = time.perf_counter() - tic
     rate_max = None if sc.limits.base_rate_max_deg_s is None else float(np.deg2rad(sc.limits.base_rate_max_deg_s))
     if rate_max is not None:
@@ -285,16 +287,14 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
         tau_max=chaser.joint_torque_max, n0_max=sc.limits.base_torque_max, f_knots=t1, f_values=f1,
         w_init=s_init.u[3:6], u_init=s_init.u[6:], base_rate_max=rate_max)
     D_ps = chaser.dynamics(data, ChaserState(np.zeros(3), s_ps.q0, s_ps.theta))
-    w_hat = s_ps.u[3:6] / max(np.linalg.norm(s_ps.u[3:6]), 1e-12)
+    w_hat = s_ps.u[3:6] / max(float(np.linalg.norm(s_ps.u[3:6])), 1e-12)
     spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis
     plan.step2_nodes = t2
     guess2 = warm_step2(warm, prob2) if warm is not None else None
     step2 = solve_reconfiguration(chaser, prob2, g.step2, g.backend, g.polyhedron_facets, spin_inertia, guess2)
     plan.step2 = step2
     timing["step2"] = time.perf_counter() - tic
-    if step2.status != "optimal":
-        plan.status = "infeasible" if step2.status == "infeasible" else step2.status
-        plan.failed_step, plan.message = "step2", step2.message
+    if _failed(plan, "step2", step2):
         return plan
     plan.status, plan.failed_step, plan.message = "feasible", None, ""
     plan.rows = _plan_rows(chaser, data, r_ko, profile, step1, step2, pre, motion, t_start)
@@ -302,6 +302,16 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     rc_step1, _ = com_at(step1, chaser.mass, plan.rows.t[plan.rows.n_held:])
     plan.preset_com_drift = float(np.max(np.linalg.norm(rc_pre - rc_step1, axis=1))) if len(rc_pre) else 0.0
     return plan
+
+
+def _failed(plan: Plan, step: str, res: SCPResult) -> bool:
+    """Whether an SCP step failed; if so the plan takes its status (infeasible, not_converged or error), the step
+    and its message."""
+    if res.status == "optimal":
+        return False
+    plan.status = "infeasible" if res.status == "infeasible" else res.status
+    plan.failed_step, plan.message = step, res.message
+    return True
 
 
 def warm_step1(warm: Plan, mass: float, t: Array) -> tuple[Array, Array, Array] | None:
@@ -340,7 +350,7 @@ def warm_step2(warm: Plan, prob: ReconfigurationProblem) -> Trajectory2 | None:
     return Trajectory2(w0, u_m, theta, q, tr.tau[k].copy())
 
 
-def _plan_rows(chaser: ChaserModel, data: object, r_ko: float, profile: PresetProfile, step1: TranslationResult,
+def _plan_rows(chaser: ChaserModel, data: pin.Data, r_ko: float, profile: PresetProfile, step1: TranslationResult,
                step2: ReconfigurationResult, pre: PresetMotion, motion: TargetMotion, t_start: float) -> PlanRows:
     """The feasible plan's rows: Step 2's rows (its nodes and the Step 1 knots inside its intervals, each with the
     state of the true flow and the torque held until the next row), then the pre-set samples (continuous controls).
