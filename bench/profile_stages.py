@@ -45,7 +45,7 @@ sys.path.insert(0, str(ROOT))
 
 from capdet_mc.campaign.spec import load_campaign  # noqa: E402
 from capdet_mc.config import with_overrides  # noqa: E402
-from capdet_mc.guidance import conic, pipeline, reconfiguration, translation, wait  # noqa: E402
+from capdet_mc.guidance import backends, pipeline, reconfiguration, reconfiguration_subproblem, translation, wait  # noqa: E402
 from capdet_mc.maneuver import solve as msolve  # noqa: E402
 from capdet_mc.model import comframe  # noqa: E402
 from capdet_mc.verification import checks, postcapture, simulate  # noqa: E402
@@ -117,16 +117,18 @@ def install() -> None:
     patch(pipeline, "integrate_preset", "preset")
     # Step 2
     patch(pipeline, "solve_reconfiguration", "step2", push=True)
-    patch(reconfiguration._Problem2, "__init__", "step2.build")
+    patch(reconfiguration_subproblem.Subproblem2, "__init__", "step2.build")
     patch(reconfiguration, "initial_guess", "step2.guess")
     patch(reconfiguration, "guess_torques", "step2.guess")
-    patch(reconfiguration._Problem2, "update", "step2.flow")
-    patch(reconfiguration._Problem2, "integration_error", "step2.rk4_error")
+    patch(reconfiguration_subproblem.Subproblem2, "update", "step2.flow")
+    patch(reconfiguration_subproblem.Subproblem2, "integration_error", "step2.rk4_error")
     patch(reconfiguration, "plan_rows", "step2.rows")
-    patch(reconfiguration, "held_flow", _in("held_flow"))
+    for mod in (reconfiguration, reconfiguration_subproblem):
+        if hasattr(mod, "held_flow"):
+            patch(mod, "held_flow", _in("held_flow"))
     patch(comframe, "forward_batch", _in("forward_batch"))
     # every conic solve, booked under the step that called it
-    patch(conic._Numbers, "solve", _in("solve"))
+    patch(backends._Numbers, "solve", _in("solve"))
     # the plan's table
     patch(pipeline, "_plan_rows", "table")
     patch(msolve, "trajectory_table", "table")
