@@ -21,6 +21,10 @@ overrides:
   verify.forward_simulation: true
   verify.open_loop: false
   verify.closed_loop: true
+  # The post-capture simulation (grasp, deceleration, drift; pc_* columns) is not part of the paper's campaign
+  # (Figs. 7-10 are about the plans) and cost ~0.15 s per feasible maneuver, a third of this campaign's time once
+  # the rest got faster: off here (README "Speed"). `capdet-mc solve` and other campaigns run it (the default).
+  post_capture.enabled: false
 sweep:
   maneuver.t_f: {start: 80, stop: 100, step: 2}          # 80, 82, ..., 100 s
   target.rate_deg_s: {start: 0, stop: 10, step: 1}       # 0, 1, ..., 10 deg/s
@@ -30,7 +34,7 @@ sweep:
 samples: 100            # random initial attitude + spin direction per (t_f, rate, strategy) cell
 root_seed: 2019         # sample i: SeedSequence(2019, spawn_key=(i,)), the same in every cell
 time_limit: 600         # s per maneuver, then 'timeout'
-estimate_job_seconds: 0.55  # s per maneuver on one core (closed-loop check only; shard 0/20, 1210 jobs at 3.66/s on 2 workers, 2026-12-13); `plan` uses measured times once results exist
+estimate_job_seconds: 0.30  # s per maneuver on one core: mean CPU per job on shards 0/20 and 1/20 (1210 jobs each, 2026-12-16, shared machine); `plan` uses measured times once results exist
 flush: {seconds: 30, jobs: 200}
 slurm:
   shards: 50

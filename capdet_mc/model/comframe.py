@@ -150,24 +150,27 @@ def forward_batch(model: ChaserModel, data: object, q0: Array, theta: Array, uba
     N = len(q0)
     qn = q0 / np.sqrt(np.einsum("ni,ni->n", q0, q0))[:, None]
     R = cv.quat_to_matrix(qn)
-    Rt = np.swapaxes(R, 1, 2)
-    lb = model.base_lever_body
     cfg = np.zeros((N, 7 + n))
     cfg[:, 3:7] = qn
     cfg[:, 7:] = theta
-    # body-frame w0, f0 and n0 in one batched product
-    body = Rt @ np.stack([ubar[:, :3], f0, tau[:, :3]], axis=2)
+    # body-frame w0, f0 and n0 (rows) in one batched product; every operand of a batched product is contiguous
+    # (numpy's matmul takes a slow path on strided stacks of small matrices)
+    W = np.empty((N, 3, 3))
+    W[:, 0] = ubar[:, :3]
+    W[:, 1] = f0
+    W[:, 2] = tau[:, :3]
+    body = W @ R
     v = np.zeros((N, 6 + n))
-    v[:, 3:6] = body[:, :, 0]
+    v[:, 3:6] = body[:, 0]
     v[:, 6:] = ubar[:, 3:]
     tp = np.empty((N, 6 + n))
-    tp[:, :3] = body[:, :, 1]
-    tp[:, 3:6] = body[:, :, 2] + body[:, :, 1] @ cv.skew(lb).T  # n_b + lever_b x f_b
+    tp[:, :3] = body[:, 1]
+    tp[:, 3:6] = body[:, 2] + body[:, 1] @ model_skew_lever_T(model)  # n_b + lever_b x f_b
     tp[:, 6:] = tau[:, 3:]
     if not derivatives:
         ddq = np.asarray(pin.abaInParallel(1, _pool(model), cfg.T, v.T, tp.T)).reshape(6 + n, N)
         a = ddq[3:].T.copy()
-        a[:, :3] = (R @ a[:, :3, None])[:, :, 0]
+        a[:, :3] = (R @ np.ascontiguousarray(a[:, :3])[:, :, None])[:, :, 0]
         return Forward(a)
     a = np.empty((N, 3 + n))
     Aq = np.empty((N, 3 + n, 6 + n))
@@ -179,18 +182,33 @@ def forward_batch(model: ChaserModel, data: object, q0: Array, theta: Array, uba
         Aq[k] = d_q[3:]
         Av[k] = d_v[3:]
         Mi[k] = m_i[3:]
-    a[:, :3] = np.einsum("nij,nj->ni", R, a[:, :3])
+    a[:, :3] = (R @ np.ascontiguousarray(a[:, :3])[:, :, None])[:, :, 0]
     # rows: a = blkdiag(R, I) ddq[3:]; columns: the paper's inputs in Pinocchio's
+    Rt = np.ascontiguousarray(np.swapaxes(R, 1, 2))
     Sf = Rt @ _skew_batch(f0)
-    dphi = (Aq[:, :, 3:6] @ Rt + Av[:, :, 3:6] @ (Rt @ _skew_batch(ubar[:, :3])) + Mi[:, :, :3] @ Sf
-            + Mi[:, :, 3:6] @ (Rt @ _skew_batch(tau[:, :3]) + cv.skew(lb) @ Sf))
-    Xu = np.concatenate([Av[:, :, 3:6] @ Rt, Av[:, :, 6:]], axis=2)
-    Xt = np.concatenate([Mi[:, :, 3:6] @ Rt, Mi[:, :, 6:]], axis=2)
+    Av_w = np.ascontiguousarray(Av[:, :, 3:6])
+    Mi_w = np.ascontiguousarray(Mi[:, :, 3:6])
+    dphi = (np.ascontiguousarray(Aq[:, :, 3:6]) @ Rt + Av_w @ (Rt @ _skew_batch(ubar[:, :3]))
+            + np.ascontiguousarray(Mi[:, :, :3]) @ Sf + Mi_w @ (Rt @ _skew_batch(tau[:, :3]) + cv.skew(model.base_lever_body) @ Sf))
+    Xu = np.concatenate([Av_w @ Rt, Av[:, :, 6:]], axis=2)
+    Xt = np.concatenate([Mi_w @ Rt, Mi[:, :, 6:]], axis=2)
     Xth = Aq[:, :, 6:].copy()
     for X in (dphi, Xu, Xt, Xth):
         X[:, :3] = R @ X[:, :3]
     dphi[:, :3] -= _skew_batch(a[:, :3])
     return Forward(a, dphi, Xth, Xu, Xt)
+
+
+_SKEW_LEVER_T: dict[int, tuple[object, Array]] = {}
+
+
+def model_skew_lever_T(model: ChaserModel) -> Array:
+    """[lever_b x]^T of the base CoM lever (base frame), cached per model: ``f_b @ it = lever_b x f_b``."""
+    hit = _SKEW_LEVER_T.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = (model, cv.skew(model.base_lever_body).T.copy())
+        _SKEW_LEVER_T[id(model)] = hit
+    return hit[1]
 
 
 def lever_batch(model: ChaserModel, data: object, q0: Array, theta: Array) -> Array:
@@ -239,18 +257,22 @@ def _quat_rate(w: Array, q: Array) -> Array:
                            -(a * x + b * y + c * z)], axis=1)
 
 
-def _expm(Z: Array) -> Array:
-    """exp(Z) for a batch of square matrices [N x W x W] of moderate norm (degree-4 Taylor of Z/4, squared twice:
-    relative error below 1e-4 for |Z| <= 1.6, ample for a linearisation)."""
-    N, W, _ = Z.shape
-    X = Z / 4.0
-    term = np.broadcast_to(np.eye(W), (N, W, W)).copy()
-    out = term.copy()
-    for k in range(1, 5):
-        term = term @ X / k
-        out += term
-    out = out @ out
-    return out @ out
+def _expm_upper(a: Array, b: Array) -> tuple[Array, Array]:
+    """(E, F) with ``exp([[a, b], [0, 0]]) = [[E, F], [0, I]]`` for batches a [N x D x D], b [N x D x m] of moderate
+    norm: degree-4 Taylor of the augmented matrix over 4, squared twice (relative error below 1e-4 for a norm up to
+    1.6, ample for a linearisation), worked on the blocks (the augmented matrix's powers keep a zero bottom row):
+    ``X^k = [[x^k, x^(k-1) y], [0, 0]]`` with ``x = a / 4``, ``y = b / 4``, and ``[[E, F], [0, I]]^2 = [[E E, E F + F],
+    [0, I]]``."""
+    x, y = a / 4.0, b / 4.0
+    x2 = x @ x
+    x3 = x2 @ x
+    E = x + x2 / 2.0 + x3 / 6.0 + (x3 @ x) / 24.0
+    E[:, range(E.shape[1]), range(E.shape[1])] += 1.0
+    F = y + (x @ y) / 2.0 + (x2 @ y) / 6.0 + (x3 @ y) / 24.0
+    for _ in range(2):
+        F = E @ F + F
+        E = E @ E
+    return E, F
 
 
 GAUSS = (0.5 - np.sqrt(3) / 6, 0.5 + np.sqrt(3) / 6)  # two-point Gauss-Legendre nodes on [0, 1]
@@ -259,15 +281,16 @@ GAUSS = (0.5 - np.sqrt(3) / 6, 0.5 + np.sqrt(3) / 6)  # two-point Gauss-Legendre
 def magnus4(J1: Array, J2: Array, dt: Array) -> tuple[Array, Array]:
     """(Phi [N x D x D], Gamma [N x D x m]) of ``d/dt x = A(t) x + B(t) u`` with u held over [0, dt], from [A B] at
     the two Gauss points (J1, J2 [N x D x (D+m)]): fourth-order Magnus on the augmented system
-    ``Z = [[A, B], [0, 0]]``, ``Omega = dt/2 (Z1 + Z2) + sqrt(3)/12 dt^2 [Z2, Z1]``."""
+    ``Z = [[A, B], [0, 0]]``, ``Omega = dt/2 (Z1 + Z2) + sqrt(3)/12 dt^2 [Z2, Z1]`` (its bottom row zero too, so the
+    commutator and the exponential are formed on the blocks)."""
     N, D, W = J1.shape
-    Z1 = np.zeros((N, W, W))
-    Z2 = np.zeros((N, W, W))
-    Z1[:, :D] = J1
-    Z2[:, :D] = J2
+    A1, B1 = np.ascontiguousarray(J1[:, :, :D]), np.ascontiguousarray(J1[:, :, D:])
+    A2, B2 = np.ascontiguousarray(J2[:, :, :D]), np.ascontiguousarray(J2[:, :, D:])
     d = dt[:, None, None]
-    E = _expm(0.5 * d * (Z1 + Z2) + (np.sqrt(3) / 12) * d**2 * (Z2 @ Z1 - Z1 @ Z2))
-    return E[:, :D, :D], E[:, :D, D:]
+    c = (np.sqrt(3) / 12) * d**2
+    A = 0.5 * d * (A1 + A2) + c * (A2 @ A1 - A1 @ A2)
+    B = 0.5 * d * (B1 + B2) + c * (A2 @ B1 - A1 @ B2)
+    return _expm_upper(A, B)
 
 
 @dataclass
@@ -309,67 +332,64 @@ def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0:
     ``c_base - r_c`` over each step is formed from the stages.
     """
     K_, M = h.shape
-    m = ubar0.shape[1]
-    q, th, ub = q0.copy(), theta0.copy(), ubar0.copy()
-    Q, TH, UB = [q], [th], [ub]
+    n, m = theta0.shape[1], ubar0.shape[1]
+    W = 4 + n + m  # the state y = [q; theta; u_bar] of every interval in one array
+    y = np.concatenate([q0, theta0, ubar0], axis=1)
+    traj = np.empty((K_, M + 1, W))
+    traj[:, 0] = y
     lev = np.zeros((K_, M, 3)) if lever else np.full((K_, M, 3), np.nan)
     a_min = np.full((K_, m), np.inf)
     a_max = np.full((K_, m), -np.inf)
-    t_rel = np.cumsum(np.concatenate([np.zeros((K_, 1)), h[:, :-1]], axis=1), axis=1)
-    dt = h.sum(axis=1)
-    gauss_t = dt[:, None] * np.asarray(GAUSS)[None, :]
-    gs = [(np.empty((K_, 4)), np.empty_like(theta0), np.empty_like(ubar0), np.empty((K_, 3))) for _ in GAUSS]
-
+    if jacobians:  # per step: the slopes k1 (start) and k4 (end) and the end state before normalisation (dense output)
+        slope0, slope1, end = np.zeros((K_, M, W)), np.zeros((K_, M, W)), np.zeros((K_, M, W))
     for j in range(M):
         act = np.nonzero(h[:, j] > 0)[0]
-        q, th, ub = q.copy(), th.copy(), ub.copy()
         if len(act):
             sel: slice | Array = slice(None) if len(act) == K_ else act
-            qa, tha, uba = q[sel], th[sel], ub[sel]
+            ya = y[sel]
             hj = h[sel, j][:, None]
             fj = f[sel, j]
             ta = tau[sel]
 
-            def rhs(qs: Array, ths: Array, ubs: Array, ta: Array = ta, fj: Array = fj,
-                    sel: slice | Array = sel) -> tuple[Array, Array, Array, Array | None]:
+            def rhs(ys: Array, ta: Array = ta, fj: Array = fj, sel: slice | Array = sel) -> tuple[Array, Array | None]:
+                qs, ths, ubs = ys[:, :4], ys[:, 4 : 4 + n], ys[:, 4 + n :]
                 fw = forward_batch(model, data, qs, ths, ubs, ta, fj)
-                dq = _quat_rate(ubs[:, :3], qs)
-                lv = lever_batch(model, data, qs, ths) if lever else None
+                dy = np.empty_like(ys)
+                dy[:, :4] = _quat_rate(ubs[:, :3], qs)
+                dy[:, 4 : 4 + n] = ubs[:, 3:]
+                dy[:, 4 + n :] = fw.a
                 a_min[sel] = np.minimum(a_min[sel], fw.a)
                 a_max[sel] = np.maximum(a_max[sel], fw.a)
-                return dq, ubs[:, 3:], fw.a, lv
+                return dy, (lever_batch(model, data, qs, ths) if lever else None)
 
-            k1 = rhs(qa, tha, uba)
-            k2 = rhs(qa + 0.5 * hj * k1[0], tha + 0.5 * hj * k1[1], uba + 0.5 * hj * k1[2])
-            k3 = rhs(qa + 0.5 * hj * k2[0], tha + 0.5 * hj * k2[1], uba + 0.5 * hj * k2[2])
-            k4 = rhs(qa + hj * k3[0], tha + hj * k3[1], uba + hj * k3[2])
-            y1 = (qa + hj / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]), tha + hj / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
-                  uba + hj / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]))
-            if jacobians:  # Gauss points inside this step: cubic Hermite between its ends (end slope: k4)
-                rows = np.arange(K_)[sel]
-                for i, store in enumerate(gs):
-                    s_ = (gauss_t[rows, i] - t_rel[rows, j]) / hj[:, 0]
-                    hit = (s_ >= 0) & ((s_ < 1) | (j == M - 1) | (h[rows, min(j + 1, M - 1)] <= 0))
-                    if not np.any(hit):
-                        continue
-                    sh = np.clip(s_[hit], 0.0, 1.0)[:, None]
-                    w = (2 * sh**3 - 3 * sh**2 + 1, (sh**3 - 2 * sh**2 + sh) * hj[hit], 3 * sh**2 - 2 * sh**3,
-                         (sh**3 - sh**2) * hj[hit])
-                    for dst, y0, d0, y_1, d1 in zip(store[:3], (qa, tha, uba), k1[:3], y1, k4[:3], strict=True):
-                        dst[rows[hit]] = w[0] * y0[hit] + w[1] * d0[hit] + w[2] * y_1[hit] + w[3] * d1[hit]
-                    store[3][rows[hit]] = fj[hit]
-            q[sel] = y1[0] / np.linalg.norm(y1[0], axis=1, keepdims=True)
-            th[sel] = y1[1]
-            ub[sel] = y1[2]
+            k1, l1 = rhs(ya)
+            k2, l2 = rhs(ya + 0.5 * hj * k1)
+            k3, l3 = rhs(ya + 0.5 * hj * k2)
+            k4, l4 = rhs(ya + hj * k3)
+            y1 = ya + hj / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            if jacobians:
+                slope0[sel, j], slope1[sel, j], end[sel, j] = k1, k4, y1
+            y1[:, :4] /= np.linalg.norm(y1[:, :4], axis=1, keepdims=True)
+            y = y.copy()
+            y[sel] = y1
             if lever:
-                lev[sel, j] = hj / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])  # type: ignore[operator]
-        Q.append(q)
-        TH.append(th)
-        UB.append(ub)
-    out = HeldFlow(np.stack(Q, 1), np.stack(TH, 1), np.stack(UB, 1), lev, a_min, a_max)
-    if jacobians:  # one batch for both Gauss points
-        qs, ths, ubs, fs = (np.concatenate([gs[0][i], gs[1][i]]) for i in range(4))
-        fw = forward_batch(model, data, qs, ths, ubs, np.concatenate([tau, tau]), fs, derivatives=True)
-        J = tangent_jacobian(fw, ubs)
+                lev[sel, j] = hj / 6 * (l1 + 2 * l2 + 2 * l3 + l4)  # type: ignore[operator]
+        traj[:, j + 1] = y
+    out = HeldFlow(np.ascontiguousarray(traj[:, :, :4]), np.ascontiguousarray(traj[:, :, 4 : 4 + n]),
+                   np.ascontiguousarray(traj[:, :, 4 + n :]), lev, a_min, a_max)
+    if jacobians:  # the Gauss points: cubic Hermite on the step holding each (end slope k4); one batch for both points
+        t_rel = np.cumsum(np.concatenate([np.zeros((K_, 1)), h[:, :-1]], axis=1), axis=1)
+        dt = h.sum(axis=1)
+        g_t = np.concatenate([dt * GAUSS[0], dt * GAUSS[1]])  # [2K]: every interval's first point, then its second
+        rows = np.concatenate([np.arange(K_), np.arange(K_)])
+        holds = (h[rows] > 0) & (t_rel[rows] <= g_t[:, None])  # steps that start at or before the point
+        js = M - 1 - np.argmax(holds[:, ::-1], axis=1)  # the last of them
+        hk = h[rows, js][:, None]
+        sh = np.clip((g_t - t_rel[rows, js])[:, None] / hk, 0.0, 1.0)
+        ys = ((2 * sh**3 - 3 * sh**2 + 1) * traj[rows, js] + (sh**3 - 2 * sh**2 + sh) * hk * slope0[rows, js]
+              + (3 * sh**2 - 2 * sh**3) * end[rows, js] + (sh**3 - sh**2) * hk * slope1[rows, js])
+        fw = forward_batch(model, data, ys[:, :4], ys[:, 4 : 4 + n], ys[:, 4 + n :], np.concatenate([tau, tau]),
+                           f[rows, js], derivatives=True)
+        J = tangent_jacobian(fw, np.ascontiguousarray(ys[:, 4 + n :]))
         out.Phi, out.Gamma = magnus4(J[:K_], J[K_:], dt)
     return out
