@@ -171,17 +171,17 @@ def test_zero_configuration_geometry(chaser):
     assert np.allclose(r_e, [0.0, 0.0, 2.325], atol=1e-12)
     z_c = (5 * 0.5 + 5 * 0.725 + 10 * 1.2 + 10 * 1.95) / 130.0
     assert np.allclose(r_c, [0.0, 0.0, z_c], atol=1e-12)
-    assert np.allclose(chaser.com_from_base_body(data, np.zeros(3)), r_c)
-    assert np.allclose(chaser.ee_from_com_body(data, np.zeros(3)), r_e - r_c)
+    assert np.allclose(chaser.com_from_base_b(data, np.zeros(3)), r_c)
+    assert np.allclose(chaser.ee_from_com_b(data, np.zeros(3)), r_e - r_c)
 
 
 def test_body_frame_helpers_are_base_frame(chaser, random_state):
-    """ee_from_com_body / com_from_base_body are the inertial vectors rotated into the base frame."""
+    """ee_from_com_b / com_from_base_b are the inertial vectors rotated into the base frame."""
     data = chaser.new_data()
     s = random_state()
     r_c, r_e = chaser.positions(data, s)
-    assert np.allclose(s.R0 @ chaser.ee_from_com_body(data, s.theta), r_e - r_c, atol=1e-12)
-    assert np.allclose(s.R0 @ chaser.com_from_base_body(data, s.theta), r_c - s.r0, atol=1e-12)
+    assert np.allclose(s.R0 @ chaser.ee_from_com_b(data, s.theta), r_e - r_c, atol=1e-12)
+    assert np.allclose(s.R0 @ chaser.com_from_base_b(data, s.theta), r_c - s.r0, atol=1e-12)
 
 
 # --------------------------------------------------------------------------- Jacobians and momenta
@@ -282,7 +282,7 @@ def _integrate(chaser, s: ChaserState, t_end, tau_fn=None, n_out=11):
     """
     model = chaser.pin_model
     data = chaser.new_data()
-    base_lever_body = model.inertias[1].lever.copy()
+    base_lever_b = model.inertias[1].lever.copy()
 
     def rhs(t, x):
         q0 = x[3:7] / np.linalg.norm(x[3:7])
@@ -290,10 +290,10 @@ def _integrate(chaser, s: ChaserState, t_end, tau_fn=None, n_out=11):
         v = x[10:19]
         u = cv.paper_velocity(R0, v)
         st = ChaserState(x[:3], q0, x[7:10], u)
-        tau = np.zeros(9) if tau_fn is None else tau_fn(t, st, R0 @ base_lever_body)
+        tau = np.zeros(9) if tau_fn is None else tau_fn(t, st, R0 @ base_lever_b)
         a = pin.aba(model, data, st.q_pin(), v, cv.pin_generalized_force(R0, tau))
         dq0 = 0.5 * cv.quat_mul(np.concatenate([u[3:6], [0.0]]), q0)  # eq. 5
-        return np.concatenate([u[:3], dq0, u[6:], a, [tau @ u], x[:3] + R0 @ base_lever_body])
+        return np.concatenate([u[:3], dq0, u[6:], a, [tau @ u], x[:3] + R0 @ base_lever_b])
 
     x0 = np.concatenate([s.r0, s.q0, s.theta, cv.pin_velocity(s.R0, s.u), [0.0], np.zeros(3)])
     t_eval = np.linspace(0.0, t_end, n_out)

@@ -311,7 +311,7 @@ def check_problem2(model, prob, cfg, res):
     path = np.concatenate([tr.theta, fl.theta.reshape(-1, len(lim))])[:, lim]
     assert np.all(path <= prob.joint_max[lim] + 1e-6) and np.all(path >= prob.joint_min[lim] - 1e-6)
     # the last subproblem at (or below) the nominal w0 trust region
-    assert res.rho_omega_final <= cfg.rho_omega_deg_s * (1 + 1e-9)
+    assert res.rho_omega_final_deg_s <= cfg.rho_omega_deg_s * (1 + 1e-9)
     return fl, g
 
 

@@ -25,7 +25,7 @@ import socket
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Generator, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -231,7 +231,7 @@ class CampaignRunner:
         return members[0] if len(members) == 1 else {"group": members}
 
     # ---- execution
-    def _local(self, payloads: Iterator[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+    def _local(self, payloads: Iterator[dict[str, Any]]) -> Generator[dict[str, Any]]:
         """``workers`` threads, each with its own solver process."""
         idle: queue.SimpleQueue[JobProcess] = queue.SimpleQueue()
         procs: list[JobProcess] = []
@@ -256,7 +256,7 @@ class CampaignRunner:
                 jp.kill()
             pool.shutdown(cancel_futures=True)
 
-    def _dask(self, client: Any, payloads: Iterator[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+    def _dask(self, client: Any, payloads: Iterator[dict[str, Any]]) -> Generator[dict[str, Any]]:
         from distributed import KilledWorker
         from distributed import wait as dask_wait
 

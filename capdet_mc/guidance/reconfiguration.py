@@ -73,7 +73,7 @@ class ReconfigurationResult(SCPResult):
     dynamics_residual: the largest defect of the returned nodes against the true flow of the interval before
     (max norm over attitude rad, joint angles rad, rates rad/s); momentum_residual (N m s) and
     momentum_residual_rel (of max |h_c|): the accumulated angular-momentum residual over the rows
-    (:func:`plan_rows`); quaternion_norm_error: largest | |q0| - 1 |; trust_region_widenings and rho_omega_final
+    (:func:`plan_rows`); quaternion_norm_error: largest | |q0| - 1 |; trust_region_widenings and rho_omega_final_deg_s
     (deg/s, of the last subproblem)."""
 
     trajectory: Trajectory2 | None = None
@@ -83,7 +83,7 @@ class ReconfigurationResult(SCPResult):
     momentum_residual_rel: float | None = None
     quaternion_norm_error: float | None = None
     trust_region_widenings: int = 0
-    rho_omega_final: float | None = None
+    rho_omega_final_deg_s: float | None = None
 
 
 # --------------------------------------------------------------------------- rows and their momentum balance
@@ -171,7 +171,7 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
             res.trust_region_widenings += 1
             p2.set_rho_omega(min(p2.rho_w * cfg.rho_growth, rho_max))
             out = p2.sub.solve(p2.values, p2.b, p2.q)
-        res.rho_omega_final = float(np.rad2deg(p2.rho_w))
+        res.rho_omega_final_deg_s = float(np.rad2deg(p2.rho_w))
         if not res.record(out, k, f"step 2 iteration {k}"):
             break
         widened = p2.rho_w > p2.rho_nominal * (1 + 1e-12)

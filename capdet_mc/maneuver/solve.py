@@ -116,7 +116,7 @@ def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> Non
                                     momentum_residual=s2.momentum_residual,
                                     momentum_residual_rel=s2.momentum_residual_rel,
                                     quaternion_norm_error=s2.quaternion_norm_error,
-                                    trust_region_widenings=s2.trust_region_widenings, rho_omega_final_deg_s=s2.rho_omega_final)
+                                    trust_region_widenings=s2.trust_region_widenings, rho_omega_final_deg_s=s2.rho_omega_final_deg_s)
     if plan.rows is not None and plan.profile is not None and plan.preset_com_drift is not None:
         summary.steps.preset = PresetSummary(duration=plan.profile.duration, com_drift_from_step1=plan.preset_com_drift)
     summary.timing.update(plan.timing)

@@ -108,7 +108,7 @@ class ChaserModel:
     continuous: NDArray[np.bool_]
     joint_torque_max: Array
     link_masses: Array = field(repr=False)
-    base_lever_body: Array = field(repr=False)  # base CoM minus base-link frame origin, base frame [3]
+    base_lever_b: Array = field(repr=False)  # base CoM minus base-link frame origin, base frame [3]
 
     @property
     def n(self) -> int:
@@ -182,7 +182,7 @@ class ChaserModel:
             continuous=continuous,
             joint_torque_max=tau,
             link_masses=masses,
-            base_lever_body=np.array(model.inertias[1].lever, dtype=float),
+            base_lever_b=np.array(model.inertias[1].lever, dtype=float),
         )
 
     @classmethod
@@ -211,7 +211,7 @@ class ChaserModel:
         J_ee = pin.getFrameJacobian(model, data, self.ee_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         Ag = data.Ag.copy()
         J_c = data.Jcom.copy()
-        lever = R0 @ self.base_lever_body
+        lever = R0 @ self.base_lever_b
         return Dynamics(
             H=cv.paper_inertia(M, R0),
             c=c,
@@ -237,13 +237,13 @@ class ChaserModel:
         r_c = pin.centerOfMass(self.pin_model, data, q, False)
         return r_c.copy(), data.oMf[self.ee_frame].translation.copy()
 
-    def ee_from_com_body(self, data: pin.Data, theta: Array) -> Array:
+    def ee_from_com_b(self, data: pin.Data, theta: Array) -> Array:
         """End-effector minus CoM in the base frame for joint angles theta, base frame [3]."""
         s = ChaserState(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), np.asarray(theta, float))
         r_c, r_e = self.positions(data, s)
         return r_e - r_c
 
-    def com_from_base_body(self, data: pin.Data, theta: Array) -> Array:
+    def com_from_base_b(self, data: pin.Data, theta: Array) -> Array:
         """Chaser CoM minus base-link origin in the base frame, base frame [3]."""
         s = ChaserState(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), np.asarray(theta, float))
         r_c, _ = self.positions(data, s)
@@ -251,7 +251,7 @@ class ChaserModel:
 
     def reach(self, data: pin.Data, theta: Array) -> float:
         """Distance from the chaser CoM to the end-effector point at joint angles theta, m (lean path: the same
-        Pinocchio quantities as :meth:`ee_from_com_body`, one forward kinematics pass)."""
+        Pinocchio quantities as :meth:`ee_from_com_b`, one forward kinematics pass)."""
         q = np.zeros(7 + self.n)
         q[6] = 1.0
         q[7:] = theta
@@ -283,7 +283,7 @@ class ChaserModel:
 
 
 @lru_cache(maxsize=16)
-def lower_triangle(n: int) -> tuple[Array, Array]:
+def lower_triangle(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Indices of the strict lower triangle of an n x n matrix (cached)."""
     return np.tril_indices(n, -1)
 

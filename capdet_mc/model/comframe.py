@@ -52,7 +52,7 @@ def _skew_batch(a: Array) -> Array:
     return S
 
 
-def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array
+def reduced_terms_batch(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array
                         ) -> tuple[Array, Array, Array]:
     """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3]).
 
@@ -83,11 +83,11 @@ def reduced_terms_batch(model: ChaserModel, data: object, q0: Array, theta: Arra
     Hbar = H[:, 3:, 3:] - G @ H[:, :3, 3:]
     cbar = c[:, 3:] - np.einsum("nij,nj->ni", G, c[:, :3])
     K = G.copy()
-    K[:, :3, :] -= _skew_batch(np.einsum("nij,j->ni", R, model.base_lever_body))
+    K[:, :3, :] -= _skew_batch(np.einsum("nij,j->ni", R, model.base_lever_b))
     return Hbar, cbar, K
 
 
-def reduced_terms(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> tuple[Array, Array, Array]:
+def reduced_terms(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array) -> tuple[Array, Array, Array]:
     """(H_bar, c_bar, K) with ``tau_bar = H_bar a + c_bar + K f0``: the CoM-frame dynamics of eq. 59.
 
     H_bar [(3+n) x (3+n)], c_bar [3+n], K [(3+n) x 3] (``K f0`` is the inertial force ``J_c^T f0`` of
@@ -98,7 +98,7 @@ def reduced_terms(model: ChaserModel, data: object, q0: Array, theta: Array, uba
     return Hbar[0], cbar[0], K[0]
 
 
-def reduced_dynamics(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array,
+def reduced_dynamics(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array,
                      f0: Array) -> tuple[Array, Array]:
     """(H_bar, b_bar) with tau_bar = H_bar a + b_bar for the force f0 (see :func:`reduced_terms`)."""
     Hbar, cbar, K = reduced_terms(model, data, q0, theta, ubar)
@@ -131,7 +131,7 @@ class Forward:
     da_dtau: Array | None = None
 
 
-def forward_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array, tau: Array, f0: Array,
+def forward_batch(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array, tau: Array, f0: Array,
                   derivatives: bool = False) -> Forward:
     """``a = H_bar^-1 (tau_bar - c_bar - K f0)`` at N states (eq. 59), batched, by Pinocchio's ABA on the free flyer.
 
@@ -189,7 +189,7 @@ def forward_batch(model: ChaserModel, data: object, q0: Array, theta: Array, uba
     Av_w = np.ascontiguousarray(Av[:, :, 3:6])
     Mi_w = np.ascontiguousarray(Mi[:, :, 3:6])
     dphi = (np.ascontiguousarray(Aq[:, :, 3:6]) @ Rt + Av_w @ (Rt @ _skew_batch(ubar[:, :3]))
-            + np.ascontiguousarray(Mi[:, :, :3]) @ Sf + Mi_w @ (Rt @ _skew_batch(tau[:, :3]) + cv.skew(model.base_lever_body) @ Sf))
+            + np.ascontiguousarray(Mi[:, :, :3]) @ Sf + Mi_w @ (Rt @ _skew_batch(tau[:, :3]) + cv.skew(model.base_lever_b) @ Sf))
     Xu = np.concatenate([Av_w @ Rt, Av[:, :, 6:]], axis=2)
     Xt = np.concatenate([Mi_w @ Rt, Mi[:, :, 6:]], axis=2)
     Xth = Aq[:, :, 6:].copy()
@@ -206,12 +206,12 @@ def model_skew_lever_T(model: ChaserModel) -> Array:
     """[lever_b x]^T of the base CoM lever (base frame), cached per model: ``f_b @ it = lever_b x f_b``."""
     hit = _SKEW_LEVER_T.get(id(model))
     if hit is None or hit[0] is not model:
-        hit = (model, cv.skew(model.base_lever_body).T.copy())
+        hit = (model, cv.skew(model.base_lever_b).T.copy())
         _SKEW_LEVER_T[id(model)] = hit
     return hit[1]
 
 
-def lever_batch(model: ChaserModel, data: object, q0: Array, theta: Array) -> Array:
+def lever_batch(model: ChaserModel, data: pin.Data, q0: Array, theta: Array) -> Array:
     """c_base - r_c [N x 3], inertial, m: the arm of f0 about the chaser CoM (the term of dh_c/dt)."""
     pm = model.pin_model
     N = len(q0)
@@ -220,10 +220,10 @@ def lever_batch(model: ChaserModel, data: object, q0: Array, theta: Array) -> Ar
     rc = np.empty((N, 3))
     for k in range(N):
         rc[k] = pin.centerOfMass(pm, data, cfg[k], False)
-    return np.einsum("nij,j->ni", cv.quat_to_matrix(qn), model.base_lever_body) - rc
+    return np.einsum("nij,j->ni", cv.quat_to_matrix(qn), model.base_lever_b) - rc
 
 
-def momentum_batch(model: ChaserModel, data: object, q0: Array, theta: Array, ubar: Array) -> Array:
+def momentum_batch(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array) -> Array:
     """h_c [N x 3]: the chaser's angular momentum about its CoM (eq. 6), inertial, N m s, at zero linear momentum
     (the first three rows of H_bar u_bar)."""
     Hbar = reduced_terms_batch(model, data, q0, theta, ubar)[0]
@@ -315,7 +315,7 @@ class HeldFlow:
     Gamma: Array | None = None
 
 
-def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0: Array, tau: Array, h: Array,
+def held_flow(model: ChaserModel, data: pin.Data, q0: Array, theta0: Array, ubar0: Array, tau: Array, h: Array,
               f: Array, jacobians: bool = False, lever: bool = False) -> HeldFlow:
     """Integrate eq. 59 over K independent intervals under held tau_bar [K x m] with classical RK4.
 
@@ -345,13 +345,13 @@ def held_flow(model: ChaserModel, data: object, q0: Array, theta0: Array, ubar0:
     for j in range(M):
         act = np.nonzero(h[:, j] > 0)[0]
         if len(act):
-            sel: slice | Array = slice(None) if len(act) == K_ else act
+            sel: slice | NDArray[np.intp] = slice(None) if len(act) == K_ else act
             ya = y[sel]
             hj = h[sel, j][:, None]
             fj = f[sel, j]
             ta = tau[sel]
 
-            def rhs(ys: Array, ta: Array = ta, fj: Array = fj, sel: slice | Array = sel) -> tuple[Array, Array | None]:
+            def rhs(ys: Array, ta: Array = ta, fj: Array = fj, sel: slice | NDArray[np.intp] = sel) -> tuple[Array, Array | None]:
                 qs, ths, ubs = ys[:, :4], ys[:, 4 : 4 + n], ys[:, 4 + n :]
                 fw = forward_batch(model, data, qs, ths, ubs, ta, fj)
                 dy = np.empty_like(ys)

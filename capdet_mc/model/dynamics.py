@@ -73,7 +73,7 @@ def forward_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Arr
     q0, R0, q = _unpack(x, n)
     v = x[7 + n :]
     tau = np.empty(6 + n)
-    tau[:6] = cv.pin_base_wrench(R0, f0, n0, model.base_lever_body)
+    tau[:6] = cv.pin_base_wrench(R0, f0, n0, model.base_lever_b)
     tau[6:] = tau_m
     a = pin.aba(model.pin_model, data, q, v, tau)
     if field is not None:
@@ -92,7 +92,7 @@ def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: 
     v = x[7 + n :]
     M = pin.crba(model.pin_model, data, q)  # upper triangle only
     nle = pin.nonLinearEffects(model.pin_model, data, q, v)
-    tau_b = cv.pin_base_wrench(R0, f0, n0, model.base_lever_body)
+    tau_b = cv.pin_base_wrench(R0, f0, n0, model.base_lever_b)
     M_bm = M[:6, 6:]
     # M_bb a_b = tau_b - nle_b - M_bm a_m, by Cholesky on M_bb's upper triangle (M_bb is SPD)
     _, a_b, info = dposv(M[:6, :6], tau_b - nle[:6] - M_bm @ a_m, lower=0)
@@ -102,7 +102,7 @@ def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: 
     return np.concatenate([_qdot(x, n, q0, R0), a_b, a_m]), tau_m
 
 
-def zoh_index(knots: Array, t: float | Array, count: int) -> Array:
+def zoh_index(knots: Array, t: float | Array, count: int) -> NDArray[np.intp] | np.intp:
     """Index k of the zero-order-hold interval [knots[k], knots[k+1]) holding time(s) t, clipped to [0, count)."""
     if np.ndim(t) == 0:  # scalar fast path (hot in the integrators' right-hand sides)
         return np.intp(min(max(int(np.searchsorted(knots, t, side="right")) - 1, 0), count - 1))

@@ -106,7 +106,7 @@ def _dense_table(sol: object) -> tuple[Array, Array, Array, Array, Array, str] |
         parts = sol.interpolants  # type: ignore[attr-defined]
         if not sol.ascending or not all(type(p).__name__ == "Dop853DenseOutput" for p in parts):  # type: ignore[attr-defined]
             return None
-        return (np.asarray(sol.ts_sorted, float), np.array([p.t_old for p in parts]), np.array([p.h for p in parts]),  # type: ignore[attr-defined]
+        return (np.asarray(sol.ts_sorted, dtype=np.float64), np.array([p.t_old for p in parts]), np.array([p.h for p in parts]),  # type: ignore[attr-defined]
                 np.array([p.y_old for p in parts]), np.array([p.F for p in parts]), str(sol.side))  # type: ignore[attr-defined]
     except (AttributeError, TypeError, ValueError):
         return None
@@ -151,7 +151,7 @@ class TargetMotion:
         if self._dense is None:
             return self._sol(t).T  # type: ignore[operator]
         ts, t_old, h, y_old, F, side = self._dense
-        seg = np.clip(np.searchsorted(ts, t, side=side) - 1, 0, len(h) - 1)
+        seg = np.clip(np.searchsorted(ts, t, side="right" if side == "right" else "left") - 1, 0, len(h) - 1)
         x = ((t - t_old[seg]) / h[seg])[:, None]
         y = np.zeros((len(t), y_old.shape[1]))
         for i in range(F.shape[1]):

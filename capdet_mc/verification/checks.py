@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from ..config import Scenario
@@ -58,7 +59,7 @@ class TerminalErrors:
     saturated_fraction: float | None = None
 
 
-def terminal_errors(chaser: ChaserModel, data: object, target: TargetModel, term: TerminalState, s_f: ChaserState,
+def terminal_errors(chaser: ChaserModel, data: pin.Data, target: TargetModel, term: TerminalState, s_f: ChaserState,
                     motion: TargetMotion, t_capture: float, peak: float | None = None,
                     saturated: float | None = None) -> TerminalErrors:
     """Errors of a simulated state s_f at capture (window time t_capture) against the grapple fixture and the plan."""

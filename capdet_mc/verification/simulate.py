@@ -7,6 +7,7 @@ Both integrate :func:`capdet_mc.model.dynamics.forward_rhs` (Pinocchio's ABA) wi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -20,6 +21,7 @@ from ..model.dynamics import chaser_state, forward_rhs, state_vector, zoh
 from .orbit import OrbitField
 
 Array = NDArray[np.float64]
+Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -39,7 +41,7 @@ class Controls:
     tau_m: Array
     t_hold_end: float = -np.inf
 
-    def force(self, t: float) -> Array:
+    def force(self, t: float | Array) -> Array:
         return zoh(self.f_knots, self.f0, t)
 
     def torques(self, t: float) -> tuple[Array, Array]:
@@ -150,7 +152,7 @@ class Reference:
         return q, w, th, um, np.concatenate([dw, am])
 
 
-def _law_torque(model: ChaserModel, data: object, x: Array, q_r: Array, w_r: Array, th_r: Array, um_r: Array, a_r: Array,
+def _law_torque(model: ChaserModel, data: pin.Data, x: Array, q_r: Array, w_r: Array, th_r: Array, um_r: Array, a_r: Array,
                 f0: Array, kp: float, kd: float) -> Array:
     """The computed-torque law at an integration state x (:mod:`capdet_mc.model.dynamics`), [3+n]:
     ``[n0; tau_m] = H_bar a_cmd + c_bar + K f0`` (eq. 59 in the CoM frame, :func:`capdet_mc.model.comframe.reduced_terms`)
@@ -180,11 +182,11 @@ def _law_torque(model: ChaserModel, data: object, x: Array, q_r: Array, w_r: Arr
     f_b = f0 @ R
     a_lin = (f_b - tau0[:3]) / model.mass
     tau_u = tau0[3:] + a_lin @ M[:3, 3:]
-    n_b = tau_u[:3] - cv.cross(model.base_lever_body, f_b)
+    n_b = tau_u[:3] - cv.cross(model.base_lever_b, f_b)
     return np.concatenate([R @ n_b, tau_u[3:]])
 
 
-def _law_torque_reduced(model: ChaserModel, data: object, x: Array, q_r: Array, w_r: Array, th_r: Array, um_r: Array,
+def _law_torque_reduced(model: ChaserModel, data: pin.Data, x: Array, q_r: Array, w_r: Array, th_r: Array, um_r: Array,
                         a_r: Array, f0: Array, kp: float, kd: float) -> Array:
     """:func:`_law_torque` through the explicit reduction (:func:`capdet_mc.model.comframe.reduced_terms`); reference."""
     n = model.n
@@ -209,7 +211,7 @@ class _HeldRk4:
         self.orbit = orbit
         self.tau = np.empty(6 + model.n)
         self.q = np.empty(7 + model.n)
-        self.lever = tuple(float(c) for c in model.base_lever_body)
+        self.lever = tuple(float(c) for c in model.base_lever_b)
 
     def rhs(self, t: float, x: Array, f0: tuple[float, float, float], n0: tuple[float, float, float], tm: Array) -> Array:
         """dx/dt at x under the inertial force f0 (at the base CoM) and torque n0 (3-tuples) and joint torques tm."""
@@ -320,7 +322,7 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
         f0 = forces[i]
         if rk is not None:
             h = (b - a) / rk4_steps
-            f_t, n_t = tuple(f0.tolist()), tuple(n0.tolist())
+            f_t, n_t = cast(Vec3, tuple(f0.tolist())), cast(Vec3, tuple(n0.tolist()))
             for k in range(rk4_steps):
                 x = rk.step(a + k * h, x, h, f_t, n_t, tm)
         else:
