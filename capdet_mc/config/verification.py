@@ -1,0 +1,92 @@
+"""The checks after planning: the verification simulations, the orbit they may add, the capture simulation."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, ValidationInfo, field_validator
+
+from .base import UnitVec3, Vec3, _Strict
+
+
+class DragConfig(_Strict):
+    """Differential drag of the verification simulations (Sec. 5.2): the target's drag, 1/2 rho Cd A v^2 along
+    minus its orbital velocity, felt by a drag-free chaser (the worst case). Defaults: the paper's at 500 km."""
+
+    density: float = Field(1e-11, gt=0, description="atmospheric density, kg/m^3")
+    drag_coefficient: float = Field(2.2, gt=0, description="the target's C_d")
+    area: float = Field(12.0, gt=0, description="the target's cross-section, m^2")
+    target_mass: float | None = Field(None, gt=0, description="kg; None = target.mass")
+
+
+class OrbitConfig(_Strict):
+    """The target's circular orbit for the verification simulations (Sec. 5.2, assumption A.2): Clohessy-Wiltshire
+    relative motion in the plan's inertial axes (capdet_mc/verification/orbit.py), optionally differential drag."""
+
+    altitude_km: float = Field(gt=0, description="circular orbit altitude above the Earth's equatorial radius, km")
+    normal: UnitVec3 = Field((0.0, 0.0, 1.0), description="orbit normal in the plan's inertial axes")
+    radial: Vec3 = Field((1.0, 0.0, 0.0), description="radial (zenith) direction at maneuver start, plan axes; "
+                         "its component along the normal is removed")
+    drag: DragConfig | None = Field(None, description="differential drag; None = none")
+
+    @field_validator("radial")
+    @classmethod
+    def _radial_in_plane(cls, v: Vec3, info: ValidationInfo) -> Vec3:
+        normal = info.data.get("normal")
+        a = np.asarray(v, float)
+        if normal is not None:
+            a = a - float(a @ np.asarray(normal)) * np.asarray(normal)
+        n = float(np.linalg.norm(a))
+        if n < 1e-9 * max(float(np.linalg.norm(v)), 1.0):
+            raise ValueError("must be a 3-vector not parallel to the orbit normal")
+        return tuple(float(x) / n for x in a)  # type: ignore[return-value]
+
+
+class VerifyConfig(_Strict):
+    forward_simulation: bool = Field(True, description="verify on the full nonlinear dynamics (master switch)")
+    open_loop: bool = Field(True, description="simulate eq. 1 open loop under the planned controls")
+    closed_loop: bool = Field(True, description="simulate tracking of the plan with a computed-torque law (saturated)")
+    tracking_bandwidth: float = Field(1.0, gt=0, description="closed loop: natural frequency of the tracking law, rad/s")
+    control_rate_hz: float = Field(10.0, gt=0, description="closed loop: sample rate of the tracking law, Hz")
+    rtol: float = Field(1e-7, gt=0, description="relative tolerance of the verification integrators (open loop; closed loop "
+                        "with tracking_integrator rk45)")
+    tracking_integrator: Literal["rk4", "rk45"] = Field(
+        "rk4", description="closed loop: fixed-step classical RK4 between control samples (and Step 1 knots), or scipy's "
+        "RK45 under error control at rtol")
+    tracking_rk4_steps: int = Field(1, ge=1, description="closed loop, rk4: equal RK4 steps per control interval (0.1 s at 10 Hz)")
+    ee_tolerance: float = Field(0.01, gt=0, description="verified: tracking ends within this of the fixture, m")
+    momentum_tolerance_rel: float = Field(
+        0.01, gt=0, description="verified: simulated h_comb within this fraction of |h_r| of the planned h_comb")
+    momentum_tolerance_abs: float = Field(
+        1e-3, ge=0, description="verified: plus this absolute allowance, N m s (a target that does not tumble)")
+    max_saturated_fraction: float = Field(
+        0.05, ge=0, le=1, description="verified: largest share of tracking control samples with a saturated command")
+    orbit: OrbitConfig | None = Field(
+        None, description="relative orbital dynamics (and drag) in both simulations; None = none (assumption A.2)")
+
+
+class PostCaptureConfig(_Strict):
+    """The capture itself (Sec. 3.3), simulated after every feasible solve (:mod:`capdet_mc.verification.postcapture`).
+
+    At t_f the gripper closes: the end-effector frame and the grapple fixture frame are joined by a stiff, damped
+    6-DoF spring-damper, unstretched at the relative pose of the closing instant. The joints then decelerate to rest
+    over ``deceleration_s`` and are held; the base is free (f0 = 0, n0 = 0); the combined body drifts for ``drift_s``.
+    The contact defaults are our choice of a compliant gripper interface (1 cm under 100 N, 1 deg under 17 N m)
+    with damping that gives every mode of the grasp a damping ratio of at least ~0.37 on the paper chaser and
+    target (modes 0.75-5 Hz; the closing transient decays in ~0.5 s)."""
+
+    enabled: bool = Field(True, description="simulate the grasp, the deceleration and the drift for a feasible solve")
+    deceleration_s: float = Field(5.0, gt=0, description="joints from u_m(t_f) to rest in this time, s (Table 3)")
+    profile: Literal["constant", "smooth"] = Field(
+        "constant", description="deceleration profile: constant (Sec. 3.3) or smooth (half cosine: zero acceleration at both ends)")
+    drift_s: float = Field(5.0, ge=0, description="free drift of the combined body after the deceleration, s")
+    stiffness: float = Field(1.0e4, gt=0, description="grasp contact, translational stiffness, N/m")
+    damping: float = Field(600.0, ge=0, description="grasp contact, translational damping, N s/m")
+    rotational_stiffness: float = Field(1.0e3, gt=0, description="grasp contact, rotational stiffness, N m/rad")
+    rotational_damping: float = Field(200.0, ge=0, description="grasp contact, rotational damping, N m s/rad")
+    sample_hz: float = Field(
+        100.0, gt=0, description="sampling of loads and histories, Hz (raised to 20 samples per period of the fastest contact mode)")
+    coarse_sample_hz: float = Field(
+        10.0, gt=0, description="sampling outside the closing and stopping transients (5 contact decay times each), Hz")
+    rtol: float = Field(1e-7, gt=0, le=1e-4, description="relative tolerance of the integrator (RK45; atol = 0.1 rtol, SI)")
