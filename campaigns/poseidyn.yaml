@@ -67,6 +67,7 @@ guidance:                                     # (Table 3)
   backend: clarabel
 capture:
   gripper_threshold: 0.05                     # m (Table 3)
+  trigger_window: null                        # null = close whenever within the threshold (Table 3); s before t_f otherwise
   deceleration_s: 5.0                         # s (Table 3), for the post-capture simulation
 dispersions:                                  # per run, uniform in +- these, from the run's seed
   thruster_force: 0.1                         # relative, each thruster

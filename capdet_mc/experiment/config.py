@@ -176,6 +176,9 @@ class GuidanceTestbedConfig(_Strict):
 
 class CaptureConfig(_Strict):
     gripper_threshold: float = Field(0.05, gt=0, description="gripper closes when the end-effector is this close to the fixture, m")
+    trigger_window: float | None = Field(
+        None, ge=0, description="the gripper may close only in the last this many s before t_f; None = whenever the "
+        "end-effector is within the threshold (Table 3's rule). The plan's momenta match only at t_f (see the report)")
     deceleration_s: float = Field(5.0, gt=0, description="post-capture manipulator deceleration, s (Table 3)")
 
 

@@ -46,7 +46,7 @@ from .navigation import VehicleNavigation
 from .plan import Plan, PlanReference, planar_problem, planarity
 from .planar import BodyScales, PlanarBody, PlanarChaser, rk4, rot2, wrap
 from .target_control import TargetController
-from .testbed import R_START_G, GuidanceFrame, chaser_urdf, guidance_chaser, start_frame, target_model, testbed_scenario
+from .testbed import R_START_G, GuidanceFrame, build_scenario, chaser_urdf, guidance_chaser, start_frame, target_model
 from .thrusters import DeltaSigma, ThrusterLayout, allocate
 from .tracking import Tracker
 from .wheel import ReactionWheel
@@ -324,7 +324,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     # ---------------- the plan at t = 0, from the estimates
     pose_c, _ = nav_c.pose()
     pose_t, vel_t = nav_t.pose()
-    sc, frame = testbed_scenario(cfg, maneuver, pose_c[:2], pose_t[:2], float(pose_t[2]), float(vel_t[2]))
+    sc, frame = build_scenario(cfg, maneuver, pose_c[:2], pose_t[:2], float(pose_t[2]), float(vel_t[2]))
     tic = time.perf_counter()
     res0 = planner(sc)
     ct = time.perf_counter() - tic
@@ -395,7 +395,8 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         fix_t = xt[:2] + rot2(float(xt[2])) @ g_body
         d_est = float(np.linalg.norm(ee_e - fix_e))
         d_true = float(np.linalg.norm(ee_t - fix_t))
-        trigger = captured_at is None and d_est <= cfg.capture.gripper_threshold
+        armed = cfg.capture.trigger_window is None or t >= t_f - cfg.capture.trigger_window - 1e-9
+        trigger = captured_at is None and armed and d_est <= cfg.capture.gripper_threshold
 
         # 4. commands
         u, u_ff, q_ref, v_ref = tracker.command(t, q_est, v_est)
@@ -519,9 +520,12 @@ def _keepout_margins(tel: _Telemetry, plans: list[Plan], tmodel: TargetModel, r_
 
 def _momenta(truth: PlanarChaser, data: pin.Data, q: Array, v: Array, target: PlanarBody, xt: Array,
              wheel_inertia: float) -> dict[str, float]:
-    """Angular momenta about the table normal at the trigger, N m s: of both vehicles about their combined CoM
-    (the rotor's spin included), its rotor part, and the target's own spin. After a momentum-conserving grasp and
-    an internal deceleration with the thrusters off, the combined body keeps the first."""
+    """Angular momenta about the table normal at the trigger, N m s, about the two vehicles' combined CoM:
+    ``combined_angular_momentum_at_capture`` with the wheel's rotor counted as locked to the base (the guidance's
+    h_comb of eq. 14, which treats the base torque as external: zero at t_f by design), the rotor's spin relative
+    to the base I_w Omega (the total is their sum), and the target's own spin I_t w_t. After a momentum-conserving
+    grasp and an internal deceleration, thrusters off and the rotor's relative speed held, the combined body keeps
+    the first."""
     p_c, h_c, r_c = truth.momentum(data, q, v)
     m_t = target.mass
     p_t = m_t * xt[3:5]
@@ -530,8 +534,8 @@ def _momenta(truth: PlanarChaser, data: pin.Data, q: Array, v: Array, target: Pl
     r_g = (truth.mass * r_c + m_t * xt[:2]) / M
     P = p_c + p_t
     H_g = h_c + h_t - float(r_g[0] * P[1] - r_g[1] * P[0])
-    rotor = wheel_inertia * (float(v[2]) + float(v[3 + truth.n])) if truth.wheel else 0.0
-    return {"combined_angular_momentum_at_capture": H_g, "rotor_angular_momentum_at_capture": rotor,
+    rotor = wheel_inertia * float(v[3 + truth.n]) if truth.wheel else 0.0
+    return {"combined_angular_momentum_at_capture": H_g - rotor, "wheel_relative_momentum_at_capture": rotor,
             "target_spin_angular_momentum": target.inertia * float(xt[5])}
 
 
@@ -550,7 +554,7 @@ def _replan(cfg: ExperimentConfig, maneuver: str, run: int, t: float, replan: Re
             guid_rows: list[dict[str, Any]], q_est: Array, v_est: Array, pt_e: Array, vt_e: Array, nominal: PlanarChaser,
             tracker: Tracker) -> Plan | None:
     """Hook (a): solve from the estimated state at elapsed time t; returns the new plan in force, or None."""
-    sc, _ = testbed_scenario(cfg, maneuver, q_est[:2], pt_e[:2], float(pt_e[2]), float(vt_e[2]))
+    sc, _ = build_scenario(cfg, maneuver, q_est[:2], pt_e[:2], float(pt_e[2]), float(vt_e[2]))
     frame = GuidanceFrame(pt_e[:2].copy(), plan.frame.alpha)
     sc = sc.model_copy(update={"target": sc.target.model_copy(update={"attitude": tuple(frame.target_quat(float(pt_e[2])))})})
     state = chaser_state_3d(frame, q_est, v_est, nominal.n)

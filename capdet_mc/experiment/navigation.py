@@ -140,7 +140,8 @@ def start_filter(model: LinearModel, truth: Array, rng: np.random.Generator) -> 
 
 
 class PoseSensors:
-    """Motion capture + gyro of one FSS. ``measure(X, Y, psi, psi_dot) -> z [4]``; the bias walks per call."""
+    """Motion capture + gyro of one FSS. ``measure(X, Y, psi, psi_dot) -> z [4]``: the bias takes one random-walk
+    step, then the sample is taken (so the sample of step k carries bias b_k = b_(k-1) + w_k, as the filter models)."""
 
     def __init__(self, nav: NavigationConfig, dt: float, rng: np.random.Generator) -> None:
         self.rng = rng
@@ -150,9 +151,9 @@ class PoseSensors:
         self.walk = np.deg2rad(nav.gyro_bias_walk_deg_s) * np.sqrt(dt)
 
     def measure(self, X: float, Y: float, psi: float, rate: float) -> Array:
+        self.bias += self.walk * float(self.rng.normal())
         z = np.array([X, Y, psi, rate + self.bias]) + self.sig * self.rng.normal(size=4)
         z[2] = float(wrap(z[2]))
-        self.bias += self.walk * float(self.rng.normal())
         return z
 
 

@@ -111,6 +111,7 @@ class PlanReference:
         theta = _cols(traj, "theta_", [str(j + 1) for j in range(n)])
         u_m = _cols(traj, "dtheta_", [str(j + 1) for j in range(n)])
         self.ref = Reference(self.t, q0, w0, theta, u_m)
+        self._last = (q0[-1], w0[-1], theta[-1], u_m[-1])
         self.ctrl = Controls(self.knots, self.f_knots, self.t, _cols(traj, "n0_", "xyz"),
                              _cols(traj, "tau_", [str(j + 1) for j in range(n)]), t_hold_end=self.t_ps)
 
@@ -144,7 +145,10 @@ class PlanReference:
 
     def state(self, t: float) -> tuple[Array, Array]:
         """Planar reference (q, v) at maneuver time t (see the class docstring)."""
-        q0, w0, th, um, _ = self.ref.at(min(max(float(t), self.t[0]), self.t_f))
+        if t >= self.t[-1]:  # the planned capture state itself (Reference.at integrates the last interval's rates)
+            q0, w0, th, um = self._last
+        else:
+            q0, w0, th, um, _ = self.ref.at(max(float(t), self.t[0]))
         psi = float(self.frame.base_yaw(q0))
         rc_g, vc_g = self.com(t)
         rc, vc = self.frame.point_to_table(rc_g), self.frame.vector_to_table(vc_g)

@@ -167,7 +167,7 @@ def start_frame(chaser: ChaserModel, theta0: Array, base: Array, target: Array, 
     return GuidanceFrame(np.asarray(target, float).copy(), alpha), float(np.linalg.norm(com - np.asarray(target, float)))
 
 
-def testbed_scenario(cfg: ExperimentConfig, maneuver: str, base: Array, target: Array, target_yaw: float,
+def build_scenario(cfg: ExperimentConfig, maneuver: str, base: Array, target: Array, target_yaw: float,
                      target_rate: float) -> tuple[Scenario, GuidanceFrame]:
     """The guidance's Scenario for a chaser at rest with its base CoM at table point ``base`` [2] and the target's
     CoM at ``target`` [2], yaw ``target_yaw`` (rad) and spin ``target_rate`` (rad/s, + = counter-clockwise).

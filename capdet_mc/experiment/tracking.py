@@ -6,7 +6,10 @@ multibody dynamics of the nominal chaser (no wheel, the wheel being an actuator 
 
     d/dt [dq; dv] = [[0, I], [dABA/dq, dABA/dv]] [dq; dv] + [[0], [M^-1]] du
 
-with Pinocchio's analytic ABA derivatives, discretised with a zero-order hold at the control period (matrix
+with dABA/dq, dABA/dv by central finite differences of Pinocchio's ABA (step 1e-6) and M^-1 from Pinocchio
+(``computeMinverse``). Pinocchio's analytic ABA / RNEA derivatives are not used: for this composite root joint
+(prismatic X, prismatic Y, revolute Z) they disagree with finite differences (dtau/dv off by about m psi_dot, the
+velocity-product term of a multi-DoF joint). Discretised with a zero-order hold at the control period (matrix
 exponential) and solved by ``scipy.linalg.solve_discrete_are`` with Bryson weights
 (``Q = diag(1 / acceptable error^2)``, ``R = diag(1 / acceptable feedback^2)``, :class:`TrackingConfig`).
 The command is ``u = u_ff(t) - K (x_est - x_ref(t))`` (yaw error wrapped); saturation happens downstream, in
@@ -35,16 +38,21 @@ def bryson_weights(cfg: TrackingConfig, n: int) -> tuple[Array, Array]:
     return np.diag(1.0 / np.square(pos + vel)), np.diag(1.0 / np.square(u))
 
 
-def linearize(model: PlanarChaser, data: pin.Data, q: Array, v: Array, u: Array) -> tuple[Array, Array]:
+def linearize(model: PlanarChaser, data: pin.Data, q: Array, v: Array, u: Array, h: float = 1e-6) -> tuple[Array, Array]:
     """Continuous-time (A [2m x 2m], B [2m x m]) of the planar dynamics about (q, v, u), m = 3 + n (no wheel)."""
-    pin.computeABADerivatives(model.model, data, q, v, u)
     m = model.nv
+    q = np.asarray(q, float)
+    v = np.asarray(v, float)
     A = np.zeros((2 * m, 2 * m))
     A[:m, m:] = np.eye(m)
-    A[m:, :m] = data.ddq_dq
-    A[m:, m:] = data.ddq_dv
+    for i in range(m):
+        e = np.zeros(m)
+        e[i] = h
+        A[m:, i] = (pin.aba(model.model, data, q + e, v, u) - pin.aba(model.model, data, q - e, v, u)) / (2 * h)
+        A[m:, m + i] = (pin.aba(model.model, data, q, v + e, u) - pin.aba(model.model, data, q, v - e, u)) / (2 * h)
+    Minv = pin.computeMinverse(model.model, data, q)
     B = np.zeros((2 * m, m))
-    B[m:] = data.Minv
+    B[m:] = np.triu(Minv) + np.triu(Minv, 1).T
     return A, B
 
 
