@@ -57,3 +57,15 @@ def test_not_a_mapping_and_missing_file(tmp_path: Path) -> None:
         experiment_from_dict([1, 2], "x.yaml")
     with pytest.raises(ConfigError, match="no such file"):
         load_experiment(tmp_path / "nope.yaml")
+
+
+def test_config_that_does_not_fit_the_urdf_or_a_bad_maneuver_is_refused_before_any_run(tmp_path: Path) -> None:
+    from capdet_mc.experiment.run import run_experiment
+
+    with pytest.raises(ConfigError, match="'chaser.initial_joints_deg'"):
+        run_experiment(ExperimentConfig(chaser={"initial_joints_deg": [0.0, 0.0]}), 1, 0, tmp_path)
+    with pytest.raises(ConfigError, match="'navigation.encoder_resolution_arcsec'"):
+        run_experiment(ExperimentConfig(navigation={"encoder_resolution_arcsec": [150.0]}), 1, 0, tmp_path)
+    with pytest.raises(ConfigError, match="--maneuver"):
+        run_experiment(None, 1, 0, tmp_path, "capture_everything")
+    assert not any(tmp_path.iterdir())

@@ -36,7 +36,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from ..config import Scenario
+from ..config import ConfigError, Scenario
 from ..model.chaser import ChaserState
 from ..model.keepout import union_signed_distance
 from ..model.target import TargetModel
@@ -104,7 +104,8 @@ class CaptureRequest:
 
 @dataclass
 class CaptureOutcome:
-    """Hook (b)'s answer: telemetry rows after the trigger (same columns where they apply, plus contact forces),
+    """Hook (b)'s answer: telemetry rows after the trigger (the telemetry's columns where they apply, ``phase`` one of
+    'grasp', 'deceleration', 'drift' (Fig. 13 marks the first 'drift' row), plus the contact force and torque),
     grasp_force_peak (N), combined_rate_deg_s (after the deceleration), status ('captured' or why not)."""
 
     telemetry: pd.DataFrame
@@ -253,6 +254,18 @@ def chaser_state_3d(frame: GuidanceFrame, q: Array, v: Array, n: int) -> ChaserS
 
 
 # --------------------------------------------------------------------------- the run
+def check_against_urdf(cfg: ExperimentConfig) -> PlanarChaser:
+    """The nominal planar chaser of the config; ConfigError (one line) when the config does not fit its URDF."""
+    nominal = PlanarChaser.from_urdf(chaser_urdf(cfg), cfg.chaser.end_effector_link)
+    n = nominal.n
+    for name in ("initial_joints_deg", "grasp_joints_deg"):
+        if len(getattr(cfg.chaser, name)) != n:
+            raise ConfigError(f"field 'chaser.{name}': expected {n} angles (one per joint of {nominal.urdf.name})")
+    if len(cfg.navigation.encoder_resolution_arcsec) != n:
+        raise ConfigError(f"field 'navigation.encoder_resolution_arcsec': expected {n} values (one per joint of {nominal.urdf.name})")
+    return nominal
+
+
 def run_once(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, planner: Planner = solve_maneuver,
              replan: ReplanFn | None = None, capture: CaptureFn | None = None, continue_to_tf: bool = False,
              t_end: float | None = None) -> RunResult:
@@ -268,6 +281,8 @@ def run_once(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, plann
     plans: list[Plan] = []
     try:
         post = _run(cfg, maneuver, run, seed, planner, replan, capture, continue_to_tf, t_end, summary, guid_rows, tel, plans)
+    except ConfigError:
+        raise
     except Exception as e:  # a bug in one run is a visible 'error' run, the campaign goes on
         summary["status"] = "error"
         summary["message"] = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=4).replace("\n", " ")[-800:]
@@ -287,14 +302,10 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     rng_disp, rng_nav_c, rng_nav_t = (np.random.default_rng(s) for s in ss.spawn(3))
     urdf = chaser_urdf(cfg)
     ee = cfg.chaser.end_effector_link
-    nominal = PlanarChaser.from_urdf(urdf, ee)
+    nominal = check_against_urdf(cfg)
     n = nominal.n
     tel.names = telemetry_columns(n)
     theta0 = np.asarray(cfg.chaser.initial_joints_rad, float)
-    if len(theta0) != n or len(cfg.chaser.grasp_joints_deg) != n:
-        from ..config import ConfigError
-
-        raise ConfigError(f"chaser.initial_joints_deg / grasp_joints_deg: expected {n} angles (one per joint)")
     tgt_cfg = cfg.target
     t_izz = float(np.asarray(tgt_cfg.inertia)[2, 2])
     ndata = nominal.new_data()

@@ -183,9 +183,7 @@ class VehicleNavigation:
         if theta is not None:
             res = np.asarray(nav.encoder_resolution_arcsec, float) * ARCSEC
             if len(res) != len(theta):
-                from ..config import ConfigError
-
-                raise ConfigError(f"navigation.encoder_resolution_arcsec: expected {len(theta)} values (one per joint), got {len(res)}")
+                raise ValueError(f"{len(res)} encoder resolutions for {len(theta)} joints")
             self.encoders = Encoders(res)
             acc = np.deg2rad(nav.joint_accel_sigma_deg_s2)
             dots = np.zeros(len(theta)) if theta_dot is None else np.asarray(theta_dot, float)

@@ -31,7 +31,7 @@ from .. import __version__
 from ..files import atomic_write, atomic_write_bytes
 from ..solve import solve_maneuver
 from .config import ExperimentConfig, load_experiment
-from .loop import CaptureFn, Planner, ReplanFn, RunResult, run_once
+from .loop import CaptureFn, Planner, ReplanFn, RunResult, check_against_urdf, run_once
 
 SCHEMA_VERSION = 1
 MANEUVERS = ("capture_detumble", "capture_only")
@@ -70,6 +70,7 @@ def run_experiment(config: ExperimentConfig | str | Path | None, runs: int, seed
         raise ConfigError(f"--maneuver: expected one of {', '.join(MANEUVERS)}, got '{maneuver}'")
     if runs < 1:
         raise ConfigError(f"--runs: expected a positive number of runs, got {runs}")
+    check_against_urdf(cfg)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results: list[RunResult] = [run_once(cfg, maneuver, i, seed, planner=planner, replan=replan, capture=capture, t_end=t_end)
