@@ -36,9 +36,21 @@ class ChaserConfig(_Strict):
     initial_direction: Vec3 = Field((1.0, 0.0, 0.0), description="unit vector target CoM -> chaser CoM")
     initial_joints: list[float] = [math.pi, math.pi / 2, math.pi / 2]
     grasp_joints: list[float] = [-math.pi, math.pi / 4, -math.pi / 4]
+    initial_attitude: tuple[float, float, float, float] | None = Field(
+        None, description="base attitude at the start (x, y, z, w); None = manipulator side facing the target (Table 1)")
+    initial_com_velocity: Vec3 = Field((0.0, 0.0, 0.0), description="CoM velocity at the start, inertial, m/s")
+    initial_base_rate: Vec3 = Field((0.0, 0.0, 0.0), description="base angular velocity at the start, inertial, rad/s")
+    initial_joint_rates: list[float] | None = Field(None, description="joint rates at the start, rad/s; None = at rest")
     keep_out_radius: float | None = Field(
         None, gt=0, description="R_KO, m; None = largest reach over the joint ranges"
     )
+
+    @field_validator("initial_attitude")
+    @classmethod
+    def _unit_quat(cls, v: tuple[float, float, float, float] | None) -> tuple[float, float, float, float] | None:
+        if v is not None and abs(float(np.linalg.norm(v)) - 1.0) > 1e-6:
+            raise ValueError("must be a unit quaternion (x, y, z, w)")
+        return v
 
     @field_validator("initial_direction")
     @classmethod
@@ -122,6 +134,9 @@ class LimitsConfig(_Strict):
     )
     joint_min: list[float] | None = Field(None, description="rad; None = the URDF limits")
     joint_max: list[float] | None = Field(None, description="rad; None = the URDF limits")
+    base_rate_max_deg_s: float | None = Field(
+        None, gt=0, description="|w0| bound, deg/s: enforced at Step 2's nodes, checked over the pre-set period; "
+        "None = no bound (Table 1 has none)")
 
     # Field validators (not a model validator) so that errors are located at the field itself,
     # e.g. 'limits.joint_max', as ConfigError promises.
@@ -148,11 +163,28 @@ class ManeuverConfig(_Strict):
     t_f: float = Field(90.0, gt=0, description="maneuver duration, s")
     kind: Literal["capture_detumble", "capture_only"] = "capture_detumble"
     strategy: Literal["nowait", "wait"] = "nowait"
+    wait_criterion: Literal["search", "u_m_f"] = Field(
+        "search", description="wait: 'search' tries ranked start times until one solves (guidance.wait); "
+        "'u_m_f' starts where the phi-grid |u_m^f| is smallest (the paper's rule, Sec. 4.4)")
     terminal_velocity: Literal["paper", "exact_linear"] = "paper"
     max_preset: float = Field(10.0, gt=0, description="largest pre-set period t_f - t_ps, s")
     capture_window_max: float = Field(300.0, gt=0, description="wait strategy: window cap, s")
     seed: int = Field(0, ge=0, description="root seed of the random target state")
     sample: int = Field(0, ge=0, description="sample index under the root seed")
+    elapsed: float = Field(
+        0.0, ge=0, description="maneuver time already elapsed, s: the chaser's initial state (chaser.initial_*) is at "
+        "this time and the capture stays at t_f (re-planning a maneuver under way, Sec. 6.2); the target's state is "
+        "given at the maneuver's start")
+
+    @field_validator("elapsed")
+    @classmethod
+    def _before_capture(cls, v: float, info: ValidationInfo) -> float:
+        t_f = info.data.get("t_f")
+        if t_f is not None and v >= t_f:
+            raise ValueError("must be < t_f")
+        if v > 0 and info.data.get("strategy") == "wait":
+            raise ValueError("a maneuver under way has started: strategy must be nowait")
+        return v
 
 
 class Step1Config(_Strict):
@@ -164,21 +196,41 @@ class Step1Config(_Strict):
     weight: float = Field(1.0, gt=0, description="W1 = weight * I3")
     interior_separation: Literal["radial", "nearest"] = Field(
         "radial", description="hull iteration: separating plane for seed nodes inside the hull (see keepout.py)")
+    keepout: Literal["continuous", "nodes"] = Field(
+        "continuous", description="keep-out between nodes too (extra times, t_ps, chord inflation; guidance/translation.py) "
+        "or at the nodes only (the paper)")
+    keepout_substeps: int = Field(3, ge=0, description="continuous keep-out: extra constraint times inside each node interval")
 
 
 class Step2Config(_Strict):
     """Knobs of the internal re-configuration SCP (Problem 2)."""
 
     nodes: int = Field(101, ge=5)
-    eps_rel: float = Field(0.02, gt=0)
-    max_iter: int = Field(30, ge=2)
+    eps_rel: float = Field(0.02, gt=0, description="stop the SCP proper when |J_k - J_k-1| <= eps_rel |J_k-1| (eq. 44)")
+    max_iter: int = Field(30, ge=2, description="most subproblems of the SCP proper (the polishing has its own cap)")
     rho_theta_deg: float = Field(0.5, gt=0, description="trust region on theta_m per node, L1, deg (eq. 61)")
     rho_omega_deg_s: float = Field(0.5, gt=0, description="trust region on w0 per node, L1, deg/s (eq. 62)")
     rho_omega_max_deg_s: float = Field(
         16.0, gt=0, description="largest w0 trust region: an infeasible subproblem is re-solved with the w0 trust "
         "region widened by rho_growth up to this (Table 1: rho_w0 >= 0.5 deg/s); = rho_omega_deg_s keeps it fixed")
-    rho_growth: float = Field(4.0, gt=1, description="factor of each widening of the w0 trust region")
+    rho_growth: float = Field(4.0, gt=1, description="factor of each widening of the w0 trust region, and of each "
+                              "shrinking back to rho_omega_deg_s in the iterations after it")
     weight: float = Field(1.0, gt=0, description="W2 = weight * I")
+    defect_tol: float = Field(
+        1e-6, gt=0, description="convergence: the true flow from every node under its held torque lands on the next "
+        "node within this (max norm over attitude rad, joint angles rad, rates rad/s)")
+    rk4_steps: int = Field(2, ge=1, description="least RK4 steps per interval of the shooting flow (Step 1 knots "
+                           "inside an interval add steps)")
+    rk4_max_step: float = Field(0.4, gt=0, description="longest RK4 step of the shooting flow, s")
+    rk4_max_rotation_deg: float = Field(
+        6.0, gt=0, description="RK4 steps short enough that the base turns by at most this per step, deg")
+    polish_factor: float = Field(
+        0.02, gt=0, lt=1, description="once the cost has converged, both trust regions shrink by this per iteration "
+        "until the true flow meets the nodes within defect_tol")
+    polish_iterations: int = Field(
+        6, ge=1, description="most subproblems after the SCP proper (max_iter) for the polishing and any RK4 refinement")
+    joint_path_safety: float = Field(
+        1.25, ge=1, description="factor on the reference's acceleration spread in the joint-limit margin between nodes")
 
     @field_validator("rho_omega_max_deg_s")
     @classmethod
@@ -189,13 +241,87 @@ class Step2Config(_Strict):
         return hi
 
 
+class WaitConfig(_Strict):
+    """Knobs of the wait strategy (Sec. 4.4): the grid of candidate start times over the capture window and the
+    search's budget (see capdet_mc.guidance.wait)."""
+
+    samples: int = Field(61, ge=2, description="candidate start times, evenly spaced over the capture window")
+    max_attempts: int = Field(6, gt=0, description="search: most candidates solved (each costs Step 1, the screen, "
+                              "and Step 2 when Step 1 succeeds)")
+    select: Literal["first", "min_cost"] = Field(
+        "first", description="search: the first feasible start time in rank order, or the cheapest J1 among the "
+        "feasible ones found within the budget")
+
+
+class PhiAlignConfig(_Strict):
+    """Choose the capture attitude's angle phi about the approach axis (Sec. 4.3) to bring a base-frame axis closest
+    to an inertial direction, instead of the paper's smallest |u_m^f| (a planar arm's joint axis along a test
+    table's normal: the smallest |u_m^f| of a planar arm stands its plane vertical)."""
+
+    base_axis: Vec3 = Field(description="base-frame axis, unit")
+    inertial_axis: Vec3 = Field(description="inertial direction, unit")
+
+    @field_validator("base_axis", "inertial_axis")
+    @classmethod
+    def _unit3(cls, v: Vec3) -> Vec3:
+        n = float(np.linalg.norm(v))
+        if n < 1e-9:
+            raise ValueError("must be a non-zero 3-vector")
+        return tuple(float(x) / n for x in v)  # type: ignore[return-value]
+
+    def vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.base_axis, float), np.asarray(self.inertial_axis, float)
+
+
 class GuidanceConfig(_Strict):
     backend: Literal["clarabel", "osqp", "ipopt"] = "clarabel"
     step1: Step1Config = Step1Config()
     step2: Step2Config = Step2Config()
     phi_samples: int = Field(72, ge=4, description="grid of the capture angle phi about the approach axis")
-    wait_samples: int = Field(61, ge=2, description="start times tried over the capture window")
+    phi_align: PhiAlignConfig | None = Field(None, description="phi by alignment instead of the smallest |u_m^f|")
+    wait: WaitConfig = WaitConfig()
     polyhedron_facets: int = Field(32, ge=8, description="osqp: facets of the inscribed norm polyhedra")
+
+
+class DragConfig(_Strict):
+    """Differential drag of the verification simulations (Sec. 5.2): the target's drag, 1/2 rho Cd A v^2 along
+    minus its orbital velocity, felt by a drag-free chaser (the worst case). Defaults: the paper's at 500 km."""
+
+    density: float = Field(1e-11, gt=0, description="atmospheric density, kg/m^3")
+    drag_coefficient: float = Field(2.2, gt=0, description="the target's C_d")
+    area: float = Field(12.0, gt=0, description="the target's cross-section, m^2")
+    target_mass: float | None = Field(None, gt=0, description="kg; None = target.mass")
+
+
+class OrbitConfig(_Strict):
+    """The target's circular orbit for the verification simulations (Sec. 5.2, assumption A.2): Clohessy-Wiltshire
+    relative motion in the plan's inertial axes (capdet_mc/verification/orbit.py), optionally differential drag."""
+
+    altitude_km: float = Field(gt=0, description="circular orbit altitude above the Earth's equatorial radius, km")
+    normal: Vec3 = Field((0.0, 0.0, 1.0), description="orbit normal in the plan's inertial axes")
+    radial: Vec3 = Field((1.0, 0.0, 0.0), description="radial (zenith) direction at maneuver start, plan axes; "
+                         "its component along the normal is removed")
+    drag: DragConfig | None = Field(None, description="differential drag; None = none")
+
+    @field_validator("normal")
+    @classmethod
+    def _unit_normal(cls, v: Vec3) -> Vec3:
+        n = float(np.linalg.norm(v))
+        if n < 1e-9:
+            raise ValueError("must be a non-zero 3-vector")
+        return tuple(float(x) / n for x in v)  # type: ignore[return-value]
+
+    @field_validator("radial")
+    @classmethod
+    def _radial_in_plane(cls, v: Vec3, info: ValidationInfo) -> Vec3:
+        normal = info.data.get("normal")
+        a = np.asarray(v, float)
+        if normal is not None:
+            a = a - float(a @ np.asarray(normal)) * np.asarray(normal)
+        n = float(np.linalg.norm(a))
+        if n < 1e-9 * max(float(np.linalg.norm(v)), 1.0):
+            raise ValueError("must be a 3-vector not parallel to the orbit normal")
+        return tuple(float(x) / n for x in a)  # type: ignore[return-value]
 
 
 class VerifyConfig(_Strict):
@@ -205,6 +331,41 @@ class VerifyConfig(_Strict):
     tracking_bandwidth: float = Field(1.0, gt=0, description="closed loop: natural frequency of the tracking law, rad/s")
     control_rate_hz: float = Field(10.0, gt=0, description="closed loop: sample rate of the tracking law, Hz")
     rtol: float = Field(1e-7, gt=0, description="relative tolerance of the verification integrators")
+    ee_tolerance: float = Field(0.01, gt=0, description="verified: tracking ends within this of the fixture, m")
+    momentum_tolerance_rel: float = Field(
+        0.01, gt=0, description="verified: simulated h_comb within this fraction of |h_r| of the planned h_comb")
+    momentum_tolerance_abs: float = Field(
+        1e-3, ge=0, description="verified: plus this absolute allowance, N m s (a target that does not tumble)")
+    max_saturated_fraction: float = Field(
+        0.05, ge=0, le=1, description="verified: largest share of tracking control samples with a saturated command")
+    orbit: OrbitConfig | None = Field(
+        None, description="relative orbital dynamics (and drag) in both simulations; None = none (assumption A.2)")
+
+
+class PostCaptureConfig(_Strict):
+    """The capture itself (Sec. 3.3), simulated after every feasible solve (:mod:`capdet_mc.verification.postcapture`).
+
+    At t_f the gripper closes: the end-effector frame and the grapple fixture frame are joined by a stiff, damped
+    6-DoF spring-damper, unstretched at the relative pose of the closing instant. The joints then decelerate to rest
+    over ``deceleration_s`` and are held; the base is free (f0 = 0, n0 = 0); the combined body drifts for ``drift_s``.
+    The contact defaults are our choice of a compliant gripper interface (1 cm under 100 N, 1 deg under 17 N m)
+    with damping that gives every mode of the grasp a damping ratio of at least ~0.37 on the paper chaser and
+    target (modes 0.75-5 Hz; the closing transient decays in ~0.5 s)."""
+
+    enabled: bool = Field(True, description="simulate the grasp, the deceleration and the drift for a feasible solve")
+    deceleration_s: float = Field(5.0, gt=0, description="joints from u_m(t_f) to rest in this time, s (Table 3)")
+    profile: Literal["constant", "smooth"] = Field(
+        "constant", description="deceleration profile: constant (Sec. 3.3) or smooth (half cosine: zero acceleration at both ends)")
+    drift_s: float = Field(5.0, ge=0, description="free drift of the combined body after the deceleration, s")
+    stiffness: float = Field(1.0e4, gt=0, description="grasp contact, translational stiffness, N/m")
+    damping: float = Field(600.0, ge=0, description="grasp contact, translational damping, N s/m")
+    rotational_stiffness: float = Field(1.0e3, gt=0, description="grasp contact, rotational stiffness, N m/rad")
+    rotational_damping: float = Field(200.0, ge=0, description="grasp contact, rotational damping, N m s/rad")
+    sample_hz: float = Field(
+        100.0, gt=0, description="sampling of loads and histories, Hz (raised to 20 samples per period of the fastest contact mode)")
+    coarse_sample_hz: float = Field(
+        10.0, gt=0, description="sampling outside the closing and stopping transients (5 contact decay times each), Hz")
+    rtol: float = Field(1e-7, gt=0, le=1e-4, description="relative tolerance of the integrator (RK45; atol = 0.1 rtol, SI)")
 
 
 class Scenario(_Strict):
@@ -215,10 +376,11 @@ class Scenario(_Strict):
     maneuver: ManeuverConfig = ManeuverConfig()
     guidance: GuidanceConfig = GuidanceConfig()
     verify: VerifyConfig = VerifyConfig()
+    post_capture: PostCaptureConfig = PostCaptureConfig()
 
 
 # --------------------------------------------------------------------------- loading
-_DEG_FIELDS = {"rho_theta_deg", "rho_omega_deg_s", "rate_deg_s"}
+_DEG_FIELDS = {"rho_theta_deg", "rho_omega_deg_s", "rate_deg_s", "rk4_max_rotation_deg"}
 
 
 def _convert_deg(data: Any, source: str = "<scenario>", prefix: str = "") -> Any:

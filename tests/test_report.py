@@ -54,7 +54,7 @@ overrides:
   guidance.step1.nodes: 21
   guidance.step2.nodes: 21
   guidance.phi_samples: 12
-  guidance.wait_samples: 7
+  guidance.wait.samples: 7
   verify.forward_simulation: false
 root_seed: 7
 time_limit: 120
@@ -150,6 +150,8 @@ def _step_of(row: pd.Series) -> str:
     if row["status"] != "infeasible":
         return row["status"]
     fs = str(row["failed_step"] or "")
+    if fs in ("terminal", "preset"):
+        return f"infeasible_{fs}"
     if "1" in fs or row["step1_status"] == "infeasible":
         return "infeasible_step1"
     if "2" in fs or row["step2_status"] == "infeasible":
@@ -170,6 +172,7 @@ def _valid_png(p: Path) -> None:
 
 
 # --------------------------------------------------------------------------- outputs
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_report_writes_index_and_valid_figures(report: Path) -> None:
     md = (report / "report.md").read_text()
     html = (report / "report.html").read_text()
@@ -208,6 +211,7 @@ def test_wilson_reference_values() -> None:
 
 
 # --------------------------------------------------------------------------- numbers
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_fig7a_feasibility_equals_pandas(report: Path, rows: pd.DataFrame) -> None:
     t = table(report, "fig7a_feasibility_vs_rate")
     assert len(t) == 4
@@ -225,6 +229,7 @@ def test_fig7a_feasibility_equals_pandas(report: Path, rows: pd.DataFrame) -> No
         assert (r["ci95_lo_pct"], r["ci95_hi_pct"]) == pytest.approx((100 * lo, 100 * hi))
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_heatmap_equals_pandas(report: Path, rows: pd.DataFrame) -> None:
     t = table(report, "feasibility_heatmap")
     assert len(t) == 8
@@ -236,6 +241,7 @@ def test_heatmap_equals_pandas(report: Path, rows: pd.DataFrame) -> None:
         assert r["feasible_pct"] == pytest.approx(100 * k / n)
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_status_per_cell_equals_pandas(report: Path, rows: pd.DataFrame, campaign: Path) -> None:
     t = table(report, "status_by_cell")
     samples = json.loads((campaign / "_campaign.json").read_text())["samples"]
@@ -251,6 +257,7 @@ def test_status_per_cell_equals_pandas(report: Path, rows: pd.DataFrame, campaig
     assert total["done"] == len(rows) and total["feasible"] == int((rows["status"] == "feasible").sum())
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_fig8_fig9_means_equal_pandas(report: Path, rows: pd.DataFrame) -> None:
     feas = rows[rows["status"] == "feasible"]
     assert len(feas) > 0, "the tiny campaign should hold at least one feasible maneuver"
@@ -266,6 +273,7 @@ def test_fig8_fig9_means_equal_pandas(report: Path, rows: pd.DataFrame) -> None:
                 assert r.iloc[0]["n"] == e["size"]
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_fig10_relative_cost_change_equals_pandas(report: Path, rows: pd.DataFrame) -> None:
     feas = rows[rows["status"] == "feasible"]
     for step in (1, 2):
@@ -287,6 +295,7 @@ def test_fig10_relative_cost_change_equals_pandas(report: Path, rows: pd.DataFra
     assert "step 1 0.01 %" in md and "step 2 2 %" in md  # Table 1 thresholds, from _campaign.json
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_fig7b_bins_recount(report: Path, rows: pd.DataFrame) -> None:
     t = table(report, "fig7b_feasibility_vs_hr")
     x = rows["h_r_normalized"] * 180 / math.pi
@@ -298,6 +307,7 @@ def test_fig7b_bins_recount(report: Path, rows: pd.DataFrame) -> None:
         assert r["feasible"] == int((g["status"] == "feasible").sum())
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_timing_and_mismatch_quantiles(report: Path, rows: pd.DataFrame) -> None:
     t = table(report, "solve_time")
     for step in (1, 2):
@@ -313,9 +323,10 @@ def test_timing_and_mismatch_quantiles(report: Path, rows: pd.DataFrame) -> None
             assert r["n"] == g[col].notna().sum()
 
 
-def test_plans_the_tracking_check_misses_are_counted(campaign: Path, tmp_path: Path) -> None:
-    """Feasible plans whose closed-loop check ends > 1 cm from the fixture are shown per cell, never hidden.
-    The tiny campaign ran without simulation, so its part files get tracking errors written in (same schema)."""
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
+def test_plans_failing_the_verdict_are_counted(campaign: Path, tmp_path: Path) -> None:
+    """Feasible plans the tracking check does not verify are shown per cell with their reason, never hidden. The tiny
+    campaign ran without simulation, so its part files get verdicts and tracking errors written in (same schema)."""
     import pyarrow.parquet as pq
 
     copy = tmp_path / "tracked"
@@ -325,30 +336,39 @@ def test_plans_the_tracking_check_misses_are_counted(campaign: Path, tmp_path: P
         t = pq.read_table(part)
         df = t.to_pandas()
         feas = df["status"] == "feasible"
-        df.loc[feas, "cl_ee_position_error"] = rng.choice([2e-4, 0.05], size=int(feas.sum()))
+        err = rng.choice([2e-4, 0.05], size=int(feas.sum()))
+        df.loc[feas, "cl_ee_position_error"] = err
+        df.loc[feas, "cl_h_comb_error"] = 0.0
+        df.loc[feas, "cl_saturated_fraction"] = 0.0
+        df["verified"] = df["verified"].astype(object)
+        df.loc[feas, "verified"] = err < 0.01
         pq.write_table(type(t).from_pandas(df, schema=t.schema, preserve_index=False), part)
     out = tmp_path / "rep"
     r = run_cli("report", copy, "--out", out)
     assert r.returncode == 0, r.stderr
-    got = table(out, "tracking_missed")
+    got = table(out, "verification_failures")
     rows = pd.read_parquet(copy)
     feas = rows[rows["status"] == "feasible"]
     for (strategy, rate), g in feas.groupby(["strategy", "rate_deg_s"]):
         r_ = got[(got["strategy"] == strategy) & np.isclose(got["rate_deg_s"], rate)].iloc[0]
-        assert r_["feasible"] == len(g)
-        assert r_["tracking_missed"] == int((g["cl_ee_position_error"] > 0.01).sum())
-    assert got["tracking_missed"].sum() > 0
-    f7 = table(out, "fig7a_feasibility_vs_rate")
+        missed = int((g["cl_ee_position_error"] > 0.01).sum())
+        assert (r_["checked"], r_["failed"], r_["position_miss"]) == (len(g), missed, missed)
+        assert r_["momentum_miss"] == 0 and r_["saturated"] == 0 and r_["recomputed_disagrees"] == 0
+    assert got["failed"].sum() > 0
+    f7 = table(out, "fig7a_verified")
     for (strategy, rate), g in rows.groupby(["strategy", "rate_deg_s"]):
         r_ = f7[(f7["strategy"] == strategy) & np.isclose(f7["rate_deg_s"], rate)].iloc[0]
         ok = (g["status"] == "feasible") & (g["cl_ee_position_error"] <= 0.01)
-        assert r_["tracked"] == int(ok.sum())
-        assert r_["tracked_pct"] == pytest.approx(100.0 * ok.sum() / g["status"].isin(DECIDED).sum())
+        assert r_["verified"] == int(ok.sum()) and r_["feasible"] == int((g["status"] == "feasible").sum())
+        assert r_["verified_pct"] == pytest.approx(100.0 * ok.sum() / g["status"].isin(DECIDED).sum())
+    assert "tracked" not in table(out, "fig7a_feasibility_vs_rate")  # one notion: the verdict
     text = (out / "report.md").read_text()
-    assert f"1 cm from the fixture: {int(got['tracking_missed'].sum())} of {len(feas)}" in text
+    assert f"Feasible plans that fail the verdict: **{int(got['failed'].sum())} of {len(feas)}**" in text
+    _valid_png(out / "figures" / "fig7a_verified.png")
 
 
 # --------------------------------------------------------------------------- partial and degenerate campaigns
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_partial_campaign_counts_missing_per_cell(partial: Path, tmp_path: Path) -> None:
     folder = tmp_path / "partial"
     shutil.copytree(partial, folder)
@@ -378,6 +398,7 @@ def test_partial_campaign_counts_missing_per_cell(partial: Path, tmp_path: Path)
         assert c["missing"] == 4 - int(have7.get((c["strategy"], c["rate_deg_s"]), 0))
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_single_strategy_single_tf_campaign_reports(single: Path, tmp_path: Path) -> None:
     out = tmp_path / "rep"
     r = run_cli("report", single, "--out", out)
@@ -406,6 +427,7 @@ def test_single_strategy_single_tf_campaign_reports(single: Path, tmp_path: Path
     assert set(mm["terminal_velocity"]) == {"paper", "exact_linear"}
 
 
+@pytest.mark.slow  # runs real campaigns in subprocesses (`capdet-mc run`)
 def test_runner_failures_are_visible_never_infeasible(single: Path, tmp_path: Path) -> None:
     out = tmp_path / "rep"
     assert run_cli("report", single, "--out", out).returncode == 0

@@ -15,18 +15,38 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   (attitude, xyzw) and ``target_w_{x,y,z}`` (inertial angular velocity, rad/s);
 * outcome: ``status`` (one of :data:`STATUSES`), ``failed_step``, ``step{1,2}_status``,
   ``step{1,2}_cost``, ``step{1,2}_iterations``, ``step{1,2}_cost_history`` (list<double>),
-  ``t_start``, ``t_ps``, ``phi``;
+  ``t_start``, ``t_ps``, ``phi``; the wait strategy's ``wait_criterion`` (null for nowait), ``wait_attempts``
+  (candidate start times solved), ``wait_window`` (s) and ``wait_json`` (every candidate: start time, its
+  ranking proxy |v_c^f|, screen and outcome);
 * capture quantities: ``u_m_f_norm``, ``contact_linear_mismatch``, ``contact_angular_mismatch``,
   ``h_r_norm``, ``h_r_normalized`` (|h_r| / chaser's largest principal moment, rad/s, Fig. 7B),
-  ``h_comb_norm``;
+  ``h_comb_norm``, ``v_c_f_norm`` (|v_c^f| of eq. 23, m/s);
 * forward-simulation check (open loop, planned controls): ``sim_ee_position_error`` (m),
   ``sim_ee_velocity_error`` (m/s), ``sim_ee_angular_velocity_error`` (rad/s), ``sim_h_comb_norm``,
   ``sim_com_position_error``, ``sim_com_velocity_error``, ``sim_base_attitude_error`` (rad),
   ``sim_joint_error`` (rad); the same ``cl_*`` for the closed-loop tracking simulation plus
-  ``cl_peak_control_fraction``; ``capture_json`` / ``verification_json`` hold the solver's
+  ``cl_peak_control_fraction``, ``cl_saturated_fraction``, ``cl_h_comb_error``; ``verified`` (the plan's verdict,
+  :func:`capdet_mc.verification.checks.verdict`; null when tracking did not run);
+  ``step2_trust_region_widenings``; ``step2_dynamics_residual`` (largest defect of a node against the true flow,
+  rad, rad/s), ``step2_momentum_residual`` (N m s) and ``_rel`` (the angular-momentum balance between Step 2's
+  rows, accumulated; of max |h_c|); ``capture_json`` / ``verification_json`` hold the solver's
   capture and verification blocks verbatim;
+* post-capture simulation (:mod:`capdet_mc.verification.postcapture`; null when it did not run):
+  ``pc_start`` ("tracking" | "plan"), ``pc_grasp_force_peak`` (N), ``pc_grasp_torque_peak`` (N m),
+  ``pc_grasp_force_decel`` / ``pc_grasp_torque_decel`` (the same once the closing transient has decayed),
+  ``pc_joint_torque_ratio`` (largest |tau_i| / limit_i during the deceleration, > 1 = limits exceeded),
+  ``pc_joint_torque_decel_ratio`` (the same once settled), ``pc_joint_torque_peak`` (list<double>, N m per joint),
+  ``pc_combined_rate_deg_s`` (the combined body's rate after the deceleration), ``pc_combined_rate_rel`` (that
+  rate over the target's initial rate ``rate_deg_s``), ``pc_relative_rate`` (rad/s, residual vibration between
+  the bodies then), ``pc_joint_angle_margin`` (rad), ``pc_momentum_error``, ``pc_contact_linear_mismatch``
+  (m/s) and ``pc_contact_angular_mismatch`` (rad/s) at closure, ``pc_json`` (the summary's block verbatim);
+* keep-out and disturbances: ``step1_keepout_intrusion`` (m, the largest depth of the keep-out sphere in the
+  target between Step 1's nodes), ``budget_cw_500km``, ``budget_cw_geo`` (the paper's relative orbital
+  dynamics estimate 3 n^2 r + 2 n r_dot over the plan, as a share of F_max / m_c), ``budget_tidal_500km``
+  (2 n^2 max r, the tidal term acting in the plan's inertial axes), ``budget_drag`` (worst-case differential
+  drag at 500 km) (:mod:`capdet_mc.verification.orbit`; feasible plans only);
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
-  solver), ``terminal_time``, ``preset_time``, ``verify_time``, ``total_time`` (the solver's own total) and
+  solver), ``terminal_time``, ``preset_time``, ``verify_time``, ``post_capture_time``, ``total_time`` (the solver's own total) and
   ``wall_time`` (the job as measured by the campaign runner, including process overhead),
   ``solver_cpu_time`` (CPU seconds the solver process used for the job: ``wall_time`` much larger
   means the machine was oversubscribed);
@@ -42,13 +62,19 @@ is the job's result (:func:`capdet_mc.campaign.store.read_results` keeps only th
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from datetime import UTC, datetime
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
-SCHEMA_VERSION = 1
+from ..maneuver.summary import SCHEMA_VERSION as SUMMARY_SCHEMA_VERSION
+from ..maneuver.summary import Summary
+
+#: One schema version for summary.json and the Parquet rows (history in capdet_mc.maneuver.summary).
+SCHEMA_VERSION = SUMMARY_SCHEMA_VERSION
 
 #: Terminal statuses. The first three come from the solver, the last three from the runner.
 SOLVER_STATUSES = ("feasible", "infeasible", "not_converged")
@@ -64,93 +90,54 @@ _S = pa.string()
 _I = pa.int32()
 _L = pa.int64()
 
+def _fields(kind: pa.DataType, *names: str) -> list[pa.Field]:
+    return [pa.field(n, kind) for n in names]
+
+
 SCHEMA = pa.schema(
     [
         # identity and cell axes
-        pa.field("key", _S, nullable=False),
-        pa.field("campaign", _S),
-        pa.field("cell", _S),
-        pa.field("t_f", _F),
-        pa.field("rate_deg_s", _F),
-        pa.field("strategy", _S),
-        pa.field("maneuver", _S),
-        pa.field("backend", _S),
-        pa.field("terminal_velocity", _S),
-        pa.field("sample", _L),
-        pa.field("seed", _L),
+        pa.field("key", _S, nullable=False), *_fields(_S, "campaign", "cell"), *_fields(_F, "t_f", "rate_deg_s"),
+        *_fields(_S, "strategy", "wait_criterion", "maneuver", "backend", "terminal_velocity"), *_fields(_L, "sample", "seed"),
         pa.field("axes_json", _S),
         # target initial state (t = 0, start of the capture window)
-        pa.field("target_q_x", _F),
-        pa.field("target_q_y", _F),
-        pa.field("target_q_z", _F),
-        pa.field("target_q_w", _F),
-        pa.field("target_w_x", _F),
-        pa.field("target_w_y", _F),
-        pa.field("target_w_z", _F),
+        *_fields(_F, "target_q_x", "target_q_y", "target_q_z", "target_q_w", "target_w_x", "target_w_y", "target_w_z"),
         # outcome
-        pa.field("status", _S, nullable=False),
-        pa.field("failed_step", _S),
-        pa.field("t_start", _F),
-        pa.field("t_ps", _F),
-        pa.field("phi", _F),
-        pa.field("step1_status", _S),
-        pa.field("step2_status", _S),
-        pa.field("step1_cost", _F),
-        pa.field("step2_cost", _F),
-        pa.field("step1_iterations", _I),
-        pa.field("step2_iterations", _I),
-        pa.field("step1_cost_history", pa.list_(_F)),
-        pa.field("step2_cost_history", pa.list_(_F)),
+        pa.field("status", _S, nullable=False), pa.field("failed_step", _S), *_fields(_F, "t_start", "t_ps", "phi"),
+        pa.field("wait_attempts", _I), pa.field("wait_window", _F), pa.field("wait_json", _S),
+        *_fields(_S, "step1_status", "step2_status"), *_fields(_F, "step1_cost", "step2_cost"),
+        *_fields(_I, "step1_iterations", "step2_iterations"), *_fields(pa.list_(_F), "step1_cost_history", "step2_cost_history"),
         # capture quantities
-        pa.field("u_m_f_norm", _F),
-        pa.field("contact_linear_mismatch", _F),
-        pa.field("contact_angular_mismatch", _F),
-        pa.field("h_r_norm", _F),
-        pa.field("h_r_normalized", _F),
-        pa.field("h_comb_norm", _F),
+        *_fields(_F, "u_m_f_norm", "contact_linear_mismatch", "contact_angular_mismatch", "h_r_norm", "h_r_normalized", "h_comb_norm",
+                 "v_c_f_norm"),
         # forward-simulation verification
-        pa.field("sim_ee_position_error", _F),
-        pa.field("sim_ee_velocity_error", _F),
-        pa.field("sim_ee_angular_velocity_error", _F),
-        pa.field("sim_h_comb_norm", _F),
-        pa.field("sim_com_position_error", _F),
-        pa.field("sim_com_velocity_error", _F),
-        pa.field("sim_base_attitude_error", _F),
-        pa.field("sim_joint_error", _F),
+        *_fields(_F, "sim_ee_position_error", "sim_ee_velocity_error", "sim_ee_angular_velocity_error", "sim_h_comb_norm",
+            "sim_com_position_error", "sim_com_velocity_error", "sim_base_attitude_error", "sim_joint_error"),
         # closed-loop (computed-torque tracking) verification, when the solver ran it
-        pa.field("cl_ee_position_error", _F),
-        pa.field("cl_ee_velocity_error", _F),
-        pa.field("cl_ee_angular_velocity_error", _F),
-        pa.field("cl_h_comb_norm", _F),
-        pa.field("cl_com_position_error", _F),
-        pa.field("cl_peak_control_fraction", _F),
+        *_fields(_F, "cl_ee_position_error", "cl_ee_velocity_error", "cl_ee_angular_velocity_error", "cl_h_comb_norm",
+            "cl_com_position_error", "cl_peak_control_fraction", "cl_saturated_fraction", "cl_h_comb_error"),
+        pa.field("verified", pa.bool_()), pa.field("step2_trust_region_widenings", _I),
+        *_fields(_F, "step2_dynamics_residual", "step2_momentum_residual", "step2_momentum_residual_rel"),
+        # post-capture simulation (grasp, deceleration, drift), when the solver ran it
+        pa.field("pc_start", _S),
+        *_fields(_F, "pc_grasp_force_peak", "pc_grasp_torque_peak", "pc_grasp_force_decel", "pc_grasp_torque_decel",
+                 "pc_joint_torque_ratio", "pc_joint_torque_decel_ratio"),
+        pa.field("pc_joint_torque_peak", pa.list_(_F)),
+        *_fields(_F, "pc_combined_rate_deg_s", "pc_combined_rate_rel", "pc_relative_rate", "pc_joint_angle_margin",
+                 "pc_momentum_error", "pc_contact_linear_mismatch", "pc_contact_angular_mismatch"),
+        pa.field("pc_json", _S),
+        # keep-out between the nodes (Step 1) and the disturbance budget (assumption A.2)
+        *_fields(_F, "step1_keepout_intrusion", "budget_cw_500km", "budget_cw_geo", "budget_tidal_500km", "budget_drag"),
         # the solver's capture and verification blocks verbatim (JSON), for anything not a column
-        pa.field("capture_json", _S),
-        pa.field("verification_json", _S),
+        *_fields(_S, "capture_json", "verification_json"),
         # timings, s
-        pa.field("step1_solve_time", _F),
-        pa.field("step2_solve_time", _F),
-        pa.field("step1_solver_time", _F),
-        pa.field("step2_solver_time", _F),
-        pa.field("terminal_time", _F),
-        pa.field("preset_time", _F),
-        pa.field("verify_time", _F),
-        pa.field("total_time", _F),
-        pa.field("wall_time", _F),
-        pa.field("solver_cpu_time", _F),
+        *_fields(_F, "step1_solve_time", "step2_solve_time", "step1_solver_time", "step2_solver_time", "terminal_time", "preset_time",
+            "verify_time", "post_capture_time", "total_time", "wall_time", "solver_cpu_time"),
         # resources of the solver process that ran the job (benchmarks: memory must stay flat)
-        pa.field("solver_rss_mb", _F),
-        pa.field("solver_peak_rss_mb", _F),
-        pa.field("solver_process_jobs", _I),
-        pa.field("solver_pid", _L),
+        *_fields(_F, "solver_rss_mb", "solver_peak_rss_mb"), pa.field("solver_process_jobs", _I), pa.field("solver_pid", _L),
         # provenance
-        pa.field("message", _S),
-        pa.field("host", _S),
-        pa.field("code_version", _S),
-        pa.field("attempt", _I),
-        pa.field("finished_at", pa.timestamp("ms", tz="UTC")),
-        pa.field("summary_schema_version", _I),
-        pa.field("schema_version", _I, nullable=False),
+        *_fields(_S, "message", "host", "code_version"), pa.field("attempt", _I), pa.field("finished_at", pa.timestamp("ms", tz="UTC")),
+        pa.field("summary_schema_version", _I), pa.field("schema_version", _I, nullable=False),
     ],
     metadata={"capdet_mc.schema_version": str(SCHEMA_VERSION)},
 )
@@ -168,6 +155,7 @@ NONDETERMINISTIC_COLUMNS = frozenset(
         "terminal_time",
         "preset_time",
         "verify_time",
+        "post_capture_time",
         "total_time",
         "wall_time",
         "solver_cpu_time",
@@ -186,62 +174,6 @@ DETERMINISTIC_COLUMNS: tuple[str, ...] = tuple(c for c in COLUMNS if c not in NO
 
 
 # --------------------------------------------------------------------------- row building
-def _num(x: Any) -> float | None:
-    if x is None:
-        return None
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v
-
-
-def _int(x: Any) -> int | None:
-    if x is None:
-        return None
-    try:
-        return int(x)
-    except (TypeError, ValueError):
-        return None
-
-
-def _str(x: Any) -> str | None:
-    return None if x is None else str(x)
-
-
-def _get(d: Any, *path: str) -> Any:
-    for p in path:
-        if not isinstance(d, dict):
-            return None
-        d = d.get(p)
-    return d
-
-
-def _history(x: Any) -> list[float] | None:
-    if x is None:
-        return None
-    try:
-        return [float(v) for v in x]
-    except (TypeError, ValueError):
-        return None
-
-
-def _json(x: Any) -> str | None:
-    if x is None:
-        return None
-    try:
-        return json.dumps(x, sort_keys=True, separators=(",", ":"), default=_json_default)
-    except (TypeError, ValueError):
-        return None
-
-
-def _json_default(o: Any) -> Any:
-    tolist = getattr(o, "tolist", None)
-    if callable(tolist):
-        return tolist()
-    raise TypeError(type(o).__name__)
-
-
 def empty_row() -> dict[str, Any]:
     """Every column set to None (schema_version set)."""
     row: dict[str, Any] = dict.fromkeys(COLUMNS)
@@ -272,6 +204,7 @@ def base_row(
         t_f=float(scenario.maneuver.t_f),
         rate_deg_s=float(scenario.target.rate_deg_s),
         strategy=str(scenario.maneuver.strategy),
+        wait_criterion=str(scenario.maneuver.wait_criterion) if scenario.maneuver.strategy == "wait" else None,
         maneuver=str(scenario.maneuver.kind),
         backend=str(scenario.guidance.backend),
         terminal_velocity=str(scenario.maneuver.terminal_velocity),
@@ -288,48 +221,77 @@ def base_row(
     return row
 
 
-def summary_to_row(row: dict[str, Any], summary: dict[str, Any]) -> dict[str, Any]:
-    """Fill ``row`` (from :func:`base_row`) with the solver's summary dict; returns ``row``."""
-    status = summary.get("status")
-    if status not in STATUSES:
-        status = "error"
-    row["status"] = status
-    row["failed_step"] = _str(summary.get("failed_step"))
-    row["message"] = _str(summary.get("message"))
-    row["summary_schema_version"] = _int(summary.get("schema_version"))
-    row["t_start"] = _num(summary.get("t_start"))
-    row["t_ps"] = _num(summary.get("t_ps"))
-    for step in ("step1", "step2"):
-        st = _get(summary, "steps", step)
-        row[f"{step}_status"] = _str(_get(st, "status"))
-        row[f"{step}_cost"] = _num(_get(st, "cost"))
-        row[f"{step}_iterations"] = _int(_get(st, "iterations"))
-        row[f"{step}_cost_history"] = _history(_get(st, "cost_history"))
-        row[f"{step}_solve_time"] = _num(_get(st, "solve_time"))
-        row[f"{step}_solver_time"] = _num(_get(st, "solver_time"))
-    cap = summary.get("capture")
-    for col in (
-        "u_m_f_norm",
-        "contact_linear_mismatch",
-        "contact_angular_mismatch",
-        "h_r_norm",
-        "h_r_normalized",
-        "h_comb_norm",
-        "phi",
-    ):
-        row[col] = _num(_get(cap, col))
-    ver = summary.get("verification")
-    for prefix, block in (("sim", ver), ("cl", _get(ver, "closed_loop"))):
-        if not isinstance(block, dict):
-            continue
-        for k, v in block.items():
-            col = f"{prefix}_h_comb_norm" if k == "h_comb_norm_sim" else f"{prefix}_{k}"
-            if col in _COLUMN_SET and isinstance(v, int | float) and not isinstance(v, bool):
-                row[col] = float(v)
-    row["capture_json"] = _json(cap)
-    row["verification_json"] = _json(ver)
-    for col in ("terminal", "preset", "verify", "total"):
-        row[f"{col}_time"] = _num(_get(summary, "timing", col))
+_VERIFICATION_COLUMNS = ("ee_position_error", "ee_velocity_error", "ee_angular_velocity_error", "com_position_error",
+                         "com_velocity_error", "base_attitude_error", "joint_error", "h_comb_error",
+                         "peak_control_fraction", "saturated_fraction")
+
+
+def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
+    """Fill ``row`` (from :func:`base_row`) with a maneuver's typed summary; returns ``row``."""
+    row["status"] = summary.status
+    row["failed_step"] = summary.failed_step
+    row["message"] = summary.message
+    row["summary_schema_version"] = summary.schema_version
+    row["t_start"] = summary.t_start
+    row["t_ps"] = summary.t_ps
+    for name in ("step1", "step2"):
+        st = getattr(summary.steps, name)
+        row[f"{name}_status"] = st.status
+        row[f"{name}_cost"] = st.cost
+        row[f"{name}_iterations"] = st.iterations
+        row[f"{name}_cost_history"] = list(st.cost_history) if st.status is not None else None
+        row[f"{name}_solve_time"] = st.solve_time
+        row[f"{name}_solver_time"] = st.solver_time
+    s2 = summary.steps.step2
+    row["step2_trust_region_widenings"] = s2.trust_region_widenings if s2.status else None
+    row["step2_dynamics_residual"] = s2.dynamics_residual
+    row["step2_momentum_residual"] = s2.momentum_residual
+    row["step2_momentum_residual_rel"] = s2.momentum_residual_rel
+    cap = summary.capture
+    if cap is not None:
+        for col in ("u_m_f_norm", "contact_linear_mismatch", "contact_angular_mismatch", "h_r_norm", "h_r_normalized",
+                    "h_comb_norm", "phi"):
+            row[col] = getattr(cap, col)
+        row["v_c_f_norm"] = float(np.linalg.norm(cap.v_c_f))
+        row["capture_json"] = cap.model_dump_json()
+    ver = summary.verification
+    if ver is not None:
+        for prefix, block in (("sim", ver.open_loop), ("cl", ver.closed_loop)):
+            if block is None:
+                continue
+            row[f"{prefix}_h_comb_norm"] = block.h_comb_norm_sim
+            for k in _VERIFICATION_COLUMNS:
+                col = f"{prefix}_{k}"
+                if col in _COLUMN_SET:
+                    row[col] = getattr(block, k)
+        row["verification_json"] = ver.model_dump_json()
+    row["verified"] = summary.verified
+    if summary.wait is not None:
+        row["wait_attempts"] = len(summary.wait.candidates)
+        row["wait_window"] = summary.wait.window
+        wait = dataclasses.asdict(summary.wait)
+        for cand in wait["candidates"]:
+            cand.pop("seconds")  # timings are not part of a row's deterministic content (see total_time)
+        row["wait_json"] = json.dumps(wait, separators=(",", ":"))
+    pc = summary.post_capture
+    if pc is not None:
+        row["pc_start"] = pc.start
+        for col in ("grasp_force_peak", "grasp_torque_peak", "grasp_force_decel", "grasp_torque_decel", "combined_rate_deg_s",
+                    "relative_rate", "joint_angle_margin", "momentum_error", "contact_linear_mismatch",
+                    "contact_angular_mismatch"):
+            row[f"pc_{col}"] = getattr(pc, col)
+        row["pc_joint_torque_ratio"] = pc.joint_torque_limit_ratio
+        row["pc_joint_torque_decel_ratio"] = pc.joint_torque_decel_ratio
+        row["pc_joint_torque_peak"] = list(pc.joint_torque_peak)
+        row["pc_combined_rate_rel"] = pc.combined_rate_deg_s / summary.rate_deg_s if summary.rate_deg_s > 0 else None
+        row["pc_json"] = pc.model_dump_json()
+    row["step1_keepout_intrusion"] = summary.steps.step1.keepout_intrusion
+    bud = summary.disturbance_budget
+    if bud is not None:
+        for col in ("cw_500km", "cw_geo", "tidal_500km", "drag"):
+            row[f"budget_{col}"] = getattr(bud, col)
+    for col in ("terminal", "preset", "verify", "post_capture", "total"):
+        row[f"{col}_time"] = summary.timing.get(col)
     return row
 
 

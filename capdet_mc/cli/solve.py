@@ -3,26 +3,45 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import typer
 
 from .errors import guarded
 
+if TYPE_CHECKING:
+    from ..config import Scenario
+    from ..maneuver.summary import Summary
 
-def _overrides(rate: float | None, t_f: float | None, seed: int | None, sample: int | None, strategy: str | None,
-               maneuver: str | None, terminal_velocity: str | None, backend: str | None,
-               nodes: int | None, no_verify: bool) -> dict[str, Any]:
-    o: dict[str, Any] = {}
-    for key, val in (("target.rate_deg_s", rate), ("maneuver.t_f", t_f), ("maneuver.seed", seed),
-                     ("maneuver.sample", sample), ("maneuver.strategy", strategy), ("maneuver.kind", maneuver),
-                     ("maneuver.terminal_velocity", terminal_velocity), ("guidance.backend", backend),
-                     ("guidance.step1.nodes", nodes), ("guidance.step2.nodes", nodes)):
-        if val is not None:
-            o[key] = val
+
+#: option -> the scenario field it overrides
+OPTIONS = {"--rate-deg-s": "target.rate_deg_s", "--t-f": "maneuver.t_f", "--seed": "maneuver.seed",
+           "--sample": "maneuver.sample", "--strategy": "maneuver.strategy",
+           "--wait-criterion": "maneuver.wait_criterion", "--wait-attempts": "guidance.wait.max_attempts",
+           "--maneuver": "maneuver.kind", "--terminal-velocity": "maneuver.terminal_velocity",
+           "--backend": "guidance.backend", "--nodes": "guidance.step1.nodes"}
+
+
+def apply_options(sc: Scenario, values: dict[str, Any], no_verify: bool, no_post_capture: bool = False) -> Scenario:
+    """The scenario with the given options (None = not given); a bad value is one ConfigError line naming the option."""
+    from ..config import ConfigError, with_overrides
+
+    for opt, val in values.items():
+        if val is None:
+            continue
+        over = {OPTIONS[opt]: val}
+        if opt == "--nodes":
+            over["guidance.step2.nodes"] = val
+        try:
+            sc = with_overrides(sc, over, source="command line")
+        except ConfigError as e:
+            raise ConfigError(f"{opt} {val}: {str(e).split(': ', 1)[-1]}") from None
     if no_verify:
-        o["verify.forward_simulation"] = False
-    return o
+        sc = with_overrides(sc, {"verify.forward_simulation": False}, source="command line")
+    if no_post_capture:
+        sc = with_overrides(sc, {"post_capture.enabled": False}, source="command line")
+    return sc
 
 
 def register(app: typer.Typer) -> None:
@@ -38,60 +57,72 @@ def register(app: typer.Typer) -> None:
         seed: int | None = typer.Option(None, "--seed", help="root seed of the random target state"),
         sample: int | None = typer.Option(None, "--sample", help="sample index under the seed (campaign sample)"),
         strategy: str | None = typer.Option(None, "--strategy", help="nowait | wait"),
+        wait_criterion: str | None = typer.Option(None, "--wait-criterion", help="wait: search (default) | u_m_f"),
+        wait_attempts: int | None = typer.Option(None, "--wait-attempts", help="wait search: most start times solved"),
         maneuver: str | None = typer.Option(None, "--maneuver", help="capture_detumble | capture_only"),
         terminal_velocity: str | None = typer.Option(None, "--terminal-velocity", help="paper | exact_linear"),
         backend: str | None = typer.Option(None, "--backend", help="clarabel | osqp | ipopt"),
         nodes: int | None = typer.Option(None, "--nodes", help="N1 = N2 (default 101)"),
         no_verify: bool = typer.Option(False, "--no-verify", help="skip the forward simulation"),
+        no_post_capture: bool = typer.Option(False, "--no-post-capture",
+                                             help="skip the simulation of the grasp, the deceleration and the drift"),
     ) -> None:
         """Solve one capture-and-detumble maneuver and write files from which it can be re-derived."""
-        from ..config import load_scenario, with_overrides
-        from ..solve import solve_maneuver, write_outputs
+        from ..config import load_scenario
+        from ..maneuver.outputs import write_outputs
+        from ..maneuver.solve import solve_maneuver
 
-        sc = load_scenario(scenario)
-        o = _overrides(rate_deg_s, t_f, seed, sample, strategy, maneuver, terminal_velocity, backend, nodes, no_verify)
-        if o:
-            sc = with_overrides(sc, o, source="command line")
-        from ..solve import build_chaser
+        sc = apply_options(load_scenario(scenario), {
+            "--rate-deg-s": rate_deg_s, "--t-f": t_f, "--seed": seed, "--sample": sample, "--strategy": strategy,
+            "--wait-criterion": wait_criterion, "--wait-attempts": wait_attempts, "--maneuver": maneuver,
+            "--terminal-velocity": terminal_velocity, "--backend": backend, "--nodes": nodes}, no_verify, no_post_capture)
+        from ..guidance.pipeline import build_chaser
 
         build_chaser(sc)  # bad URDF / limits -> ConfigError before any work
         res = solve_maneuver(sc)
         write_outputs(res, out)
         _print_summary(res.summary, out)
-        if res.summary["status"] == "error":
+        if res.summary.status == "error":
             raise typer.Exit(1)
 
 
-def _print_summary(s: dict[str, Any], out: Path) -> None:
+def _print_summary(s: Summary, out: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
     con = Console()
-    color = {"feasible": "green", "infeasible": "yellow", "not_converged": "yellow"}.get(s["status"], "red")
-    con.print(f"[bold {color}]{s['status']}[/]" + (f" at {s['failed_step']}" if s.get("failed_step") else "")
-              + (f": {s['message']}" if s.get("message") else ""))
+    color = {"feasible": "green", "infeasible": "yellow", "not_converged": "yellow"}.get(s.status, "red")
+    con.print(f"[bold {color}]{s.status}[/]" + (f" at {s.failed_step}" if s.failed_step else "")
+              + (f": {s.message}" if s.message else ""))
     tab = Table(show_header=False, box=None)
-    tab.add_row("maneuver", f"{s['maneuver']} / {s['strategy']} / {s['terminal_velocity']} / {s['backend']}")
-    tab.add_row("rate, t_f", f"{s['rate_deg_s']:g} deg/s, {s['t_f']:g} s (start after {s['t_start'] or 0:.1f} s)")
-    cap = s.get("capture") or {}
-    if cap:
-        tab.add_row("|u_m^f|", f"{cap['u_m_f_norm']:.4f} rad/s")
-        tab.add_row("|h_r| -> |h_comb|", f"{cap['h_r_norm']:.3f} -> {cap['h_comb_norm']:.2e} N m s")
-        tab.add_row("contact mismatch", f"{cap['contact_linear_mismatch'] * 1e3:.1f} mm/s, "
-                    f"{cap['contact_angular_mismatch'] * 180 / 3.141592653589793:.2f} deg/s")
-    for k in ("step1", "step2"):
-        st = s["steps"].get(k) or {}
-        if st.get("status"):
-            cost = f"{st['cost']:.4g}" if st.get("cost") is not None else "-"
-            tab.add_row(k, f"{st['status']}, {st['iterations']} it, J = {cost}, {st['solve_time']:.2f} s")
-    v = s.get("verification")
-    if v:
-        tab.add_row("sim, open loop", f"EE {v['ee_position_error'] * 1e3:.1f} mm, {v['ee_velocity_error'] * 1e3:.1f} mm/s "
-                    f"off the fixture; |h_comb| {v['h_comb_norm_sim']:.3f} N m s")
-        cl = v.get("closed_loop")
-        if cl:
-            tab.add_row("sim, tracking", f"EE {cl['ee_position_error'] * 1e3:.1f} mm, {cl['ee_velocity_error'] * 1e3:.1f} mm/s "
-                        f"off the fixture; |h_comb| {cl['h_comb_norm_sim']:.3f} N m s; "
-                        f"peak control {cl['peak_control_fraction'] * 100:.0f} % of limits")
+    tab.add_row("maneuver", f"{s.maneuver} / {s.strategy} / {s.terminal_velocity} / {s.backend}")
+    tab.add_row("rate, t_f", f"{s.rate_deg_s:g} deg/s, {s.t_f:g} s (start after {s.t_start or 0:.1f} s)")
+    cap = s.capture
+    if cap is not None:
+        tab.add_row("|u_m^f|", f"{cap.u_m_f_norm:.4f} rad/s")
+        tab.add_row("|h_r| -> |h_comb|", f"{cap.h_r_norm:.3f} -> {cap.h_comb_norm:.2e} N m s")
+        tab.add_row("contact mismatch", f"{cap.contact_linear_mismatch * 1e3:.1f} mm/s, "
+                    f"{np.rad2deg(cap.contact_angular_mismatch):.2f} deg/s")
+    for name in ("step1", "step2"):
+        st = getattr(s.steps, name)
+        if st.status:
+            cost = f"{st.cost:.4g}" if st.cost is not None else "-"
+            tab.add_row(name, f"{st.status}, {st.iterations} it, J = {cost}, {st.solve_time:.2f} s")
+    v = s.verification
+    for label, e in (("sim, open loop", v.open_loop if v else None), ("sim, tracking", v.closed_loop if v else None)):
+        if e is None:
+            continue
+        text = (f"EE {e.ee_position_error * 1e3:.1f} mm, {e.ee_velocity_error * 1e3:.1f} mm/s off the fixture; "
+                f"|h_comb| {e.h_comb_norm_sim:.3f} N m s")
+        if e.peak_control_fraction is not None:
+            text += f"; peak control {e.peak_control_fraction * 100:.0f} % of limits"
+        tab.add_row(label, text)
+    if s.verified is not None:
+        tab.add_row("verified", "yes" if s.verified else "no (the tracking check misses the fixture, h_comb or saturates)")
+    pc = s.post_capture
+    if pc is not None:
+        tab.add_row("post-capture", f"grasp peak {pc.grasp_force_peak:.1f} N, {pc.grasp_torque_peak:.2f} N m; joint torques "
+                    f"{pc.joint_torque_limit_ratio:.2f} x limit ({pc.joint_torque_decel_ratio:.2f} x once settled); combined "
+                    f"rate {pc.combined_rate_deg_s:.4f} deg/s after {pc.deceleration_s:g} s (start: {pc.start})")
     con.print(tab)
     con.print(f"written to {out}/")

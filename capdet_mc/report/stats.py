@@ -1,9 +1,10 @@
 """Statistics behind every figure of the report, recomputed from the campaign dataset.
 
-Every function takes the canonical frame of :mod:`capdet_mc.report.data` (one row per job) and
+Every function takes the frame of :mod:`capdet_mc.report.data` (one row per job) and
 returns a plain :class:`pandas.DataFrame`: the table printed under the figure it feeds.
 
-Outcome categories (:data:`CATEGORIES`): a job is *feasible*, *infeasible* at step 1 or step 2
+Outcome categories (:data:`CATEGORIES`): a job is *feasible*, *infeasible* at the terminal conditions, at step 1,
+in the pre-set period (``preset``: e.g. a base-rate limit the rotation-floating base breaks) or at step 2
 (``infeasible_step?`` when the dataset does not say which), *not_converged* (iteration cap),
 *timeout*, *error* or *crashed*; a key of the campaign without a row is *missing*.
 
@@ -20,10 +21,13 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
+from scipy.stats import binomtest
 
 CATEGORIES: tuple[str, ...] = (
     "feasible",
+    "infeasible_terminal",
     "infeasible_step1",
+    "infeasible_preset",
     "infeasible_step2",
     "infeasible_step?",
     "not_converged",
@@ -31,21 +35,18 @@ CATEGORIES: tuple[str, ...] = (
     "error",
     "crashed",
 )
-DECIDED = ("feasible", "infeasible_step1", "infeasible_step2", "infeasible_step?", "not_converged")
+DECIDED = ("feasible", "infeasible_terminal", "infeasible_step1", "infeasible_preset", "infeasible_step2", "infeasible_step?",
+           "not_converged")
 RUN_FAILURES = ("timeout", "error", "crashed")
-Z95 = 1.959963984540054
 
 
 # --------------------------------------------------------------------------- intervals
-def wilson(k: float, n: float, z: float = Z95) -> tuple[float, float, float]:
-    """(p, lo, hi) of k successes in n trials, Wilson score interval; NaNs when n == 0."""
+def wilson(k: int, n: int) -> tuple[float, float, float]:
+    """(p, lo, hi) of k successes in n trials with the Wilson 95 % score interval (scipy); NaNs when n == 0."""
     if n <= 0:
         return (math.nan, math.nan, math.nan)
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (p, min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half)))
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
+    return (k / n, float(ci.low), float(ci.high))
 
 
 # --------------------------------------------------------------------------- categories
@@ -63,6 +64,11 @@ def categorize(df: pd.DataFrame) -> pd.Series:
             hit = df[col].astype("string").str.lower().eq("infeasible").fillna(False)
             step = step.mask(step.isna() & hit, k)
     inf = status.eq("infeasible").fillna(False)
+    if "failed_step" in df:
+        for name in ("terminal", "preset"):
+            at = inf & df["failed_step"].astype("string").eq(name).fillna(False)
+            cat[at] = f"infeasible_{name}"
+            inf = inf & ~at
     cat[inf & step.eq(1).fillna(False)] = "infeasible_step1"
     cat[inf & step.eq(2).fillna(False)] = "infeasible_step2"
     cat[inf & step.isna()] = "infeasible_step?"
@@ -123,7 +129,7 @@ def feasibility(df: pd.DataFrame, by: Sequence[str], expected: pd.DataFrame | No
     out["not_converged"] = c["not_converged"].astype(int)
     out["run_failed"] = c[list(RUN_FAILURES)].sum(axis=1).astype(int)
     out["missing"] = c["missing"]
-    ps = [wilson(float(k), float(n)) for k, n in zip(feas, decided, strict=True)]
+    ps = [wilson(k, n) for k, n in zip(feas, decided, strict=True)]
     out["feasible_pct"] = [100 * p[0] for p in ps]
     out["ci95_lo_pct"] = [100 * p[1] for p in ps]
     out["ci95_hi_pct"] = [100 * p[2] for p in ps]
@@ -244,3 +250,70 @@ def quantiles(df: pd.DataFrame, value: str, by: Sequence[str], rows: str = "all"
         out = out.drop(columns=["_all"])
     out["n"] = out["n"].astype(int)
     return out
+
+
+# --------------------------------------------------------------------------- verified feasibility
+def verdicts(df: pd.DataFrame) -> pd.Series:
+    """The ``verified`` column as a nullable boolean (True, False, <NA> when the tracking check did not run)."""
+    if "verified" not in df:
+        return pd.Series(pd.NA, index=df.index, dtype="boolean")
+    return df["verified"].astype("boolean")
+
+
+def verified_feasibility(df: pd.DataFrame, by: Sequence[str], expected: pd.DataFrame | None = None) -> pd.DataFrame:
+    """:func:`feasibility` plus the feasible-and-verified share of the same decided jobs (Wilson 95 %, percent):
+    ``verified`` (feasible, verdict true), ``not_verified`` (feasible, verdict false), ``unchecked`` (feasible, no
+    verdict: tracking did not run)."""
+    t = feasibility(df, by, expected)
+    d = _ensure_category(df)
+    v = verdicts(d)
+    feas = d["category"] == "feasible"
+    flags = pd.DataFrame({"verified": feas & v.eq(True).fillna(False), "not_verified": feas & v.eq(False).fillna(False),
+                          "unchecked": feas & v.isna()}, index=d.index)
+    if by:
+        counts = flags.groupby([d[b] for b in by], dropna=False).sum().astype(int).reset_index()
+        t = t.merge(counts, on=list(by), how="left")
+    else:
+        for col in flags:
+            t[col] = int(flags[col].sum())
+    for col in ("verified", "not_verified", "unchecked"):
+        t[col] = t[col].fillna(0).astype(int)
+    ps = [wilson(k, n) for k, n in zip(t["verified"], t["decided"], strict=True)]
+    t["verified_pct"] = [100 * p[0] for p in ps]
+    t["verified_ci95_lo_pct"] = [100 * p[1] for p in ps]
+    t["verified_ci95_hi_pct"] = [100 * p[2] for p in ps]
+    return t
+
+
+def verdict_reasons(df: pd.DataFrame, by: Sequence[str], tol: dict[str, float]) -> pd.DataFrame:
+    """Why feasible plans fail the verdict, recomputed from the tracking columns with the tolerances ``tol``
+    (``ee_tolerance`` m, ``momentum_tolerance_rel``, ``momentum_tolerance_abs`` N m s, ``max_saturated_fraction``):
+    per group the feasible plans ``checked`` (a verdict), ``failed`` (verdict false), and among the failed the ones
+    ending off the fixture (``position_miss``), with |h_comb| off (``momentum_miss``), saturating too often
+    (``saturated``); ``recomputed_disagrees``: plans whose verdict the three tests do not reproduce (0 expected)."""
+    d = _ensure_category(df)
+    d = d[(d["category"] == "feasible") & verdicts(d).notna()]
+    num = lambda col: pd.to_numeric(d[col], errors="coerce") if col in d else pd.Series(np.nan, index=d.index)  # noqa: E731
+    pos = num("cl_ee_position_error") > tol["ee_tolerance"]
+    mom = num("cl_h_comb_error") > tol["momentum_tolerance_rel"] * num("h_r_norm") + tol["momentum_tolerance_abs"]
+    sat = num("cl_saturated_fraction").fillna(0.0) > tol["max_saturated_fraction"]
+    failed = verdicts(d).eq(False)
+    f = pd.DataFrame({"checked": True, "failed": failed, "position_miss": failed & pos, "momentum_miss": failed & mom,
+                      "saturated": failed & sat, "recomputed_disagrees": failed == (~pos & ~mom & ~sat)}, index=d.index)
+    if not by:
+        return pd.DataFrame([f.sum().astype(int)])
+    return f.groupby([d[b] for b in by], dropna=False).sum().astype(int).reset_index()
+
+
+def exceed_counts(df: pd.DataFrame, limits: dict[str, float], by: Sequence[str]) -> pd.DataFrame:
+    """Per group and column of ``limits``: rows with a value (``n_<col>``) and rows above the limit (``<col>_over``)."""
+    cols: dict[str, pd.Series] = {}
+    for col, lim in limits.items():
+        v = pd.to_numeric(df[col], errors="coerce")
+        cols[f"n_{col}"] = v.notna()
+        cols[f"{col}_over"] = v > lim
+    f = pd.DataFrame(cols, index=df.index)
+    f = f[f[[f"n_{col}" for col in limits]].any(axis=1)]
+    if not by:
+        return pd.DataFrame([f.sum().astype(int)])
+    return f.groupby([df.loc[f.index, b] for b in by], dropna=False).sum().astype(int).reset_index()

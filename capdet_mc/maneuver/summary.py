@@ -1,0 +1,269 @@
+"""The one typed summary of a maneuver (``summary.json``) and the one schema version of capdet-mc's outputs.
+
+:class:`Summary` is written by :func:`capdet_mc.maneuver.solve.solve_maneuver` and read back by every
+consumer (campaign rows, ``capdet-mc show``, tests) with :meth:`Summary.model_validate_json`. Units are SI,
+vectors inertial, quaternions xyzw (see :mod:`capdet_mc.model.conventions`).
+
+:data:`SCHEMA_VERSION` versions both ``summary.json`` and the campaign's Parquet rows. History:
+
+* 1: first release.
+* 2: ``verification`` is ``{open_loop, closed_loop}`` (the open-loop errors were at its top level);
+  ``verified`` verdict; ``limits.joint_min/joint_max`` are ``null`` for a continuous joint and
+  ``limits.continuous`` says which; the ``t_ps`` row of the trajectory carries R_KO^PS (eq. 51);
+  tracking reports ``saturated_fraction`` and ``h_comb_error``; ``wait`` (criterion, candidates tried, chosen
+  start time) for the wait strategy; ``post_capture`` (the grasp, the deceleration and the drift simulated after a
+  feasible solve; null when the solve is not feasible or ``post_capture.enabled`` is off).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from ..guidance.wait import WaitOutcome
+from ..verification.checks import TerminalErrors
+from ..verification.postcapture import PostCaptureResult
+
+SCHEMA_VERSION = 2
+
+Status = Literal["feasible", "infeasible", "not_converged", "error"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class StepSummary(_Model):
+    """One SCP step: status ('optimal' | 'infeasible' | 'not_converged' | 'error', None when not reached),
+    iterations, final cost (None unless optimal), cost per solved subproblem, whole-step and in-solver times (s)."""
+
+    status: str | None = None
+    iterations: int = 0
+    cost: float | None = None
+    cost_history: list[float] = []
+    solve_time: float = 0.0
+    solver_time: float = 0.0
+    message: str = ""
+
+
+class Step1Summary(StepSummary):
+    """Step 1 (Problem 1) plus the smallest exact keep-out margin at nodes 2..N1-1 (m), and for its solution the
+    largest depth of the keep-out sphere in the target between the nodes, on a grid of 20 points per node interval
+    (keepout_intrusion, m, 0 = none) and the largest chord inflation applied (keepout_inflation, m; see
+    :mod:`capdet_mc.guidance.translation`)."""
+
+    min_keepout_margin: float | None = None
+    keepout_intrusion: float | None = None
+    keepout_inflation: float | None = None
+
+
+class Step2Summary(StepSummary):
+    """Step 2 (Problem 2) plus: dynamics_residual (largest defect between a node and the true multibody flow from
+    the node before under its held torque; max norm over attitude rad, joint angles rad, rates rad/s; before
+    multiple shooting it was the largest exact-minus-linearised torque at the nodes, N m), momentum_residual
+    (N m s) and momentum_residual_rel (of max |h_c|): the residual of the chaser's angular-momentum balance about its
+    CoM accumulated over the Step 2 rows, sum_j |h_j+1 - h_j - impulse_j| with impulse ``n0 dt + (int (c_base -
+    r_c) dt) x f0`` along the true flow under the held controls; quaternion_norm_error (largest | |q0| - 1 |),
+    trust_region_widenings, rho_omega_final_deg_s (the w0 trust region of the last subproblem)."""
+
+    dynamics_residual: float | None = None
+    momentum_residual: float | None = None
+    momentum_residual_rel: float | None = None
+    quaternion_norm_error: float | None = None
+    trust_region_widenings: int = 0
+    rho_omega_final_deg_s: float | None = None
+
+
+class PresetSummary(_Model):
+    """The pre-set period: duration t_f - t_ps (s) and its CoM's largest distance from Step 1's path (m)."""
+
+    duration: float
+    com_drift_from_step1: float
+
+
+class Steps(_Model):
+    step1: Step1Summary = Step1Summary()
+    step2: Step2Summary = Step2Summary()
+    preset: PresetSummary | None = None
+
+
+class BoxSummary(_Model):
+    """One box of the target's shape, body frame: center (m), half extents (m), orientation (xyzw)."""
+
+    center: list[float]
+    half_extents: list[float]
+    orientation: list[float]
+
+
+class TargetSummary(_Model):
+    """The target as solved: mass (kg), body inertia (kg m^2), CoM position (origin), grapple point and approach
+    axis (body frame), box shape, and its state at window time 0 (attitude xyzw, inertial rate rad/s)."""
+
+    mass: float
+    inertia_body: list[list[float]]
+    position: list[float]
+    grapple_point_body: list[float]
+    grapple_axis_body: list[float]
+    shape: dict[str, list[BoxSummary]]
+    initial_attitude: list[float]
+    initial_angular_velocity: list[float]
+
+
+class LimitsSummary(_Model):
+    """The limits the guidance enforced: |f0| (N), |n0| (N m), |w0| (deg/s; None: no bound), joint torques (N m),
+    joint angles (rad; None for a continuous joint, which has no angle limit), and which joints are continuous."""
+
+    force_max: float
+    base_torque_max: float
+    base_rate_max_deg_s: float | None = None
+    joint_torque_max: list[float]
+    joint_min: list[float | None]
+    joint_max: list[float | None]
+    continuous: list[bool]
+
+
+class CaptureSummary(_Model):
+    """The planned capture (Sec. 3.1): h_comb (eq. 14) and h_r (N m s), |h_r| / the chaser's largest locked
+    moment of inertia (rad/s, Fig. 7B), u_m^f (rad/s), contact mismatches (m/s, rad/s), phi (rad), CoM position
+    and velocity, base rate and attitude at capture, grasp reach R_KO^PS(t_f) and R_KO (m)."""
+
+    h_comb: list[float]
+    h_comb_norm: float
+    h_r: list[float]
+    h_r_norm: float
+    h_r_normalized: float
+    u_m_f: list[float]
+    u_m_f_norm: float
+    contact_linear_mismatch: float
+    contact_angular_mismatch: float
+    phi: float
+    r_c_f: list[float]
+    v_c_f: list[float]
+    w0_f: list[float]
+    q0_f: list[float]
+    grasp_reach: float
+    keep_out_radius: float
+
+
+class DisturbanceBudget(_Model):
+    """The dynamics the plan neglects (assumption A.2, Sec. 5.2), as shares of the chaser's largest acceleration
+    F_max / m_c (:mod:`capdet_mc.verification.orbit`), from the plan's CoM motion relative to the target:
+    cw_500km, cw_geo, cw_orbit: the paper's estimate 3 n^2 r + 2 n r_dot, max over the plan, at 500 km, at GEO and
+    at ``verify.orbit.altitude_km`` (None without it); tidal_500km: 2 n^2 max r, the bound of the tidal term that
+    acts in the plan's inertial axes; drag: the paper's worst-case differential drag at 500 km (1e-11 kg/m^3,
+    C_d 2.2, 12 m^2, the target's mass); drag_orbit: that of ``verify.orbit.drag`` (None without it);
+    r_max (m), r_dot_max (m/s): the plan's largest |r_c| and |r_c_dot|."""
+
+    cw_500km: float
+    cw_geo: float
+    cw_orbit: float | None = None
+    tidal_500km: float
+    drag: float
+    drag_orbit: float | None = None
+    r_max: float
+    r_dot_max: float
+
+
+class VerificationSummary(_Model):
+    """Forward simulations on the full dynamics (see :mod:`capdet_mc.verification.checks`)."""
+
+    open_loop: TerminalErrors | None = None
+    closed_loop: TerminalErrors | None = None
+
+
+class ContactModesSummary(_Model):
+    """The grasp contact's modes at closure: undamped frequencies (Hz), damping ratios, overdamped rates (1/s)."""
+
+    frequencies_hz: list[float]
+    damping_ratios: list[float]
+    overdamped_rates: list[float]
+
+
+class PostCaptureSummary(_Model):
+    """The capture itself, simulated (:mod:`capdet_mc.verification.postcapture`; field meanings in
+    :class:`capdet_mc.verification.postcapture.PostCaptureResult`). SI, inertial, times in s after closure; the time
+    histories are in ``post_capture.parquet``, its wall time in ``timing.post_capture``."""
+
+    model: str
+    start: Literal["tracking", "plan"]
+    deceleration_s: float
+    drift_s: float
+    profile: str
+    contact_linear_mismatch: float
+    contact_angular_mismatch: float
+    grasp_force_peak: float
+    grasp_force_peak_time: float
+    grasp_torque_peak: float
+    grasp_torque_peak_time: float
+    grasp_force_decel: float
+    grasp_torque_decel: float
+    joint_torque_peak: list[float]
+    joint_torque_peak_time: float
+    joint_torque_limit_ratio: float
+    joint_torque_decel: list[float]
+    joint_torque_decel_ratio: float
+    holding_torque_peak: list[float]
+    joint_angle_margin: float | None
+    combined_angular_velocity: list[float]
+    combined_rate_deg_s: float
+    target_angular_velocity: list[float]
+    base_angular_velocity: list[float]
+    relative_rate: float
+    relative_rate_end: float
+    combined_velocity: list[float]
+    momentum_error: float
+    contact_deflection_peak: float
+    contact_rotation_peak: float
+    transient_decay_s: float
+    contact_modes: ContactModesSummary
+    rhs_evaluations: int
+
+    @classmethod
+    def from_result(cls, r: PostCaptureResult) -> PostCaptureSummary:
+        """The summary of a result (arrays to lists, the history left out)."""
+        fields = {k: getattr(r, k) for k in cls.model_fields if k != "contact_modes"}
+        fields = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in fields.items()}
+        m = r.contact_modes
+        return cls(**fields, contact_modes=ContactModesSummary(frequencies_hz=m.frequencies_hz.tolist(),
+                                                               damping_ratios=m.damping_ratios.tolist(),
+                                                               overdamped_rates=m.overdamped_rates.tolist()))
+
+
+class Summary(_Model):
+    """summary.json: status and every input needed to re-derive the capture (see README, 'Output of solve')."""
+
+    schema_version: int = SCHEMA_VERSION
+    status: Status = "error"
+    failed_step: str | None = None
+    message: str = ""
+    scenario: str
+    maneuver: str
+    strategy: str
+    terminal_velocity: str
+    backend: str
+    seed: int
+    sample: int
+    rate_deg_s: float
+    t_start: float | None = None
+    elapsed: float = 0.0
+    t_f: float
+    t_ps: float | None = None
+    n1: int
+    n2: int
+    end_effector_link: str
+    joint_names: list[str]
+    chaser_mass: float
+    target: TargetSummary
+    limits: LimitsSummary
+    steps: Steps = Steps()
+    capture: CaptureSummary | None = None
+    verification: VerificationSummary | None = None
+    verified: bool | None = None
+    wait: WaitOutcome | None = None
+    post_capture: PostCaptureSummary | None = None
+    disturbance_budget: DisturbanceBudget | None = None
+    timing: dict[str, float] = {}
+    host: str
+    code_version: str
