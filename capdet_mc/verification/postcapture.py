@@ -226,6 +226,57 @@ def model_description(cfg: PostCaptureConfig) -> str:
             f"held; base free")
 
 
+class GraspContact:
+    """The grasp's 6-DoF spring-damper (module docstring), frozen at closure: gains, the anchor ``s_e`` on E (E's
+    frame, the point of E at the fixture point then) and ``R_off = R_e^T R_g`` (the fixture frame's attitude
+    relative to E then). Shared by every simulation of a grasp (also the planar testbed's, capdet_mc.experiment)."""
+
+    def __init__(self, cfg: PostCaptureConfig, s_e: Array, R_off: Array) -> None:
+        self.k, self.c = cfg.stiffness, cfg.damping
+        self.k_r, self.c_r = cfg.rotational_stiffness, cfg.rotational_damping
+        self.s_e = np.asarray(s_e, float)
+        self.R_off = np.asarray(R_off, float)
+
+    @classmethod
+    def at_closure(cls, cfg: PostCaptureConfig, R_e: Array, p_e: Array, g: Array, R_g: Array) -> GraspContact:
+        """Unstretched at closure: E at (R_e, p_e), the fixture point g with the target's (or fixture's) attitude R_g."""
+        return cls(cfg, R_e.T @ (np.asarray(g, float) - p_e), R_e.T @ R_g)
+
+    def wrench(self, R_e: Array, p_e: Array, v_e: Array, w_e: Array, g: Array, R_g: Array, v_g: Array,
+               w_g: Array) -> tuple[Array, Array, Array, Array]:
+        """(F, T, deflection, rotation) [3] each: the contact wrench on the target (F at the fixture point g, T), from
+        E's pose (R_e, p_e) and twist (v_e of its origin, w_e) and the fixture point's position g, velocity v_g, the
+        target's attitude R_g and rate w_g; all in one frame. The chaser gets minus it at g."""
+        arm = R_e @ self.s_e
+        defl = p_e + arm - g
+        dv = v_e + cv.cross(w_e, arm) - v_g
+        F = self.k * defl + self.c * dv
+        E = R_e @ self.R_off @ R_g.T
+        rot = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+        return F, self.k_r * rot + self.c_r * (w_e - w_g), defl, rot
+
+
+class JointDeceleration:
+    """The prescribed post-capture joint motion: ``u_m`` from ``u_f`` [n] at closure to rest over ``T`` s, then held.
+
+    constant: acceleration ``-u_f / T`` (Sec. 3.3); smooth: ``u_m = u_f (1 + cos(pi tau / T)) / 2``. Both stop the
+    joints at ``tau = T`` after the same travel ``u_f T / 2``."""
+
+    def __init__(self, u_f: Array, T: float, profile: str) -> None:
+        self.T = float(T)
+        self._a_const = -np.asarray(u_f, float) / self.T
+        self._zero = np.zeros(len(self._a_const))
+        self._constant = profile == "constant"
+
+    def accel(self, tau: float, phase: int) -> Array:
+        """Joint accelerations [n] at time tau after closure (phase 1: drift, joints held)."""
+        if phase == 1:
+            return self._zero
+        if self._constant:
+            return self._a_const
+        return self._a_const * (0.5 * np.pi) * np.sin(np.pi * min(max(tau, 0.0), self.T) / self.T)
+
+
 class _Coupled:
     """The chaser + target system joined by the grasp contact: right-hand side and derived quantities.
 
@@ -249,17 +300,10 @@ class _Coupled:
         q, _ = self._configuration(y0)
         pin.framesForwardKinematics(self.pm, self.data, q)
         oMf = self.data.oMf[self.fid]
-        R_e, p_e = oMf.rotation.copy(), oMf.translation.copy()
         r_r, R_r = y0[self.nc : self.nc + 3], cv.quat_to_matrix(y0[self.nc + 3 : self.nc + 7])
-        g = r_r + R_r @ self.g_b
-        self.s_e = R_e.T @ (g - p_e)
-        self.R_off = R_e.T @ R_r  # R_off: the target's attitude relative to E at closure
-        self.k, self.c = cfg.stiffness, cfg.damping
-        self.k_r, self.c_r = cfg.rotational_stiffness, cfg.rotational_damping
+        self.contact = GraspContact.at_closure(cfg, oMf.rotation, oMf.translation, r_r + R_r @ self.g_b, R_r)
         self.u_f = y0[self.nc - self.n : self.nc].copy()  # joint rates at closure (last n entries of v_pin)
-        self._a_const = -self.u_f / self.T
-        self._zero_n = np.zeros(self.n)
-        self._constant = cfg.profile == "constant"
+        self.decel = JointDeceleration(self.u_f, self.T, cfg.profile)
         self.nfev = 0
 
     def _configuration(self, y: Array) -> tuple[Array, Array]:
@@ -269,15 +313,8 @@ class _Coupled:
         return q, q[3:7]
 
     def accel(self, tau: float, phase: int) -> Array:
-        """Prescribed joint accelerations [n] at time tau after closure (phase 1: drift, joints held).
-
-        constant: ``-u_f / T`` (Sec. 3.3); smooth: ``u_m = u_f (1 + cos(pi tau / T)) / 2``. Both stop the joints at
-        ``tau = T`` after the same travel ``u_f T / 2``."""
-        if phase == 1:
-            return self._zero_n
-        if self._constant:
-            return self._a_const
-        return self._a_const * (0.5 * np.pi) * np.sin(np.pi * min(max(tau, 0.0), self.T) / self.T)
+        """Prescribed joint accelerations [n] at time tau after closure (:class:`JointDeceleration`)."""
+        return self.decel.accel(tau, phase)
 
     def terms(self, tau: float, y: Array, phase: int, full: bool = False) -> tuple[Array, dict[str, Array]]:
         """(dy/dt, extras). With ``full`` the extras hold the contact wrench, deflections, joint torques and the
@@ -294,7 +331,6 @@ class _Coupled:
         R_e, p_e = oMf.rotation, oMf.translation
         tw = J @ v
         w_e = tw[3:]
-        arm = R_e @ self.s_e
         # target
         yt = y[nc:]
         q_r = yt[3:7] / np.sqrt(yt[3:7] @ yt[3:7])
@@ -303,12 +339,7 @@ class _Coupled:
         w_r = R_r @ w_b
         rho = R_r @ self.g_b
         # contact wrench on the target at g; minus it on the chaser at the same point
-        defl = p_e + arm - yt[:3] - rho
-        dv = tw[:3] + cv.cross(w_e, arm) - yt[7:10] - cv.cross(w_r, rho)
-        F = self.k * defl + self.c * dv
-        E = R_e @ self.R_off @ R_r.T
-        rot = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-        Tq = self.k_r * rot + self.c_r * (w_e - w_r)
+        F, Tq, defl, rot = self.contact.wrench(R_e, p_e, tw[:3], w_e, yt[:3] + rho, R_r, yt[7:10] + cv.cross(w_r, rho), w_r)
         W = np.empty(6)
         W[:3] = -F
         W[3:] = -Tq - cv.cross(yt[:3] + rho - p_e, F)  # the chaser's wrench about E's origin (F acts at g)
