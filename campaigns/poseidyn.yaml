@@ -1,8 +1,10 @@
 # The paper's air-bearing experiment (Virgili-Llop & Romano 2019, Sec. 6, Tables 2-3) as capdet-mc simulates it in
-# closed loop: capdet_mc.experiment.run.run_experiment(config, runs, seed, out_dir, maneuver). These are the defaults
-# of capdet_mc/experiment/config.py, spelled out. Planar vectors are table coordinates (m): corner at the origin, Z up.
-# Angles in degrees where a key ends in _deg / _deg_s / _deg_s2. Values marked (choice) are not in the paper.
+# closed loop: `capdet-mc experiment [this file] --runs N --seed S --out DIR [--maneuver capture_detumble|capture_only]`
+# (capdet_mc.experiment.run.run_experiment). These are the defaults of capdet_mc/experiment/config.py, spelled out.
+# Planar vectors are table coordinates (m): corner at the origin, Z up. Angles in degrees where a key ends in
+# _deg / _deg_s / _deg_s2. Values marked (choice) are not in the paper.
 name: poseidyn
+testbed: poseidyn                             # the planar air-bearing testbed (spatial: the same loop on a 3-D scenario)
 table:
   size: 4.0                                   # 4 x 4 m granite table
   residual_acceleration: 1.871e-4             # m/s^2 (Table 2): a constant tilt per run, magnitude U[0, this], random direction
@@ -55,8 +57,12 @@ tracking:                                     # feed-forward + LQR (Bryson weigh
   joint_torque: 0.02                          # N m
 guidance:                                     # (Table 3)
   t_f: 70.0
-  max_preset: 10.0                            # t_ps = 60 s at most
-  replan_period: 10.0
+  max_preset: 7.0                             # (choice) Table 3: 10 s; on this arm 10 s takes joint 2 to its +90 deg limit at
+                                              # t_ps, which Step 2's between-node limit margin cannot meet (t_ps = 63 s)
+  replan_period: 10.0                         # re-planned from the estimate every 10 s until t_ps (Table 3)
+  replan: true
+  target_fit_s: 10.0                          # (choice) the target's yaw and rate: a line through its last 10 s of estimates
+  keepout_margin: 0.02                        # (choice) the guidance plans with R_KO + 2 cm, the truth is checked against R_KO
   nodes_step1: 26
   nodes_step2: 20
   eps_step1: 0.1                              # 10 %
@@ -66,9 +72,18 @@ guidance:                                     # (Table 3)
   terminal_velocity: paper
   backend: clarabel
 capture:
-  gripper_threshold: 0.05                     # m (Table 3)
-  trigger_window: null                        # null = close whenever within the threshold (Table 3); s before t_f otherwise
-  deceleration_s: 5.0                         # s (Table 3), for the post-capture simulation
+  gripper_threshold: 0.05                     # m (Table 3): the trigger, on the estimates
+  engage: planned_time                        # (choice) the trigger arms the gripper, its fingers engage at t_f
+                                              # (closing_time: closing_time_s after the trigger; see README)
+  closing_time_s: 0.5
+  deceleration_s: 5.0                         # s (Table 3)
+  profile: constant
+  drift_s: 10.0                               # free drift after the deceleration
+  stiffness: 2000.0                           # (choice) grasp contact: N/m, N s/m, N m/rad, N m s/rad
+  damping: 100.0
+  rotational_stiffness: 50.0
+  rotational_damping: 5.0
+  rtol: 1.0e-7
 dispersions:                                  # per run, uniform in +- these, from the run's seed
   thruster_force: 0.1                         # relative, each thruster
   target_attitude_deg: 5.0

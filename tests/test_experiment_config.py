@@ -22,10 +22,11 @@ def test_defaults_are_tables_2_and_3() -> None:
     c = ExperimentConfig()
     assert c.chaser.base_position == (3.3, 3.3) and c.target.position == (1.0, 1.3)
     assert c.chaser.initial_joints_deg == [-80.0, -80.0, 0.0] and c.chaser.grasp_joints_deg == [-60.0, 60.0, 0.0]
-    assert (c.guidance.t_f, c.guidance.max_preset, c.guidance.replan_period) == (70.0, 10.0, 10.0)
+    assert (c.guidance.t_f, c.guidance.replan_period) == (70.0, 10.0)
+    assert c.guidance.max_preset == 7.0  # Table 3's 10 s carries joint 2 to its limit at t_ps (see the config)
     assert (c.guidance.nodes_step1, c.guidance.nodes_step2, c.guidance.eps_step1, c.guidance.eps_step2) == (26, 20, 0.1, 0.1)
     assert (c.target.rate_deg_s, c.target.initial_attitude_deg) == (5.0, -100.0)
-    assert c.capture.gripper_threshold == 0.05 and c.capture.deceleration_s == 5.0
+    assert c.capture.gripper_threshold == 0.05 and c.capture.deceleration_s == 5.0 and c.capture.engage == "planned_time"
     assert c.tracking.rate_hz == 50.0 and c.chaser.thrusters.force == 0.15
     assert c.table.residual_acceleration == 1.871e-4 and c.table.residual_angular_acceleration_deg_s2 == 7.56e-2
 

@@ -13,8 +13,9 @@ from capdet_mc.experiment.loop import chaser_state_3d
 from capdet_mc.experiment.plan import PlanReference, planar_problem
 from capdet_mc.experiment.planar import PlanarChaser, wrap
 from capdet_mc.experiment.testbed import build_scenario, default_fss_urdf, guidance_chaser, start_frame
+from capdet_mc.guidance.pipeline import build_chaser, initial_chaser_state
+from capdet_mc.maneuver.solve import solve_maneuver
 from capdet_mc.model.chaser import ChaserModel
-from capdet_mc.solve import build_chaser, initial_chaser_state, solve_maneuver
 
 CFG = ExperimentConfig()
 TH0 = np.deg2rad([-80.0, -80.0, 0.0])
@@ -96,7 +97,7 @@ def test_truth_with_the_wheel_keeps_the_urdf_totals(planar: PlanarChaser) -> Non
 
 
 def test_scenario_puts_the_chaser_where_table_3_says(fss: ChaserModel) -> None:
-    """The guidance's own initial state (solve.initial_chaser_state) from the computed initial_distance / direction:
+    """The guidance's own initial state (pipeline.initial_chaser_state) from the computed initial_distance / direction:
     the base CoM at (3.3, 3.3) m on the table, upright (base +x along the normal), the target at -100 deg."""
     sc, frame = build_scenario(CFG, "capture_detumble", np.array([3.3, 3.3]), np.array([1.0, 1.3]), np.deg2rad(-100.0),
                                  np.deg2rad(5.0))
@@ -113,7 +114,7 @@ def plan() -> tuple:
     sc, frame = build_scenario(CFG, "capture_only", np.array([3.3, 3.3]), np.array([1.0, 1.3]), np.deg2rad(-100.0),
                                  np.deg2rad(5.0))
     res = solve_maneuver(sc)
-    assert res.summary["status"] == "feasible"
+    assert res.summary.status == "feasible"
     return res, frame
 
 
@@ -132,14 +133,20 @@ def test_reference_reproduces_the_plan_rows(plan: tuple, planar: PlanarChaser) -
 
 def test_reference_is_self_consistent_between_rows(plan: tuple, planar: PlanarChaser) -> None:
     """Between rows: d/dt of the reference configuration is its velocity, d/dt of the CoM its velocity (central
-    differences), and the CoM's acceleration is Step 1's held force over the mass."""
+    differences), and the CoM's acceleration is Step 1's held force over the mass. The joints exactly (cubic Hermite);
+    the yaw to 2e-5 rad/s (the attitude interpolant spreads a row's mismatch with the rate's midpoint rotation over
+    the interval, capdet_mc.verification.simulate.Reference) and the base position, which follows the yaw through the
+    CoM offset, to 1e-5 m/s."""
     res, frame = plan
     ref = PlanReference(res, frame, planar)
     h = 1e-5
     for t in np.linspace(0.37, 69.3, 23):
         dq = (ref.state(t + h)[0] - ref.state(t - h)[0]) / (2 * h)
         dq[2] = float(wrap(ref.state(t + h)[0][2] - ref.state(t - h)[0][2])) / (2 * h)
-        np.testing.assert_allclose(dq, ref.state(t)[1], atol=1e-7)
+        v = ref.state(t)[1]
+        np.testing.assert_allclose(dq[3:], v[3:], atol=1e-7)
+        np.testing.assert_allclose(dq[2], v[2], atol=2e-5)
+        np.testing.assert_allclose(dq[:2], v[:2], atol=1e-5)
         r_p, v_p = ref.com(t + h)
         r_m, v_m = ref.com(t - h)
         np.testing.assert_allclose((r_p - r_m) / (2 * h), ref.com(t)[1], atol=1e-9)

@@ -6,14 +6,19 @@ exit code 2, no traceback.
 
 from __future__ import annotations
 
+import os
 import sys
 
-import typer
+if sys.argv[1:2] == ["experiment"]:  # single-threaded BLAS, before numpy loads (see capdet_mc.cli.experiment)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from ..config import ConfigError
-from . import campaign as campaign_cmd
-from . import report as report_cmd
-from . import solve as solve_cmd
+import typer  # noqa: E402
+
+from ..config import ConfigError  # noqa: E402
+from . import campaign as campaign_cmd  # noqa: E402
+from . import experiment as experiment_cmd  # noqa: E402
+from . import report as report_cmd  # noqa: E402
+from . import solve as solve_cmd  # noqa: E402
 
 app = typer.Typer(
     add_completion=False,
@@ -27,6 +32,7 @@ def _register_subcommands() -> None:
     solve_cmd.register(app)
     campaign_cmd.register(app)
     report_cmd.register(app)
+    experiment_cmd.register(app)
 
 
 def main() -> None:

@@ -5,7 +5,7 @@
   about the table normal.
 
   Frames. The root link is the free-flying base (SPART's convention, as capdet_mc/model/chaser.py reads
-  it). Its frame follows capdet_mc.solve.initial_chaser_state, which points the base's +z at the target
+  it). Its frame follows capdet_mc.guidance.pipeline.initial_chaser_state, which points the base's +z at the target
   at t = 0 (Table 1: "pointing toward the target"): base +z is the front face (the arm's mount face) and
   base +x is the TABLE NORMAL (up). Every joint axis is therefore +x of its link frame, i.e. the table's
   z axis; a positive joint angle turns the arm counter-clockwise seen from above. The arm lies in the

@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from ..config import ConfigError, format_validation_error, read_yaml
+from ..config import ConfigError, PostCaptureConfig, format_validation_error, read_yaml
 
 Vec2 = tuple[float, float]
 
@@ -162,12 +162,23 @@ class GuidanceTestbedConfig(_Strict):
     """Guidance parameters of the experiment (Table 3) and the limits handed to it."""
 
     t_f: float = Field(70.0, gt=0, description="maneuver time, s")
-    max_preset: float = Field(10.0, gt=0, description="t_f - t_ps at most, s (t_ps = 60 s)")
+    max_preset: float = Field(
+        7.0, gt=0, description="t_f - t_ps at most, s. Table 3 has 10 s (t_ps = 60 s); on this arm the 10 s pre-set "
+        "would carry joint 2 past +90 deg, so the guidance shortens it until joint 2 reaches its limit exactly at t_ps, "
+        "which Step 2's between-node joint-limit margin cannot meet (infeasible at iteration 1); 7 s leaves 4.8 deg")
     replan_period: float = Field(10.0, gt=0, description="guidance re-computed every this many s until t_ps")
+    replan: bool = Field(True, description="re-plan every replan_period from the estimate (False: fly the plan of t = 0)")
+    target_fit_s: float = Field(
+        10.0, gt=0, description="a plan predicts the target's yaw from a least-squares line through its estimated yaw "
+        "over the last this many s (its spin rate and phase; the estimate's own rate at t = 0)")
     nodes_step1: int = Field(26, ge=5, description="N1")
     nodes_step2: int = Field(20, ge=5, description="N2")
     eps_step1: float = Field(0.1, gt=0, description="convergence threshold of Step 1, relative (Table 3: 10 %)")
     eps_step2: float = Field(0.1, gt=0, description="convergence threshold of Step 2, relative (Table 3: 10 %)")
+    keepout_margin: float = Field(
+        0.02, ge=0, description="the guidance's keep-out sphere is R_KO + this before t_ps (chaser.keep_out_radius), m: "
+        "the plan rides its keep-out boundary where it is active, so the closed loop's tracking error needs an allowance "
+        "to hold R_KO itself in the truth")
     force_max: float = Field(0.25, gt=0, description="|f0| bound given to the guidance, N")
     base_torque_max: float = Field(0.05, gt=0, description="|n0| bound given to the guidance, N m")
     terminal_velocity: Literal["paper", "exact_linear"] = "paper"
@@ -175,11 +186,40 @@ class GuidanceTestbedConfig(_Strict):
 
 
 class CaptureConfig(_Strict):
-    gripper_threshold: float = Field(0.05, gt=0, description="gripper closes when the end-effector is this close to the fixture, m")
-    trigger_window: float | None = Field(
-        None, ge=0, description="the gripper may close only in the last this many s before t_f; None = whenever the "
-        "end-effector is within the threshold (Table 3's rule). The plan's momenta match only at t_f (see the report)")
+    """The grasp (Table 3: the gripper closes when the end-effector is within 5 cm of the fixture), the post-capture
+    deceleration (5 s, Table 3) and the free drift, simulated on the planar truth (:mod:`.capture`).
+
+    When the contact engages (``engage``; the guidance's zero-momentum condition, eq. 14, holds at t_f only: Step 1's
+    force acts off the chaser's CoM and changes its angular momentum until then):
+
+    * ``planned_time`` (default): the trigger (estimated distance <= ``gripper_threshold``) arms the gripper and its
+      fingers engage at the planned capture time t_f, where the plan meets the fixture and matches the momenta; a
+      run whose end-effector has not come within the threshold by t_f is ``missed``. A hardware team would time the
+      close command so that the fingers meet the fixture at t_f (the onboard computer knows t_f); it is what makes
+      the maneuver the one the guidance planned.
+    * ``closing_time``: the trigger starts the gripper closing and the contact engages ``closing_time_s`` later
+      (the tracking goes on meanwhile), e.g. 0.5 s for an OpenHand T42-class gripper (servo-driven tendons). With
+      0 s this is the literal reading of Table 3's rule. Engaging before t_f leaves part of the momentum that Step 1
+      would still have removed (README: measured for both rules).
+    """
+
+    gripper_threshold: float = Field(0.05, gt=0, description="the trigger: end-effector within this of the fixture (estimates), m")
+    engage: Literal["planned_time", "closing_time"] = Field("planned_time", description="when the contact engages (see the class)")
+    closing_time_s: float = Field(0.5, ge=0, description="engage = closing_time: trigger to contact, s")
     deceleration_s: float = Field(5.0, gt=0, description="post-capture manipulator deceleration, s (Table 3)")
+    profile: Literal["constant", "smooth"] = Field("constant", description="deceleration profile (as post_capture.profile)")
+    drift_s: float = Field(10.0, ge=0, description="free drift after the deceleration, s")
+    stiffness: float = Field(2000.0, gt=0, description="grasp contact, N/m (1 cm under 20 N: a compliant, flexure-jointed gripper)")
+    damping: float = Field(100.0, ge=0, description="grasp contact, N s/m")
+    rotational_stiffness: float = Field(50.0, gt=0, description="grasp contact, N m/rad (1 deg under 0.87 N m)")
+    rotational_damping: float = Field(5.0, ge=0, description="grasp contact, N m s/rad")
+    rtol: float = Field(1e-7, gt=0, le=1e-4, description="capture integrator's relative tolerance (RK45, atol = 0.1 rtol)")
+
+    def post_capture(self) -> PostCaptureConfig:
+        """The same grasp as the 3-D post-capture simulation's configuration (the contact law is shared)."""
+        return PostCaptureConfig(deceleration_s=self.deceleration_s, profile=self.profile, drift_s=self.drift_s,
+                                 stiffness=self.stiffness, damping=self.damping, rotational_stiffness=self.rotational_stiffness,
+                                 rotational_damping=self.rotational_damping, rtol=self.rtol)
 
 
 class DispersionConfig(_Strict):
@@ -194,8 +234,39 @@ class DispersionConfig(_Strict):
     chaser_joints_deg: float = Field(0.5, ge=0, description="chaser initial joint angle error, deg")
 
 
+class SpatialConfig(_Strict):
+    """The same closed loop on a 3-D capdet-mc scenario (``testbed: spatial``, :mod:`capdet_mc.experiment.spatial`).
+
+    The scenario (default: the paper's, capdet_mc/data/paper.yaml) gives the chaser, the target, the limits and the
+    guidance; run i's target state is the scenario's random draw ``(maneuver.seed = seed, maneuver.sample = i)``, as in
+    a campaign. The experiment's ``guidance.replan_period``, ``capture`` (trigger, engagement rule, deceleration;
+    the contact gains are the scenario's ``post_capture``, sized for it), ``navigation`` (pose sensor and gyro noise,
+    encoders), ``tracking.rate_hz`` and ``dispersions`` (thruster force, target attitude, mass and inertia of every
+    body incl. the target, chaser start errors) apply; the table's residuals do not (orbit, assumption A.2)."""
+
+    scenario: str | None = Field(None, description="capdet-mc scenario YAML; None = the paper's (Table 1)")
+    rate_deg_s: float | None = Field(None, gt=0, description="the target's initial tumbling rate, deg/s; None = the scenario's")
+    t_f: float | None = Field(None, gt=0, description="maneuver time, s; None = the scenario's")
+    nodes: int | None = Field(None, ge=5, description="N1 = N2; None = the scenario's")
+    overrides: dict[str, Any] = Field(default_factory=dict, description="more dotted scenario fields")
+    actuator_margin: float = Field(
+        1.25, ge=1, description="thrusters and base torque actuator sized this much above the guidance's force_max / "
+        "base_torque_max (headroom for the feedback); joint motors at the URDF's limits")
+    attitude_bandwidth: float = Field(1.0, gt=0, description="computed-torque tracking of attitude and joints, rad/s (zeta = 1)")
+    position_bandwidth: float = Field(
+        0.3, gt=0, description="CoM feedback (PID, a triple pole at this, rad/s) on top of Step 1's force; the integral "
+        "takes out the thrusters' force errors")
+    target_attitude_sigma_deg: float = Field(0.2, gt=0, description="target pose sensor: attitude noise (1 sigma per axis), deg")
+    target_rate_walk_deg_s2: float = Field(0.05, gt=0, description="target filter process noise: angular rate walk, deg/s^2 per sqrt(Hz)")
+
+
 class ExperimentConfig(_Strict):
+    """An experiment: the POSEIDYN testbed (``testbed: poseidyn``, planar truth, every block below) or the same closed
+    loop on a 3-D capdet-mc scenario (``testbed: spatial``, its ``spatial`` block; the guidance, capture, navigation
+    noise and dispersion blocks apply as stated in :mod:`capdet_mc.experiment.spatial`)."""
+
     name: str = "poseidyn"
+    testbed: Literal["poseidyn", "spatial"] = "poseidyn"
     table: TableConfig = TableConfig()
     chaser: ChaserFSSConfig = ChaserFSSConfig()
     target: TargetFSSConfig = TargetFSSConfig()
@@ -204,6 +275,7 @@ class ExperimentConfig(_Strict):
     guidance: GuidanceTestbedConfig = GuidanceTestbedConfig()
     capture: CaptureConfig = CaptureConfig()
     dispersions: DispersionConfig = DispersionConfig()
+    spatial: SpatialConfig = SpatialConfig()
 
 
 def experiment_from_dict(data: Any, source: str = "<experiment>") -> ExperimentConfig:
@@ -228,4 +300,7 @@ def load_experiment(path: str | Path | None = None) -> ExperimentConfig:
     if cfg.chaser.urdf is not None and not Path(cfg.chaser.urdf).is_absolute():
         urdf = str((p.parent / cfg.chaser.urdf).resolve())
         cfg = cfg.model_copy(update={"chaser": cfg.chaser.model_copy(update={"urdf": urdf})})
+    if cfg.spatial.scenario is not None and not Path(cfg.spatial.scenario).is_absolute():
+        scen = str((p.parent / cfg.spatial.scenario).resolve())
+        cfg = cfg.model_copy(update={"spatial": cfg.spatial.model_copy(update={"scenario": scen})})
     return cfg

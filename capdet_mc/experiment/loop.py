@@ -1,29 +1,34 @@
-"""One testbed run in closed loop at the control rate (Sec. 6.2): navigation -> tracking -> modulation -> truth.
+"""One testbed run in closed loop at the control rate (Sec. 6.2): navigation -> guidance -> tracking -> modulation ->
+truth, then the capture.
 
 Per sample t_k = k dt (dt = 1 / tracking.rate_hz, 50 Hz):
 
 1. the sensors measure the truth at t_k and the filters update (:mod:`.navigation`);
-2. re-plan hook (a): every ``guidance.replan_period`` s while t_k < t_ps, ``replan(ReplanRequest) -> ManeuverResult``
-   solves the guidance from the estimated state at this elapsed time; a feasible, planar result becomes the
-   plan in force, anything else is recorded and the previous plan is kept (the paper follows the latest
-   available solution). Without a ``replan`` function the run flies the plan computed at t = 0;
-3. capture trigger: the estimated end-effector within ``capture.gripper_threshold`` of the estimated fixture;
-   capture hook (b): ``capture(CaptureRequest) -> CaptureOutcome`` simulates grasp, deceleration and free drift
-   from the true state at that sample. Without it the run ends at the trigger;
-4. the tracker's command (feed-forward + LQR) goes to the actuators: the force (rotated into the base frame
-   by the estimated yaw) to thruster allocation and Delta-Sigma pulses, the base torque to the wheel's speed
-   loop, the joint torques clipped at the motors' limits; the target's controller drives its own thrusters;
+2. guidance (hook (a)): at t = 0 and then every ``guidance.replan_period`` s while the guidance accepts it (before
+   t_ps; a re-plan inside the pre-set period is refused by the guidance itself, status ``infeasible`` / failed_step
+   ``preset``, and not counted), :func:`capdet_mc.maneuver.solve.solve_maneuver` solves from the *estimated* state
+   at this elapsed time, warm-started from the plan in force (:func:`.testbed.replan_scenario`); a feasible, planar
+   result becomes the plan in force from this sample on (no latency modelled: the compute time is measured and
+   reported, and results must not depend on the machine's speed); anything else is recorded and the plan in force
+   kept (the paper follows the latest available solution);
+3. the capture rule (:class:`~capdet_mc.experiment.config.CaptureConfig`): the trigger is the estimated
+   end-effector within ``capture.gripper_threshold`` of the estimated fixture; the contact engages at t_f
+   (``planned_time``) or ``closing_time_s`` after the trigger (``closing_time``); then :mod:`.capture` simulates the
+   grasp, the deceleration and the drift from the true states, and the run ends;
+4. the tracker's command (feed-forward + LQR) goes to the actuators: the force (rotated into the base frame by the
+   estimated yaw) to thruster allocation and Delta-Sigma pulses, the base torque to the wheel's speed loop, the joint
+   torques clipped at the motors' limits; the target's controller drives its own thrusters;
 5. the truth integrates [t_k, t_k + dt] under those held inputs (RK4, two sub-steps), with the table's tilt and
    residual torques acting on both vehicles.
 
-The guidance plans in the frame G of :mod:`.testbed` (the target's *estimated* CoM at the origin, its estimated
-yaw and spin, the chaser at rest at its estimated position); telemetry is in the table frame.
-
-Per-run dispersions (:class:`Dispersion`) come from ``default_rng(SeedSequence(seed, spawn_key=(run,)))`` only.
+The guidance plans in a frame G of :mod:`.testbed` (origin at the target's *estimated* CoM at the plan's time, the
+rotation alpha fixed for the run); telemetry is in the table frame. Per-run draws (:class:`Dispersion`, sensor noise)
+come from ``default_rng(SeedSequence(seed, spawn_key=(run,)))`` only.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import traceback
 from collections.abc import Callable
@@ -37,84 +42,66 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from ..config import ConfigError, Scenario
+from ..guidance.pipeline import Plan as GuidancePlan
+from ..guidance.pipeline import build_chaser
+from ..maneuver.solve import ManeuverResult, solve_maneuver
 from ..model.chaser import ChaserState
 from ..model.keepout import union_signed_distance
 from ..model.target import TargetModel
-from ..solve import ManeuverResult, build_chaser, solve_maneuver
+from .capture import CaptureResult, planar_momenta, simulate_capture
 from .config import ExperimentConfig
 from .navigation import VehicleNavigation
-from .plan import Plan, PlanReference, planar_problem, planarity
+from .plan import GuidanceUpdate, PlanReference, planar_problem, planarity
 from .planar import BodyScales, PlanarBody, PlanarChaser, rk4, rot2, wrap
 from .target_control import TargetController
-from .testbed import R_START_G, GuidanceFrame, build_scenario, chaser_urdf, guidance_chaser, start_frame, target_model
+from .testbed import (
+    R_START_G,
+    GuidanceFrame,
+    build_scenario,
+    chaser_urdf,
+    guidance_chaser,
+    replan_scenario,
+    start_frame,
+    target_model,
+)
 from .thrusters import DeltaSigma, ThrusterLayout, allocate
 from .tracking import Tracker
 from .wheel import ReactionWheel
 
 Array = NDArray[np.float64]
-Planner = Callable[[Scenario], ManeuverResult]
+#: the guidance: (scenario, the plan in force or None) -> result
+Planner = Callable[[Scenario, GuidancePlan | None], ManeuverResult]
 
 
-# --------------------------------------------------------------------------- hooks (a) and (b)
-@dataclass(frozen=True)
-class ReplanRequest:
-    """What a re-plan gets (hook (a)): solve the guidance from ``chaser_state`` at elapsed maneuver time ``t``.
+def default_planner(sc: Scenario, warm: GuidancePlan | None) -> ManeuverResult:
+    """The one guidance code path, warm-started from the plan in force, with fallbacks when that fails: a Step 2
+    failure is solved again with Step 1 still warm and Step 2 from its cold initial guess, and any remaining Step 1 or
+    Step 2 failure from both cold guesses. ``timing['warm_attempt']`` holds the failed attempts' time (the update's
+    compute time counts everything); a failure's message names every attempt.
 
-    scenario: the testbed scenario with the target's attitude and spin *estimated at t* (``target.attitude`` is
-    its attitude at t, in ``frame``) and the run's t_f; chaser_state: the estimated chaser state at t in
-    ``frame`` (paper convention: r0, q0, theta, u = [r0_dot; w0; u_m]); frame: G with the target's estimated CoM
-    at t at its origin; previous: the plan in force. The returned trajectory's ``t`` is maneuver time (t .. t_f).
-    """
-
-    t: float
-    scenario: Scenario
-    chaser_state: ChaserState
-    frame: GuidanceFrame
-    previous: Plan
-
-
-ReplanFn = Callable[[ReplanRequest], ManeuverResult]
-
-
-@dataclass(frozen=True)
-class CaptureRequest:
-    """What the capture simulation gets (hook (b)) at the trigger sample t: the true states of both vehicles.
-
-    chaser: the dispersed truth model (with the wheel joint) and its planar (q, v); chaser_state: the same state
-    as a 3-D ChaserState in ``frame`` (the wheel's relative speed ``wheel_speed`` apart, rad/s); target: truth
-    body, planar state [X, Y, psi, X_dot, Y_dot, psi_dot] (table), and in ``frame`` its attitude (xyzw) and
-    angular velocity; target_model: geometry and fixture; maneuver: capture_detumble / capture_only.
-    """
-
-    t: float
-    maneuver: str
-    deceleration_s: float
-    chaser: PlanarChaser
-    q: Array
-    v: Array
-    chaser_state: ChaserState
-    wheel_speed: float
-    target: PlanarBody
-    target_state: Array
-    target_attitude: Array
-    target_angular_velocity: Array
-    target_model: TargetModel
-    frame: GuidanceFrame
-
-
-@dataclass
-class CaptureOutcome:
-    """Hook (b)'s answer: telemetry rows after the trigger (the telemetry's columns where they apply, ``phase`` one of
-    'grasp', 'deceleration', 'drift' (Fig. 13 marks the first 'drift' row), plus the contact force and torque),
-    grasp_force_peak (N), combined_rate_deg_s (after the deceleration), status ('captured' or why not)."""
-
-    telemetry: pd.DataFrame
-    grasp_force_peak: float
-    combined_rate_deg_s: float
-    status: str = "captured"
-
-
-CaptureFn = Callable[[CaptureRequest], CaptureOutcome]
+    Why: Step 2's warm start keeps the plan in force's nodes after the new start state, and its theta trust region
+    (0.5 deg L1 over the joints per node, Table 1) around them cannot absorb a tracking error of a few tenths of a
+    degree per joint at the next node, so iteration 1 is infeasible (measured on the 3-D scenario: 0.35-0.47 deg per
+    joint at t = 10 s; the cold guess, or a 5 deg trust region, is feasible). Step 1 cold starts at its hull
+    iteration, whose keep-out (the target's convex hull) a state on a plan riding the boxes' keep-out can be inside;
+    warm, it starts at the box iteration."""
+    res = solve_maneuver(sc, warm_start=warm)
+    if warm is None or res.summary.status == "feasible" or res.summary.failed_step not in ("step1", "step2"):
+        return res
+    spent = float(res.summary.timing.get("total", 0.0))
+    notes = [f"warm: {res.summary.failed_step}: {res.summary.message}"]
+    if res.summary.failed_step == "step2" and warm.step2 is not None:
+        res2 = solve_maneuver(sc, warm_start=dataclasses.replace(warm, step2=None))
+        if res2.summary.status == "feasible":
+            res2.summary.timing["warm_attempt"] = spent
+            return res2
+        spent += float(res2.summary.timing.get("total", 0.0))
+        notes.append(f"Step 1 warm, Step 2 cold: {res2.summary.failed_step}: {res2.summary.message}")
+    cold = solve_maneuver(sc)
+    cold.summary.timing["warm_attempt"] = spent
+    if cold.summary.status != "feasible":
+        cold.summary.message = f"{cold.summary.message} (cold; earlier attempts: " + "; ".join(notes) + ")"
+    return cold
 
 
 # --------------------------------------------------------------------------- dispersions
@@ -172,32 +159,40 @@ class Dispersion:
 # --------------------------------------------------------------------------- result
 @dataclass
 class RunResult:
+    """summary: the run's experiment.json entry; telemetry: its control-rate rows (approach, then the capture's);
+    replans: one row per guidance solution; updates: the solutions themselves; capture: the capture simulation."""
+
     summary: dict[str, Any]
     telemetry: pd.DataFrame
     replans: pd.DataFrame
-    post_capture: pd.DataFrame | None = None
-    plans: list[Plan] = field(default_factory=list)
+    updates: list[GuidanceUpdate] = field(default_factory=list)
+    capture: CaptureResult | None = None
 
 
 def _guidance_row(run: int, plan_id: int, t: float, kind: str, result: ManeuverResult, compute_time: float,
                   planar_msg: str | None, used: bool) -> dict[str, Any]:
     sm = result.summary
-    s1, s2 = sm["steps"]["step1"], sm["steps"]["step2"]
+    s1, s2 = sm.steps.step1, sm.steps.step2
     return {
-        "run": run, "plan_id": plan_id, "t": t, "kind": kind, "status": sm["status"], "failed_step": sm.get("failed_step"),
-        "message": (sm.get("message") or "")[:300], "planar": planar_msg is None if sm["status"] == "feasible" else None,
+        "run": run, "plan_id": plan_id, "t": t, "kind": kind, "status": sm.status, "failed_step": sm.failed_step,
+        "message": (sm.message or "")[:300], "planar": (planar_msg is None) if sm.status == "feasible" else None,
         "planarity": planar_msg or "", "used": used,
-        "iterations_step1": int(s1["iterations"]), "iterations_step2": int(s2["iterations"]),
-        "compute_time": compute_time, "time_step1": float(sm["timing"].get("step1", np.nan)),
-        "time_step2": float(sm["timing"].get("step2", np.nan)),
-        "cost_step1": s1["cost"] if s1["cost"] is not None else np.nan,
-        "cost_step2": s2["cost"] if s2["cost"] is not None else np.nan,
-        "t_ps": sm.get("t_ps") if sm.get("t_ps") is not None else np.nan,
+        "iterations_step1": int(s1.iterations), "iterations_step2": int(s2.iterations),
+        "compute_time": compute_time, "time_step1": float(sm.timing.get("step1", np.nan)),
+        "time_step2": float(sm.timing.get("step2", np.nan)), "time_terminal": float(sm.timing.get("terminal", np.nan)),
+        "cost_step1": s1.cost if s1.cost is not None else np.nan, "cost_step2": s2.cost if s2.cost is not None else np.nan,
+        "t_ps": sm.t_ps if sm.t_ps is not None else np.nan,
+        "widenings_step2": int(s2.trust_region_widenings), "cold_fallback": "warm_attempt" in sm.timing,
     }
 
 
 def telemetry_columns(n: int) -> list[str]:
-    """Telemetry column names after ``run, plan_id`` (table frame, SI, radians; see :func:`run_once`)."""
+    """Telemetry column names of an approach sample after ``run, plan_id, phase`` (table frame, SI, radians):
+    truth (chaser base pose and rates, joints, CoM, end-effector, wheel speed), estimates, the plan in force
+    (``plan_t``: when it was computed; ``ref_*`` its state, ``ff_*`` its controls), the commands (``cmd_*``), what the
+    actuators applied after allocation, modulation and saturation (``app_*``, ``thrusters_on`` as a bit mask), the
+    target's truth and estimate and its actuators, the fixture, the contact force (zero before the grasp) and the
+    end-effector to fixture distance (truth and estimate)."""
     j = [str(i + 1) for i in range(n)]
     pose = ["x", "y", "psi"]
     rate = ["vx", "vy", "psi_dot"]
@@ -205,12 +200,13 @@ def telemetry_columns(n: int) -> list[str]:
     return (["t"] + pose + [f"theta_{i}" for i in j] + rate + [f"dtheta_{i}" for i in j]
             + ["com_x", "com_y", "vcom_x", "vcom_y", "ee_x", "ee_y", "wheel_speed"]
             + [f"est_{c}" for c in pose + rate] + [f"est_theta_{i}" for i in j] + [f"est_dtheta_{i}" for i in j] + ["est_gyro_bias"]
-            + [f"ref_{c}" for c in pose] + [f"ref_theta_{i}" for i in j] + [f"ref_{c}" for c in rate] + [f"ref_dtheta_{i}" for i in j]
-            + [f"ff_{c}" for c in ctrl] + [f"cmd_{c}" for c in ctrl]
-            + ["app_fx", "app_fy", "app_thruster_torque", "app_n"] + [f"app_tau_{i}" for i in j] + ["thrusters_on", "alloc_scale"]
+            + ["plan_t"] + [f"ref_{c}" for c in pose] + [f"ref_theta_{i}" for i in j] + [f"ref_{c}" for c in rate]
+            + [f"ref_dtheta_{i}" for i in j] + [f"ff_{c}" for c in ctrl] + [f"cmd_{c}" for c in ctrl]
+            + ["app_fx", "app_fy", "app_thruster_torque", "app_n", "app_wheel_torque"] + [f"app_tau_{i}" for i in j]
+            + ["thrusters_on", "alloc_scale"]
             + [f"tgt_{c}" for c in pose + rate] + [f"tgt_est_{c}" for c in pose + rate]
             + ["tgt_app_fx", "tgt_app_fy", "tgt_app_n", "tgt_thrusters_on", "fix_x", "fix_y"]
-            + ["ee_fixture_distance", "ee_fixture_distance_est"])
+            + ["contact_fx", "contact_fy", "contact_n", "ee_fixture_distance", "ee_fixture_distance_est"])
 
 
 class _Telemetry:
@@ -253,6 +249,18 @@ def chaser_state_3d(frame: GuidanceFrame, q: Array, v: Array, n: int) -> ChaserS
     return ChaserState(r0, q0, np.asarray(q[3 : 3 + n], float).copy(), u)
 
 
+def fit_target_yaw(times: list[float], yaws: list[float], t: float, window: float) -> tuple[float, float] | None:
+    """(yaw at t, rate) of the least-squares line through the (unwrapped) yaw estimates of the last ``window`` s;
+    None with fewer than two samples."""
+    ts = np.asarray(times)
+    sel = ts >= t - window - 1e-9
+    if sel.sum() < 2:
+        return None
+    tt, yy = ts[sel] - t, np.unwrap(np.asarray(yaws)[sel])
+    rate, at_t = np.polyfit(tt, yy, 1)
+    return float(at_t), float(rate)
+
+
 # --------------------------------------------------------------------------- the run
 def check_against_urdf(cfg: ExperimentConfig) -> PlanarChaser:
     """The nominal planar chaser of the config; ConfigError (one line) when the config does not fit its URDF."""
@@ -266,37 +274,42 @@ def check_against_urdf(cfg: ExperimentConfig) -> PlanarChaser:
     return nominal
 
 
-def run_once(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, planner: Planner = solve_maneuver,
-             replan: ReplanFn | None = None, capture: CaptureFn | None = None, continue_to_tf: bool = False,
-             t_end: float | None = None) -> RunResult:
-    """One closed-loop testbed run; never raises for an ordinary outcome (``summary['status']``).
+def run_once(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, planner: Planner = default_planner,
+             t_end: float | None = None, continue_to_tf: bool = False) -> RunResult:
+    """One closed-loop testbed run; never raises for an ordinary outcome (``summary['status']``: ``captured``,
+    ``missed``, ``guidance_<status>`` when the plan at t = 0 failed, ``error`` with the exception text).
 
-    continue_to_tf: a diagnostic; the trigger is recorded but the loop keeps tracking the plan to t_f (no
-    gripper), so the end-effector error at t_f is measured. t_end: stop early (a shortened run).
+    t_end: stop the run early (a shortened run, status ``stopped``); continue_to_tf: a diagnostic that records the
+    trigger but keeps tracking the plan to t_f without a grasp (its end-effector error at t_f).
     """
     summary: dict[str, Any] = {"run": run, "seed": seed, "maneuver": maneuver, "captured": False, "capture_time": None,
-                               "ee_error_at_capture": None, "status": "error"}
+                               "ee_error_at_capture": None, "grasp_force_peak": None, "combined_rate_deg_s": None,
+                               "target_initial_rate_deg_s": None, "status": "error"}
     guid_rows: list[dict[str, Any]] = []
     tel = _Telemetry()
-    plans: list[Plan] = []
+    updates: list[GuidanceUpdate] = []
+    cap: list[CaptureResult] = []
     try:
-        post = _run(cfg, maneuver, run, seed, planner, replan, capture, continue_to_tf, t_end, summary, guid_rows, tel, plans)
+        _run(cfg, maneuver, run, seed, planner, t_end, continue_to_tf, summary, guid_rows, tel, updates, cap)
     except ConfigError:
         raise
-    except Exception as e:  # a bug in one run is a visible 'error' run, the campaign goes on
+    except Exception as e:  # a bug in one run is a visible 'error' run, the experiment goes on
         summary["status"] = "error"
         summary["message"] = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=4).replace("\n", " ")[-800:]
-        post = None
-    times = [r["compute_time"] for r in guid_rows]
-    summary["replans"] = len(guid_rows)
+    times = [r["compute_time"] for r in guid_rows if not (r["status"] == "infeasible" and r["failed_step"] == "preset")]
+    summary["replans"] = len(times)
+    summary["replans_used"] = int(sum(bool(r["used"]) for r in guid_rows))
     summary["replan_time_median"] = float(np.median(times)) if times else None
     summary["replan_time_max"] = float(np.max(times)) if times else None
-    return RunResult(summary, tel.frame(), pd.DataFrame(guid_rows), post, plans)
+    telemetry = tel.frame()
+    if cap:
+        telemetry = pd.concat([telemetry, cap[0].telemetry], ignore_index=True)
+    return RunResult(summary, telemetry, pd.DataFrame(guid_rows), updates, cap[0] if cap else None)
 
 
-def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Planner, replan: ReplanFn | None,
-         capture: CaptureFn | None, continue_to_tf: bool, t_end: float | None, summary: dict[str, Any],
-         guid_rows: list[dict[str, Any]], tel: _Telemetry, plans: list[Plan]) -> pd.DataFrame | None:
+def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Planner, t_end: float | None, continue_to_tf: bool,
+         summary: dict[str, Any], guid_rows: list[dict[str, Any]], tel: _Telemetry, updates: list[GuidanceUpdate],
+         cap: list[CaptureResult]) -> None:
     dt = 1.0 / cfg.tracking.rate_hz
     ss = np.random.SeedSequence(int(seed), spawn_key=(int(run),))
     rng_disp, rng_nav_c, rng_nav_t = (np.random.default_rng(s) for s in ss.spawn(3))
@@ -317,10 +330,10 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     target = PlanarBody(tgt_cfg.mass * disp.target_mass, t_izz * disp.target_inertia, disp.tilt.copy())
     tmodel = target_model(cfg)
     g_body = tmodel.grapple_point_body[:2]
+    gch = guidance_chaser(cfg)
 
     # ---------------- initial truth: the chaser pre-positioned where the guidance assumes it (plus errors), at rest;
     # the target at its station, spinning at its rate, its yaw the nominal one plus the dispersion
-    gch = guidance_chaser(cfg)
     base_nom = np.asarray(cfg.chaser.base_position, float)
     frame_nom, _ = start_frame(gch, theta0, base_nom, np.asarray(tgt_cfg.position, float))
     psi_c0 = float(frame_nom.base_yaw(Rotation.from_matrix(R_START_G).as_quat()))
@@ -332,35 +345,58 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     nav_c = VehicleNavigation(cfg.navigation, dt, rng_nav_c, qc[:3], vc[:3], qc[3 : 3 + n], vc[3 : 3 + n])
     nav_t = VehicleNavigation(cfg.navigation, dt, rng_nav_t, xt[:3], xt[3:6])
 
-    # ---------------- the plan at t = 0, from the estimates
+    # ---------------- the run's scenario and frame (alpha from the estimated start), the plan at t = 0
     pose_c, _ = nav_c.pose()
     pose_t, vel_t = nav_t.pose()
-    sc, frame = build_scenario(cfg, maneuver, pose_c[:2], pose_t[:2], float(pose_t[2]), float(vel_t[2]))
-    tic = time.perf_counter()
-    res0 = planner(sc)
-    ct = time.perf_counter() - tic
-    plan = Plan(0, 0.0, frame, res0, ct)
-    plans.append(plan)
-    sm0 = res0.summary
-    msg = planar_problem(res0.trajectory, frame) if sm0["status"] == "feasible" and res0.trajectory is not None else None
-    guid_rows.append(_guidance_row(run, 0, 0.0, "initial", res0, ct, msg, sm0["status"] == "feasible" and msg is None))
-    summary["guidance"] = {"status": sm0["status"], "failed_step": sm0.get("failed_step"), "message": sm0.get("message"),
-                           "t_ps": sm0.get("t_ps"), "capture": sm0.get("capture")}
-    if sm0["status"] != "feasible":
-        summary["status"] = f"guidance_{sm0['status']}"
-        return None
-    summary["guidance"]["planarity"] = planarity(res0.trajectory, frame)  # type: ignore[arg-type]
-    if msg is not None:
-        summary["status"] = "guidance_not_planar"
-        summary["message"] = msg
-        return None
-    plan.reference = PlanReference(res0, frame, nominal)
+    sc0, frame0 = build_scenario(cfg, maneuver, pose_c[:2], pose_t[:2], float(pose_t[2]), float(vel_t[2]))
+    yaw_t: list[float] = []
+    yaw_y: list[float] = []
+    g = cfg.guidance
     tracker = Tracker(nominal, cfg.tracking)
-    tracker.follow(plan.reference, 0.0)
-    _, r_ko = build_chaser(sc)
-    t_f = float(sm0["t_f"])
-    t_ps = float(sm0["t_ps"])
-    t_stop = t_f if t_end is None else min(t_f, float(t_end))
+
+    def solve_at(t: float, q_est: Array, v_est: Array, pt_e: Array, vt_e: Array, previous: GuidanceUpdate | None) -> GuidanceUpdate:
+        frame = GuidanceFrame(pt_e[:2].copy(), frame0.alpha)
+        fit = fit_target_yaw(yaw_t, yaw_y, t, g.target_fit_s) if t > 0 else None
+        psi_now, rate = fit if fit is not None else (float(pt_e[2]), float(vt_e[2]))
+        q_start = frame.target_quat(psi_now - rate * t)
+        sc = replan_scenario(sc0, gch, t, chaser_state_3d(frame, q_est, v_est, n), q_start, rate)
+        tic = time.perf_counter()
+        res = planner(sc, previous.result.plan if previous is not None else None)
+        ct = time.perf_counter() - tic
+        upd = GuidanceUpdate(len(updates), t, frame, res, ct)
+        updates.append(upd)
+        ok = res.summary.status == "feasible" and res.trajectory is not None
+        msg = planar_problem(res.trajectory, frame) if ok else None  # type: ignore[arg-type]
+        used = ok and msg is None
+        guid_rows.append(_guidance_row(run, upd.plan_id, t, "initial" if previous is None else "replan", res, ct, msg, used))
+        if used:
+            upd.reference = PlanReference(res, frame, nominal)
+            tracker.follow(upd.reference, t)
+        return upd
+
+    nav_c_q = np.concatenate([pose_c, nav_c.joints()[0]])
+    nav_c_v = np.concatenate([nav_c.pose()[1], nav_c.joints()[1]])
+    plan = solve_at(0.0, nav_c_q, nav_c_v, pose_t, vel_t, None)
+    sm0 = plan.result.summary
+    summary["guidance"] = {"status": sm0.status, "failed_step": sm0.failed_step, "message": sm0.message, "t_ps": sm0.t_ps,
+                           "capture": sm0.capture.model_dump() if sm0.capture is not None else None}
+    if plan.reference is None:
+        if sm0.status != "feasible":
+            summary["status"] = f"guidance_{sm0.status}"
+            summary["message"] = sm0.message
+        else:
+            summary["status"] = "guidance_not_planar"
+            summary["message"] = guid_rows[-1]["planarity"]
+        return
+    assert plan.result.trajectory is not None
+    summary["guidance"]["planarity"] = planarity(plan.result.trajectory, plan.frame)
+    r_ko = build_chaser(sc0)[0].max_reach()  # the truth is checked against R_KO itself (the guidance had a margin)
+    t_f = float(sm0.t_f)
+    t_ps = float(plan.reference.t_ps)
+    cc = cfg.capture
+    t_stop = t_f + (cc.closing_time_s if cc.engage == "closing_time" else 0.0)
+    if t_end is not None:
+        t_stop = min(t_stop, float(t_end))
 
     # ---------------- actuators and the target's controller
     ch_thr, tg_thr = cfg.chaser.thrusters, tgt_cfg.thrusters
@@ -375,13 +411,13 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     tau_lim = nominal.torque_max
     wheel_i = 3 + n
 
-    stats = {"keepout_min": np.inf, "keepout_min_t": None, "joint_margin_min": np.inf, "alloc_scaled": 0, "joint_clipped": 0,
-             "wheel_saturated": 0, "force_peak_fraction": 0.0, "joint_torque_peak_fraction": 0.0, "wheel_torque_peak_fraction": 0.0,
-             "target_alloc_scaled": 0, "samples": 0, "wheel_speed_peak": 0.0}
-    next_replan = cfg.guidance.replan_period
-    captured_at: float | None = None
+    stats = {"joint_margin_min": np.inf, "alloc_scaled": 0, "joint_clipped": 0, "wheel_saturated": 0, "force_peak_fraction": 0.0,
+             "joint_torque_peak_fraction": 0.0, "wheel_torque_peak_fraction": 0.0, "target_alloc_scaled": 0, "samples": 0,
+             "wheel_speed_peak": 0.0, "thrust_applied_peak": 0.0}
+    next_replan = g.replan_period
+    t_trigger: float | None = None
+    t_engage: float | None = None
     k_max = int(round(t_stop / dt))
-    post: pd.DataFrame | None = None
     sub = 2
     for k in range(k_max + 1):
         t = k * dt
@@ -393,24 +429,35 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         q_est = np.concatenate([pc, th_e])
         v_est = np.concatenate([pvc, thd_e])
         pt_e, vt_e = nav_t.pose()
+        yaw_t.append(t)
+        yaw_y.append(float(pt_e[2]))
 
-        # 2. re-plan hook (a)
-        if replan is not None and t >= next_replan - 1e-9 and t < t_ps - 1e-9:
-            next_replan += cfg.guidance.replan_period
-            plan = _replan(cfg, maneuver, run, t, replan, plan, plans, guid_rows, q_est, v_est, pt_e, vt_e, nominal, tracker) or plan
+        # 2. guidance (hook (a)): every period while the guidance accepts a re-plan (before t_ps)
+        if g.replan and t >= next_replan - 1e-9 and t < t_ps - 1e-9:
+            next_replan += g.replan_period
+            new = solve_at(t, q_est, v_est, pt_e, vt_e, plan)
+            if new.reference is not None:
+                plan = new
 
-        # 3. capture trigger (on the estimates; the truth recorded)
+        # 3. capture rule (on the estimates; the truth recorded)
         _, ee_e, _ = nominal.points(ndata, q_est)
         fix_e = pt_e[:2] + rot2(float(pt_e[2])) @ g_body
-        com_t, ee_t, _ = truth.points(tdata, qc)
+        _, ee_t, _ = truth.points(tdata, qc)
         fix_t = xt[:2] + rot2(float(xt[2])) @ g_body
         d_est = float(np.linalg.norm(ee_e - fix_e))
         d_true = float(np.linalg.norm(ee_t - fix_t))
-        armed = cfg.capture.trigger_window is None or t >= t_f - cfg.capture.trigger_window - 1e-9
-        trigger = captured_at is None and armed and d_est <= cfg.capture.gripper_threshold
+        if t_trigger is None and t <= t_f + 1e-9 and d_est <= cc.gripper_threshold:
+            t_trigger = t
+            summary.update(trigger_time=t, ee_error_at_trigger=d_true, ee_error_at_trigger_est=d_est)
+            t_engage = t_f if cc.engage == "planned_time" else t + cc.closing_time_s
+        engage = t_engage is not None and t >= t_engage - 1e-9 and not continue_to_tf
 
         # 4. commands
-        u, u_ff, q_ref, v_ref = tracker.command(t, q_est, v_est)
+        if not engage:
+            u, u_ff, q_ref, v_ref = tracker.command(t, q_est, v_est)
+        else:  # the grasp: thrusters and tracking off from this sample on
+            u = u_ff = np.zeros(3 + n)
+            q_ref = v_ref = np.full(3 + n, np.nan)
         f_body_cmd = rot2(float(pc[2])).T @ u[:2]
         thrusts, scale = allocate(lay_c, np.array([f_body_cmd[0], f_body_cmd[1], 0.0]))
         on_c = ds_c.step(thrusts)
@@ -422,39 +469,45 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         w_c = Bc @ (on_c * f_true_c)
         w_t = Bt @ (on_t * f_true_t)
 
-        # constraint bookkeeping on the truth (the keep-out margin is computed for all samples at the end)
         vcom_t = truth.com_velocity(tdata, qc, vc)[1]
-        th = qc[3 : 3 + n]
-        margin = float(np.min(np.minimum(th - nominal.joint_min, nominal.joint_max - th)))
-        stats["joint_margin_min"] = min(stats["joint_margin_min"], margin)
-        stats["alloc_scaled"] += int(scale < 1.0)
-        stats["target_alloc_scaled"] += int(scale_t < 1.0)
-        stats["joint_clipped"] += int(np.any(np.abs(u[3:]) > tau_lim))
-        stats["wheel_saturated"] += int(abs(tau_m) >= cfg.chaser.wheel.torque_max - 1e-12)
-        peak_f = float(np.max(thrusts / scale)) / ch_thr.force if scale > 0 else 0.0
-        stats["force_peak_fraction"] = max(stats["force_peak_fraction"], peak_f)
-        stats["joint_torque_peak_fraction"] = max(stats["joint_torque_peak_fraction"], float(np.max(np.abs(u[3:]) / tau_lim)))
-        stats["wheel_torque_peak_fraction"] = max(stats["wheel_torque_peak_fraction"], abs(float(u[2])) / cfg.chaser.wheel.torque_max)
-        stats["wheel_speed_peak"] = max(stats["wheel_speed_peak"], abs(float(vc[wheel_i])))
-        stats["samples"] += 1
+        com_t = truth.com_velocity(tdata, qc, vc)[0]
+        if not engage:  # constraint bookkeeping on the truth (the keep-out margin for all samples at the end)
+            th = qc[3 : 3 + n]
+            jm = float(np.min(np.minimum(th - nominal.joint_min, nominal.joint_max - th)))
+            stats["joint_margin_min"] = min(stats["joint_margin_min"], jm)
+            stats["alloc_scaled"] += int(scale < 1.0)
+            stats["target_alloc_scaled"] += int(scale_t < 1.0)
+            stats["joint_clipped"] += int(np.any(np.abs(u[3:]) > tau_lim))
+            stats["wheel_saturated"] += int(abs(tau_m) >= cfg.chaser.wheel.torque_max - 1e-12)
+            peak_f = float(np.max(thrusts / scale)) / ch_thr.force if scale > 0 else 0.0
+            stats["force_peak_fraction"] = max(stats["force_peak_fraction"], peak_f)
+            stats["joint_torque_peak_fraction"] = max(stats["joint_torque_peak_fraction"], float(np.max(np.abs(u[3:]) / tau_lim)))
+            stats["wheel_torque_peak_fraction"] = max(stats["wheel_torque_peak_fraction"], abs(float(u[2])) / cfg.chaser.wheel.torque_max)
+            stats["wheel_speed_peak"] = max(stats["wheel_speed_peak"], abs(float(vc[wheel_i])))
+            stats["thrust_applied_peak"] = max(stats["thrust_applied_peak"], float(np.max(on_c * f_true_c)))
+            stats["samples"] += 1
+            f_app = rot2(float(qc[2])) @ w_c[:2]
+            ft_app = rot2(float(xt[2])) @ w_t[:2]
+            tel.add(run, plan.plan_id, np.concatenate([
+                [t], qc[: 3 + n], vc[: 3 + n], com_t, vcom_t, ee_t, [vc[wheel_i]],
+                pc, pvc, th_e, thd_e, [nav_c.gyro_bias], [plan.t_computed], q_ref, v_ref, u_ff, u, f_app,
+                [w_c[2], -tau_m, tau_m], tau_j,
+                [float(np.dot(on_c.astype(int), 1 << np.arange(8))), scale],
+                xt, pt_e, vt_e, ft_app, [w_t[2], float(np.dot(on_t.astype(int), 1 << np.arange(8)))], fix_t,
+                [0.0, 0.0, 0.0, d_true, d_est]]))
 
-        f_app = rot2(float(qc[2])) @ w_c[:2]
-        ft_app = rot2(float(xt[2])) @ w_t[:2]
-        tel.add(run, plan.plan_id, np.concatenate([
-            [t], qc[: 3 + n], vc[: 3 + n], com_t, vcom_t, ee_t, [vc[wheel_i]],
-            pc, pvc, th_e, thd_e, [nav_c.gyro_bias], q_ref, v_ref, u_ff, u, f_app, [w_c[2], -tau_m], tau_j,
-            [float(np.dot(on_c.astype(int), 1 << np.arange(8))), scale],
-            xt, pt_e, vt_e, ft_app, [w_t[2], float(np.dot(on_t.astype(int), 1 << np.arange(8)))], fix_t, [d_true, d_est]]))
-
-        if trigger:
-            captured_at = t
+        if engage:
             summary.update(captured=True, capture_time=t, ee_error_at_capture=d_true, ee_error_at_capture_est=d_est,
-                           ee_velocity_error_at_capture=_ee_velocity_error(truth, tdata, qc, vc, xt, g_body),
                            **_momenta(truth, tdata, qc, vc, target, xt, cfg.chaser.wheel.inertia))
-            if not continue_to_tf:
-                if capture is not None:
-                    post = _capture(cfg, maneuver, capture, t, truth, qc, vc, target, xt, tmodel, frame, summary)
-                break
+            res = simulate_capture(truth, target, g_body, cc.post_capture(), qc, vc, xt, t, dt, cfg.chaser.wheel.inertia,
+                                   cfg.chaser.wheel.torque_max, disp.chaser_torque, disp.target_torque, run, plan.plan_id)
+            cap.append(res)
+            rate0 = abs(float(summary["target_initial_rate_deg_s"]))
+            summary.update(grasp_force_peak=res.grasp_force_peak, grasp_torque_peak=res.grasp_torque_peak,
+                           combined_rate_deg_s=res.combined_rate_deg_s,
+                           combined_rate_rel=res.combined_rate_deg_s / rate0 if rate0 > 0 else None,
+                           post_capture=res.summary())
+            break
         if k == k_max:
             break
         # 5. truth over [t, t + dt]
@@ -477,39 +530,62 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     summary["ee_error_at_end"] = tel.last("ee_fixture_distance")
     summary["t_end"] = tel.last("t")
     summary["t_ps"] = t_ps
-    if continue_to_tf and t_end is None:
+    summary["t_f"] = t_f
+    if continue_to_tf:
         summary["ee_error_at_tf"] = tel.last("ee_fixture_distance")
-    ko = _keepout_margins(tel, plans, tmodel, r_ko)
+        summary.update(_momenta(truth, tdata, qc, vc, target, xt, cfg.chaser.wheel.inertia, "_at_tf"))
+    ko = _keepout_margins(tel, updates, tmodel, r_ko)
     tel.extra["keepout_margin"] = ko
-    i_min = int(np.argmin(ko))
-    stats["keepout_min"], stats["keepout_min_t"] = float(ko[i_min]), float(tel.rows[i_min][0])
-    summary["margins"] = _margins(stats)
-    if captured_at is not None:
+    tt = np.array([r[0] for r in tel.rows])
+    stats.update(keepout_split(tt, ko, t_ps, float(plan.result.plan.step1.t[-2])))  # type: ignore[union-attr]
+    summary["margins"] = _margins(stats, cfg)
+    if cap:
         summary["status"] = "captured"
+    elif t_end is not None and t_end < t_f:
+        summary["status"] = "stopped"
     else:
-        summary["status"] = "missed" if t_end is None else "stopped"
-    if post is not None and "post_capture_status" in summary:
-        summary["status"] = summary["post_capture_status"]
-    return post
+        summary["status"] = "missed"
+        summary["message"] = (f"the end-effector did not come within {cc.gripper_threshold:g} m of the fixture by t_f "
+                              f"(closest {min(r[tel.names.index('ee_fixture_distance')] for r in tel.rows):.3g} m, truth)")
 
 
-def _margins(stats: dict[str, Any]) -> dict[str, Any]:
+def keepout_split(t: Array, margin: Array, t_ps: float, t_last_knot: float) -> dict[str, Any]:
+    """The keep-out margins of the samples (times t, margins in m) split as the guidance imposes the keep-out:
+    ``keepout_min`` (and its time) before t_ps against R_KO; ``keepout_preset_min`` from t_ps to Step 1's last knot
+    before t_f against the pre-set reach R_KO^PS(t) (eq. 51); ``keepout_capture_min`` over the capture interval
+    [last knot, t_f], where the sphere R_KO^PS(t_f) touches the fixture's face by design (the end-effector meets the
+    fixture), so the margin there is the grasp's own geometry (~0), not a keep-out. None where there is no sample."""
+    out: dict[str, Any] = {}
+    for name, sel in (("keepout_min", t < t_ps - 1e-9), ("keepout_preset_min", (t >= t_ps - 1e-9) & (t < t_last_knot - 1e-9)),
+                      ("keepout_capture_min", t >= t_last_knot - 1e-9)):
+        if np.any(sel):
+            i = int(np.flatnonzero(sel)[np.argmin(margin[sel])])
+            out[name], out[f"{name}_t"] = float(margin[i]), float(t[i])
+        else:
+            out[name], out[f"{name}_t"] = None, None
+    return out
+
+
+def _margins(stats: dict[str, Any], cfg: ExperimentConfig) -> dict[str, Any]:
     n = max(stats["samples"], 1)
     return {
-        "keepout_min": float(stats["keepout_min"]), "keepout_min_t": stats["keepout_min_t"],
+        **{k: stats[k] for k in ("keepout_min", "keepout_min_t", "keepout_preset_min", "keepout_preset_min_t", "keepout_capture_min",
+                                 "keepout_capture_min_t")},
         "joint_limit_min": float(stats["joint_margin_min"]),
         "thruster_saturated_fraction": stats["alloc_scaled"] / n, "target_thruster_saturated_fraction": stats["target_alloc_scaled"] / n,
         "joint_torque_clipped_fraction": stats["joint_clipped"] / n, "wheel_torque_saturated_fraction": stats["wheel_saturated"] / n,
         "thruster_command_peak_fraction": float(stats["force_peak_fraction"]),
+        "thrust_applied_peak": float(stats["thrust_applied_peak"]),
         "joint_torque_command_peak_fraction": float(stats["joint_torque_peak_fraction"]),
         "wheel_torque_command_peak_fraction": float(stats["wheel_torque_peak_fraction"]),
         "wheel_speed_peak_rpm": float(stats["wheel_speed_peak"] * 60.0 / (2.0 * np.pi)),
+        "wheel_speed_limit_rpm": float(cfg.chaser.wheel.speed_max_rpm),
     }
 
 
-def _keepout_margins(tel: _Telemetry, plans: list[Plan], tmodel: TargetModel, r_ko: float) -> Array:
-    """Per sample: the exact signed distance of the true chaser CoM to the true target's boxes minus the keep-out
-    radius that the plan in force imposed at that time (R_KO before t_ps, the pre-set reach after), m."""
+def _keepout_margins(tel: _Telemetry, updates: list[GuidanceUpdate], tmodel: TargetModel, r_ko: float) -> Array:
+    """Per approach sample: the exact signed distance of the true chaser CoM to the true target's boxes minus the
+    keep-out radius that the plan in force imposed at that time (R_KO before t_ps, the pre-set reach after), m."""
     names = tel.names
     data = np.asarray(tel.rows, float)
     col = {c: names.index(c) for c in ("t", "com_x", "com_y", "tgt_x", "tgt_y", "tgt_psi")}
@@ -521,84 +597,28 @@ def _keepout_margins(tel: _Telemetry, plans: list[Plan], tmodel: TargetModel, r_
     R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = np.cos(psi), -np.sin(psi), np.sin(psi), np.cos(psi), 1.0
     d = union_signed_distance(tmodel, p, R)
     ids = np.array([pid for _, pid in tel.ids])
-    radius = np.empty(len(data))
-    for pl in plans:
-        sel = ids == pl.plan_id
-        if np.any(sel) and pl.reference is not None:
-            radius[sel] = [pl.reference.keepout_radius(float(t), r_ko) for t in data[sel, col["t"]]]
+    radius = np.full(len(data), r_ko)
+    for up in updates:
+        sel = ids == up.plan_id
+        if np.any(sel) and up.reference is not None:
+            radius[sel] = [up.reference.keepout_radius(float(t), r_ko) for t in data[sel, col["t"]]]
     return d - radius
 
 
 def _momenta(truth: PlanarChaser, data: pin.Data, q: Array, v: Array, target: PlanarBody, xt: Array,
-             wheel_inertia: float) -> dict[str, float]:
-    """Angular momenta about the table normal at the trigger, N m s, about the two vehicles' combined CoM:
-    ``combined_angular_momentum_at_capture`` with the wheel's rotor counted as locked to the base (the guidance's
-    h_comb of eq. 14, which treats the base torque as external: zero at t_f by design), the rotor's spin relative
-    to the base I_w Omega (the total is their sum), and the target's own spin I_t w_t. After a momentum-conserving
-    grasp and an internal deceleration, thrusters off and the rotor's relative speed held, the combined body keeps
-    the first."""
-    p_c, h_c, r_c = truth.momentum(data, q, v)
-    m_t = target.mass
-    p_t = m_t * xt[3:5]
-    h_t = target.inertia * float(xt[5]) + m_t * float(xt[0] * xt[4] - xt[1] * xt[3])
-    M = truth.mass + m_t
-    r_g = (truth.mass * r_c + m_t * xt[:2]) / M
-    P = p_c + p_t
-    H_g = h_c + h_t - float(r_g[0] * P[1] - r_g[1] * P[0])
-    rotor = wheel_inertia * float(v[3 + truth.n]) if truth.wheel else 0.0
-    return {"combined_angular_momentum_at_capture": H_g - rotor, "wheel_relative_momentum_at_capture": rotor,
-            "target_spin_angular_momentum": target.inertia * float(xt[5])}
+             wheel_inertia: float, suffix: str = "_at_capture") -> dict[str, float]:
+    """Angular momenta about the table normal and the two vehicles' combined CoM, N m s: ``combined_angular_momentum``
+    with the wheel's rotor counted as locked to the base (the guidance's h_comb of eq. 14, which treats the base torque
+    as external: zero at t_f by design), the rotor's spin relative to the base I_w Omega (the total is their sum), and
+    the target's own spin I_t w_t; ``combined_rate_rigid_deg_s``: the combined body's rate if it were rigid now with
+    the rotor at its speed. A momentum-conserving grasp and an internal deceleration, thrusters off and the rotor's
+    relative speed held, keep the first."""
+    m = planar_momenta(truth, data, q, v, target, xt, wheel_inertia)
+    return {f"combined_angular_momentum{suffix}": float(m["H"]) - float(m["rotor"]),  # type: ignore[arg-type]
+            f"wheel_relative_momentum{suffix}": float(m["rotor"]),  # type: ignore[arg-type]
+            f"target_spin_angular_momentum{suffix}": target.inertia * float(xt[5]),
+            f"combined_rate_rigid_deg_s{suffix}": float(np.rad2deg(m["rate_rigid"]))}  # type: ignore[arg-type]
 
 
-def _ee_velocity_error(truth: PlanarChaser, data: pin.Data, q: Array, v: Array, xt: Array, g_body: Array) -> float:
-    """|end-effector velocity - fixture velocity| on the table, m/s."""
-    qq = truth.full_q(q)
-    pin.forwardKinematics(truth.model, data, qq, truth.full_v(v))
-    pin.updateFramePlacements(truth.model, data)
-    ve = pin.getFrameVelocity(truth.model, data, truth.ee_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear[1:3]
-    r_g = rot2(float(xt[2])) @ g_body
-    vg = xt[3:5] + xt[5] * np.array([-r_g[1], r_g[0]])
-    return float(np.linalg.norm(ve - vg))
-
-
-def _replan(cfg: ExperimentConfig, maneuver: str, run: int, t: float, replan: ReplanFn, plan: Plan, plans: list[Plan],
-            guid_rows: list[dict[str, Any]], q_est: Array, v_est: Array, pt_e: Array, vt_e: Array, nominal: PlanarChaser,
-            tracker: Tracker) -> Plan | None:
-    """Hook (a): solve from the estimated state at elapsed time t; returns the new plan in force, or None."""
-    sc, _ = build_scenario(cfg, maneuver, q_est[:2], pt_e[:2], float(pt_e[2]), float(vt_e[2]))
-    frame = GuidanceFrame(pt_e[:2].copy(), plan.frame.alpha)
-    sc = sc.model_copy(update={"target": sc.target.model_copy(update={"attitude": tuple(frame.target_quat(float(pt_e[2])))})})
-    state = chaser_state_3d(frame, q_est, v_est, nominal.n)
-    tic = time.perf_counter()
-    res = replan(ReplanRequest(t, sc, state, frame, plan))
-    ct = time.perf_counter() - tic
-    new = Plan(len(plans), t, frame, res, ct)
-    plans.append(new)
-    ok = res.summary["status"] == "feasible" and res.trajectory is not None
-    msg = planar_problem(res.trajectory, frame) if ok else None  # type: ignore[arg-type]
-    used = ok and msg is None
-    guid_rows.append(_guidance_row(run, new.plan_id, t, "replan", res, ct, msg, used))
-    if not used:
-        return None
-    new.reference = PlanReference(res, frame, nominal)
-    tracker.follow(new.reference, t)
-    return new
-
-
-def _capture(cfg: ExperimentConfig, maneuver: str, capture: CaptureFn, t: float, truth: PlanarChaser, qc: Array, vc: Array,
-             target: PlanarBody, xt: Array, tmodel: TargetModel, frame: GuidanceFrame, summary: dict[str, Any]) -> pd.DataFrame:
-    """Hook (b): hand the true states at the trigger to the post-capture simulation; fill its fields."""
-    n = truth.n
-    frame_now = GuidanceFrame(xt[:2].copy(), frame.alpha)
-    req = CaptureRequest(
-        t=t, maneuver=maneuver, deceleration_s=cfg.capture.deceleration_s, chaser=truth, q=qc.copy(), v=vc.copy(),
-        chaser_state=chaser_state_3d(frame_now, qc, vc, n), wheel_speed=float(vc[3 + n]), target=target, target_state=xt.copy(),
-        target_attitude=frame_now.target_quat(float(xt[2])), target_angular_velocity=np.array([0.0, 0.0, float(xt[5])]),
-        target_model=tmodel, frame=frame_now)
-    out = capture(req)
-    summary.update(grasp_force_peak=out.grasp_force_peak, combined_rate_deg_s=out.combined_rate_deg_s, post_capture_status=out.status)
-    return out.telemetry
-
-
-__all__ = ["CaptureFn", "CaptureOutcome", "CaptureRequest", "Dispersion", "Planner", "ReplanFn", "ReplanRequest", "RunResult",
-           "chaser_state_3d", "run_once", "wrap"]
+__all__ = ["Dispersion", "Planner", "RunResult", "chaser_state_3d", "default_planner", "fit_target_yaw", "keepout_split", "run_once",
+           "wrap"]

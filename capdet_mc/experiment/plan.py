@@ -1,15 +1,14 @@
 """A guidance solution as the testbed flies it: planarity check and the reference it gives the tracker.
 
-A plan is a :class:`capdet_mc.solve.ManeuverResult` of the one guidance code path, solved in a
-:class:`~capdet_mc.experiment.testbed.GuidanceFrame`. :class:`PlanReference` turns its trajectory table into
-the planar (table-frame) reference of the tracker at any time:
+A plan is a :class:`capdet_mc.maneuver.solve.ManeuverResult` of the one guidance code path
+(:func:`capdet_mc.maneuver.solve.solve_maneuver`), solved in a :class:`~capdet_mc.experiment.testbed.GuidanceFrame`;
+a re-plan's trajectory starts at the elapsed time it was computed at. :class:`PlanReference` turns it into the
+planar (table-frame) reference of the tracker at any time:
 
-* CoM: exact, from the tabulated CoM states and Step 1's zero-order-hold force (eq. 45-48). Step 1's knots
-  are ``linspace(t_first_row, t_f, N1)``; its force on every knot interval is read from a row inside that
-  interval (every Step 1 knot before t_ps is a row, and the pre-set samples are closer than the knots here);
-  an interval without a row is an error.
-* Base attitude, rate, joints: :class:`capdet_mc.verification.simulate.Reference` (rates linear between
-  rows, joint angles the matching quadratic, attitude the midpoint rotation).
+* CoM: exact, Step 1's CoM path under its zero-order-hold force (eq. 45-48,
+  :func:`capdet_mc.guidance.pipeline.com_at`, on Step 1's own nodes).
+* Base attitude, rate, joints: :class:`capdet_mc.verification.simulate.Reference` on the trajectory's rows (rates
+  linear between rows, joint angles the cubic Hermite interpolant, attitude the midpoint rotation).
 * Base CoM position and velocity from the CoM and the joint state through the planar model's CoM Jacobian.
 * Feed-forward: :class:`capdet_mc.verification.simulate.Controls` (Step 1's force held on its knots, n0 and
   tau_m held before t_ps and linear after), mapped to the table frame.
@@ -18,14 +17,13 @@ the planar (table-frame) reference of the tracker at any time:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ..model.dynamics import zoh_index
-from ..solve import ManeuverResult
+from ..guidance.pipeline import com_at
+from ..maneuver.solve import ManeuverResult
 from ..verification.simulate import Controls, Reference
 from .planar import PlanarChaser
 from .testbed import GuidanceFrame
@@ -60,8 +58,10 @@ def planar_problem(traj: pd.DataFrame, frame: GuidanceFrame) -> str | None:
 
 
 @dataclass
-class Plan:
-    """One guidance solution in force: id, the maneuver time it was computed at, its frame, result, reference."""
+class GuidanceUpdate:
+    """One guidance solution delivered to the loop: id, the maneuver time it was computed at (from the estimate
+    then), its frame, the result (its ``plan`` the warm start of the next re-plan), wall compute time (s), and the
+    tracker's reference when it was flown (feasible and planar)."""
 
     plan_id: int
     t_computed: float
@@ -72,11 +72,7 @@ class Plan:
     status: str = field(init=False)
 
     def __post_init__(self) -> None:
-        self.status = str(self.result.summary.get("status"))
-
-    @property
-    def summary(self) -> dict[str, Any]:
-        return self.result.summary
+        self.status = str(self.result.summary.status)
 
 
 class PlanReference:
@@ -88,8 +84,8 @@ class PlanReference:
     """
 
     def __init__(self, result: ManeuverResult, frame: GuidanceFrame, model: PlanarChaser) -> None:
-        traj = result.trajectory
-        if traj is None:
+        traj, plan = result.trajectory, result.plan
+        if traj is None or plan is None or plan.step1 is None or plan.step1.t is None or plan.step1.f0 is None:
             raise ValueError("a plan without a trajectory has no reference")
         sm = result.summary
         n = model.n
@@ -97,51 +93,26 @@ class PlanReference:
         self.model = model
         self.data = model.new_data()
         self.t = traj["t"].to_numpy(float)
-        self.t_f = float(sm["t_f"])
-        self.t_ps = float(sm["t_ps"])
-        self.mass = float(sm["chaser_mass"])
-        self.rc = _cols(traj, "rc_", "xyz")
-        self.vc = _cols(traj, "vc_", "xyz")
+        self.t_f = float(sm.t_f)
+        assert sm.t_ps is not None
+        self.t_ps = float(sm.t_ps)
+        self.mass = float(sm.chaser_mass)
+        self.step1 = plan.step1
         self.ko_radius = traj["ko_radius"].to_numpy(float)
-        f_rows = _cols(traj, "f0_", "xyz")
-        self.knots = np.linspace(self.t[0], self.t_f, int(sm["n1"]))
-        self.f_knots = self._step1_force(f_rows)
         q0 = _cols(traj, "q0_", "xyzw")
         w0 = _cols(traj, "w0_", "xyz")
         theta = _cols(traj, "theta_", [str(j + 1) for j in range(n)])
         u_m = _cols(traj, "dtheta_", [str(j + 1) for j in range(n)])
         self.ref = Reference(self.t, q0, w0, theta, u_m)
         self._last = (q0[-1], w0[-1], theta[-1], u_m[-1])
-        self.ctrl = Controls(self.knots, self.f_knots, self.t, _cols(traj, "n0_", "xyz"),
+        self.ctrl = Controls(plan.step1.t, plan.step1.f0, self.t, _cols(traj, "n0_", "xyz"),
                              _cols(traj, "tau_", [str(j + 1) for j in range(n)]), t_hold_end=self.t_ps)
-
-    def _step1_force(self, f_rows: Array) -> Array:
-        k = zoh_index(self.knots, self.t, len(self.knots) - 1)
-        out = np.full((len(self.knots) - 1, 3), np.nan)
-        for i in range(len(self.knots) - 1):
-            rows = np.flatnonzero((k == i) & (self.t < self.knots[i + 1] - 1e-12))
-            if len(rows) == 0:
-                raise ValueError(f"plan rows do not cover Step 1's knot interval [{self.knots[i]:.3f}, {self.knots[i + 1]:.3f}) s")
-            vals = f_rows[rows]
-            if np.max(np.abs(vals - vals[0])) > 1e-9 * max(1.0, float(np.abs(vals).max())):
-                raise ValueError(f"Step 1's force is not constant on [{self.knots[i]:.3f}, {self.knots[i + 1]:.3f}) s")
-            out[i] = vals[0]
-        return out
 
     def com(self, t: float) -> tuple[Array, Array]:
         """Planned CoM position and velocity in G [3] each at maneuver time t (exact under the held force)."""
         t = min(max(float(t), self.t[0]), self.t_f)
-        i = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 1))
-        tt, r, v = float(self.t[i]), self.rc[i].copy(), self.vc[i].copy()
-        while tt < t - 1e-12:
-            k = int(zoh_index(self.knots, tt, len(self.f_knots)))
-            t_next = min(t, float(self.knots[k + 1]))
-            h = t_next - tt
-            a = self.f_knots[k] / self.mass
-            r = r + v * h + 0.5 * a * h * h
-            v = v + a * h
-            tt = t_next
-        return r, v
+        r, v = com_at(self.step1, self.mass, np.array([t]))
+        return r[0], v[0]
 
     def state(self, t: float) -> tuple[Array, Array]:
         """Planar reference (q, v) at maneuver time t (see the class docstring)."""

@@ -1,18 +1,23 @@
-"""``run_experiment``: N seeded closed-loop testbed runs and their files (the entry point of ``capdet-mc experiment``).
+"""``run_experiment``: N seeded closed-loop runs and their files (the entry point of ``capdet-mc experiment``).
 
 Files in ``out_dir`` (each written atomically, :mod:`capdet_mc.files`):
 
-* ``telemetry.parquet``: one row per control-rate sample per run (columns of
-  :func:`capdet_mc.experiment.loop.telemetry_columns` after ``run, plan_id, phase``, plus ``keepout_margin``):
-  truth of both vehicles, the estimates, the plan in force (reference and feed-forward), the commands and what
-  the actuators applied after allocation, modulation and saturation; table frame, SI, radians.
-* ``replans.parquet``: one row per guidance solution (the one at t = 0 included, ``kind`` initial / replan): time,
-  status, planarity, iterations and time of each step, wall compute time, costs.
-* ``experiment.json``: ``runs: [...]`` with per run ``run, seed, maneuver, captured, capture_time,
-  ee_error_at_capture, target_initial_rate_deg_s, replans, replan_time_median, replan_time_max, status`` and more
-  (guidance status, constraint margins, dispersions). ``grasp_force_peak`` and ``combined_rate_deg_s`` are present
-  only when a capture simulation (hook (b)) is given.
-* the figures of :mod:`capdet_mc.experiment.figures` (``figures=True``).
+* ``telemetry.parquet``: one row per control-rate sample per run: the approach (``phase`` approach; columns of
+  :func:`capdet_mc.experiment.loop.telemetry_columns` plus ``keepout_margin``: truth of both vehicles, the estimates,
+  the plan in force (``plan_id``, ``plan_t``, reference and feed-forward), the commands and what the actuators applied
+  after allocation, modulation and saturation, the contact force (zero)), then the capture (``phase`` deceleration
+  / drift; the truth, the contact force and torque, joint and wheel torques, the combined body's rate; columns of
+  :func:`capdet_mc.experiment.capture.simulate_capture`). Table frame, SI, radians.
+* ``replans.parquet``: one row per guidance solution (the one at t = 0 included, ``kind`` initial / replan): run,
+  time, status, failed step, whether it was flown (``used``), iterations, time and cost of each step, wall compute
+  time (``compute_time``).
+* ``experiment.json``: ``runs: [...]``, per run ``run, seed, maneuver, captured, capture_time, ee_error_at_capture,
+  grasp_force_peak, target_initial_rate_deg_s, combined_rate_deg_s, replans, replan_time_median, replan_time_max,
+  status`` and more (trigger time, combined_rate_rel, the capture's loads and margins, constraint margins of the
+  approach, the guidance's first plan, dispersions); ``comparison``: run 0 flown again with the other maneuver kind
+  (same seed and draws) for Fig. 16.
+* ``comparison/``: that run's telemetry and re-plans.
+* the figures of :mod:`capdet_mc.experiment.figures` and ``experiment.md`` with the numbers.
 
 Run i draws everything from ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(i,)))``.
 """
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import json
 import platform
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,16 +34,19 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
+from ..config import ConfigError
 from ..files import atomic_write, atomic_write_bytes
-from ..solve import solve_maneuver
 from .config import ExperimentConfig, load_experiment
-from .loop import CaptureFn, Planner, ReplanFn, RunResult, check_against_urdf, run_once
+from .loop import Planner, RunResult, check_against_urdf, default_planner, run_once
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MANEUVERS = ("capture_detumble", "capture_only")
+#: the per-run fields of experiment.json that every run has (issue 12)
+RUN_FIELDS = ("run", "seed", "maneuver", "captured", "capture_time", "ee_error_at_capture", "grasp_force_peak",
+              "target_initial_rate_deg_s", "combined_rate_deg_s", "replans", "replan_time_median", "replan_time_max", "status")
 
 
-def _write_parquet(path: Path, df: pd.DataFrame) -> None:
+def write_parquet(path: Path, df: pd.DataFrame) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -53,56 +62,127 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def run_experiment(config: ExperimentConfig | str | Path | None, runs: int, seed: int, out_dir: str | Path,
-                   maneuver: str = "capture_detumble", *, planner: Planner = solve_maneuver, replan: ReplanFn | None = None,
-                   capture: CaptureFn | None = None, figures: bool = True, t_end: float | None = None) -> dict[str, Any]:
-    """Run ``runs`` closed-loop testbed runs and write the files listed in the module docstring; returns the
-    experiment.json mapping. config: a config, a YAML path, or None (the defaults = campaigns/poseidyn.yaml).
+def _clean(v: Any) -> Any:
+    """JSON-safe: NaN / inf as None, numpy scalars as Python ones."""
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return v
 
-    A run that fails (guidance status, missed capture, or an exception) is recorded with its status and the
-    others go on. planner / replan / capture: the guidance from rest (the one pipeline by default) and the hooks
-    (a) and (b) of :mod:`capdet_mc.experiment.loop`; t_end shortens every run (tests).
-    """
-    from ..config import ConfigError
 
+def _concat(frames: list[pd.DataFrame]) -> pd.DataFrame:
+    frames = [f for f in frames if len(f)]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def run_one(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Planner = default_planner,
+            t_end: float | None = None) -> RunResult:
+    """One run of either testbed (the planar POSEIDYN one, or the 3-D scenario's, ``cfg.testbed``)."""
+    if cfg.testbed == "spatial":
+        from .spatial import run_spatial
+
+        return run_spatial(cfg, maneuver, run, seed, planner=planner, t_end=t_end)
+    return run_once(cfg, maneuver, run, seed, planner=planner, t_end=t_end)
+
+
+def check_config(cfg: ExperimentConfig) -> None:
+    """Everything that can be checked before a run (ConfigError, one line)."""
+    if cfg.testbed == "spatial":
+        from .spatial import spatial_scenario
+
+        spatial_scenario(cfg, "capture_detumble", 0, 0)
+    else:
+        check_against_urdf(cfg)
+
+
+def prepare(config: ExperimentConfig | str | Path | None, runs: int, seed: int, maneuver: str) -> ExperimentConfig:
+    """The validated config of an experiment and its options (ConfigError, one line, before any run)."""
     cfg = config if isinstance(config, ExperimentConfig) else load_experiment(config)
     if maneuver not in MANEUVERS:
         raise ConfigError(f"--maneuver: expected one of {', '.join(MANEUVERS)}, got '{maneuver}'")
     if runs < 1:
         raise ConfigError(f"--runs: expected a positive number of runs, got {runs}")
-    check_against_urdf(cfg)
+    if seed < 0:
+        raise ConfigError(f"--seed: expected a non-negative integer, got {seed}")
+    check_config(cfg)
+    return cfg
+
+
+def run_experiment(config: ExperimentConfig | str | Path | None, runs: int, seed: int, out_dir: str | Path,
+                   maneuver: str = "capture_detumble", *, planner: Planner = default_planner, figures: bool = True,
+                   comparison: bool = True, t_end: float | None = None,
+                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run ``runs`` closed-loop runs and write the files listed in the module docstring; returns the experiment.json
+    mapping. config: a config, a YAML path, or None (the defaults = campaigns/poseidyn.yaml).
+
+    A run that fails (guidance status, missed capture, or an exception) is recorded with its status and the others
+    go on. planner: the guidance (the one pipeline by default); comparison: also fly run 0 with the other maneuver
+    kind for Fig. 16; t_end shortens every run (tests); progress: called with one line per finished run.
+    """
+    cfg = prepare(config, runs, seed, maneuver)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    results: list[RunResult] = [run_once(cfg, maneuver, i, seed, planner=planner, replan=replan, capture=capture, t_end=t_end)
-                                for i in range(runs)]
-    tel = pd.concat([r.telemetry for r in results if len(r.telemetry)], ignore_index=True) if any(
-        len(r.telemetry) for r in results) else results[0].telemetry
-    post = [r.post_capture for r in results if r.post_capture is not None and len(r.post_capture)]
-    if post:
-        tel = pd.concat([tel, *post], ignore_index=True)
-    rep = pd.concat([r.replans for r in results if len(r.replans)], ignore_index=True) if any(
-        len(r.replans) for r in results) else pd.DataFrame()
-    _write_parquet(out / "telemetry.parquet", tel)
-    _write_parquet(out / "replans.parquet", rep)
-    doc = {
+    results: list[RunResult] = []
+    for i in range(runs):
+        r = run_one(cfg, maneuver, i, seed, planner, t_end)
+        results.append(r)
+        if progress is not None:
+            progress(run_line(r.summary, i, runs))
+    tel = _concat([r.telemetry for r in results])
+    rep = _concat([r.replans for r in results])
+    write_parquet(out / "telemetry.parquet", tel)
+    write_parquet(out / "replans.parquet", rep)
+    comp_summary = None
+    if comparison:
+        other = MANEUVERS[1] if maneuver == MANEUVERS[0] else MANEUVERS[0]
+        c = run_one(cfg, other, 0, seed, planner, t_end)
+        (out / "comparison").mkdir(exist_ok=True)
+        write_parquet(out / "comparison" / "telemetry.parquet", c.telemetry)
+        write_parquet(out / "comparison" / "replans.parquet", c.replans)
+        comp_summary = c.summary
+        if progress is not None:
+            progress(f"comparison ({other}): " + run_line(c.summary, 0, 1))
+    doc = _clean({
         "schema_version": SCHEMA_VERSION,
         "name": cfg.name,
+        "testbed": cfg.testbed,
         "maneuver": maneuver,
         "seed": seed,
         "runs": [r.summary for r in results],
         "captured": int(sum(bool(r.summary.get("captured")) for r in results)),
-        "post_capture_simulated": capture is not None,
-        "replanning": replan is not None,
+        "comparison": comp_summary,
         "config": cfg.model_dump(mode="json"),
         "host": platform.node(),
         "code_version": __version__,
-    }
+    })
     atomic_write_bytes(out / "experiment.json", (json.dumps(doc, indent=2, default=_json_default) + "\n").encode())
     if figures:
         from .figures import write_figures
+        from .markdown import write_markdown
 
         write_figures(out)
+        write_markdown(out)
     return doc
 
 
-__all__ = ["MANEUVERS", "run_experiment"]
+def run_line(s: dict[str, Any], i: int, runs: int) -> str:
+    """One progress line for a finished run."""
+    parts = [f"run {i + 1}/{runs} (run {s['run']}): {s['status']}"]
+    if s.get("captured"):
+        parts.append(f"capture at {s['capture_time']:.2f} s, {1e3 * s['ee_error_at_capture']:.1f} mm off")
+    if s.get("combined_rate_deg_s") is not None:
+        share = 100 * (s.get("combined_rate_rel") or 0)
+        parts.append(f"combined rate {s['combined_rate_deg_s']:.3g} deg/s ({share:.2g} % of the target's)")
+    if s.get("replan_time_max") is not None:
+        parts.append(f"{s['replans']} plans, {s['replan_time_median']:.2f} / {s['replan_time_max']:.2f} s median / worst")
+    if s.get("message") and not s.get("captured"):
+        parts.append(str(s["message"])[:120])
+    return "; ".join(parts)
+
+
+__all__ = ["MANEUVERS", "RUN_FIELDS", "prepare", "run_experiment", "run_one"]

@@ -5,11 +5,14 @@ Frames.
 * Table frame T: the table's corner at the origin, X and Y along its edges, Z up (Table 3's coordinates).
 * Guidance frame G (one per plan): the target CoM at the origin (the guidance's convention, eq. 15), z_G = Z,
   and x_G along the chaser CoM's direction from the target at the start of the run (angle ``alpha`` from X).
-  That rotation is what makes the existing 3-D guidance planar here: ``capdet_mc.solve.initial_chaser_state``
+  That rotation is what makes the existing 3-D guidance planar here: ``capdet_mc.guidance.pipeline.initial_chaser_state``
   points the base's +z at the target along ``-chaser.initial_direction``, and with the direction +x_G the
   base's +x (the URDF's table normal) comes out along z_G. The chaser's ``initial_distance`` and
   ``initial_direction = (1, 0, 0)`` are computed from the base's table position with the chaser model
-  (the CoM offset depends on the start joints and on alpha: a fixed point, solved here).
+  (the CoM offset depends on the start joints and on alpha: a fixed point, solved here). The capture angle phi
+  about the approach axis is chosen by ``guidance.phi_align`` (base +x, the table normal, closest to z_G) instead
+  of the smallest |u_m^f|, which for a planar arm stands the arm's plane vertical. A re-plan
+  (:func:`replan_scenario`) gives the chaser's current state in ``chaser.initial_*`` at ``maneuver.elapsed``.
 * The base yaw psi is the angle of the base's +y axis (the planar body axis e1) from X; at psi = 0 the base
   axes are (x_b, y_b, z_b) = (Z, X, Y) (:data:`R_E`).
 
@@ -32,9 +35,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from ..config import Scenario, scenario_from_dict
+from ..config import Scenario, scenario_from_dict, with_overrides
 from ..model import conventions as cv
-from ..model.chaser import ChaserModel
+from ..model.chaser import ChaserModel, ChaserState
 from ..model.target import TargetModel
 from .config import ExperimentConfig
 
@@ -168,11 +171,14 @@ def start_frame(chaser: ChaserModel, theta0: Array, base: Array, target: Array, 
 
 
 def build_scenario(cfg: ExperimentConfig, maneuver: str, base: Array, target: Array, target_yaw: float,
-                     target_rate: float) -> tuple[Scenario, GuidanceFrame]:
-    """The guidance's Scenario for a chaser at rest with its base CoM at table point ``base`` [2] and the target's
-    CoM at ``target`` [2], yaw ``target_yaw`` (rad) and spin ``target_rate`` (rad/s, + = counter-clockwise).
+                   target_rate: float) -> tuple[Scenario, GuidanceFrame]:
+    """The guidance's Scenario at the maneuver start for a chaser at rest with its base CoM at table point ``base`` [2]
+    and the target's CoM at ``target`` [2], yaw ``target_yaw`` (rad) and spin ``target_rate`` (rad/s, + =
+    counter-clockwise).
 
-    Everything else is the experiment config's (Table 3 guidance parameters, the shipped FSS URDF).
+    Everything else is the experiment config's (Table 3 guidance parameters, the shipped FSS URDF, the keep-out sphere
+    R_KO + ``guidance.keepout_margin``); the verification simulations and the 3-D post-capture simulation are off (the
+    testbed's truth does both).
     """
     chaser = guidance_chaser(cfg)
     theta0 = np.asarray(cfg.chaser.initial_joints_rad, float)
@@ -193,13 +199,36 @@ def build_scenario(cfg: ExperimentConfig, maneuver: str, base: Array, target: Ar
             "initial_direction": [1.0, 0.0, 0.0],
             "initial_joints": theta0.tolist(),
             "grasp_joints": list(cfg.chaser.grasp_joints_rad),
+            "keep_out_radius": chaser.max_reach() + g.keepout_margin,
         },
         "target": tgt,
         "limits": {"force_max": g.force_max, "base_torque_max": g.base_torque_max},
         "maneuver": {"t_f": g.t_f, "kind": maneuver, "strategy": "nowait", "terminal_velocity": g.terminal_velocity,
                      "max_preset": g.max_preset},
         "guidance": {"backend": g.backend, "step1": {"nodes": g.nodes_step1, "eps_rel": g.eps_step1},
-                     "step2": {"nodes": g.nodes_step2, "eps_rel": g.eps_step2}},
+                     "step2": {"nodes": g.nodes_step2, "eps_rel": g.eps_step2},
+                     "phi_align": {"base_axis": [1.0, 0.0, 0.0], "inertial_axis": [0.0, 0.0, 1.0]}},
         "verify": {"forward_simulation": False},
+        "post_capture": {"enabled": False},
     }
     return scenario_from_dict(data, f"<{cfg.name} testbed>"), frame
+
+
+def replan_scenario(sc: Scenario, chaser: ChaserModel, t: float, state: ChaserState, target_quat_start: Array,
+                    target_rate: float) -> Scenario:
+    """The scenario of a re-plan at maneuver time t (hook (a), Sec. 6.2): ``sc`` (the run's scenario) with
+    ``maneuver.elapsed = t``, the chaser's state at t (``state``, paper convention, in the re-plan's frame G) as its
+    ``chaser.initial_*`` (CoM distance and direction, attitude, joints, CoM velocity, base and joint rates), and the
+    target's attitude at the maneuver start ``target_quat_start`` (xyzw, G; the guidance propagates it to t and on)
+    and its spin rate ``target_rate`` (rad/s, + = counter-clockwise about z_G)."""
+    assert state.u is not None
+    r_c, v_c = chaser.com_motion(chaser.new_data(), state)
+    d = float(np.linalg.norm(r_c))
+    q0 = np.asarray(state.q0, float) / np.linalg.norm(state.q0)
+    return with_overrides(sc, {
+        "maneuver.elapsed": float(t), "chaser.initial_distance": d, "chaser.initial_direction": (r_c / d).tolist(),
+        "chaser.initial_attitude": q0.tolist(), "chaser.initial_joints": np.asarray(state.theta, float).tolist(),
+        "chaser.initial_com_velocity": np.asarray(v_c, float).tolist(), "chaser.initial_base_rate": state.u[3:6].tolist(),
+        "chaser.initial_joint_rates": state.u[6:].tolist(),
+        "target.attitude": np.asarray(target_quat_start, float).tolist(), "target.rate_deg_s": float(np.rad2deg(abs(target_rate))),
+        "target.spin_axis": [0.0, 0.0, 1.0 if target_rate >= 0 else -1.0]}, f"<{sc.name} re-plan at {t:g} s>")
