@@ -1,165 +1,221 @@
-"""End to end: closed-loop testbed runs through run_experiment, their files, and the hooks for re-planning (a) and
-the capture simulation (b)."""
+"""End to end: closed-loop testbed runs through run_experiment and ``capdet-mc experiment``, their files, the re-planning
+from the estimate, a failing guidance among good runs, and bad input (one line, exit 2)."""
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from experiment_support import planar_planner
+import yaml
 from scipy.spatial.transform import Rotation
 
 from capdet_mc.config import with_overrides
 from capdet_mc.experiment.config import ExperimentConfig
-from capdet_mc.experiment.loop import CaptureOutcome, CaptureRequest, ReplanRequest, run_once
+from capdet_mc.experiment.loop import default_planner, run_once
 from capdet_mc.experiment.planar import PlanarChaser, wrap
-from capdet_mc.experiment.run import run_experiment
+from capdet_mc.experiment.run import RUN_FIELDS, run_experiment
 from capdet_mc.experiment.testbed import default_fss_urdf
-from capdet_mc.model.chaser import ChaserModel
-from capdet_mc.solve import ManeuverResult, solve_maneuver
+from capdet_mc.maneuver.solve import ManeuverResult, solve_maneuver
 
 CFG = ExperimentConfig()
 SEED = 2019
-RUN_FIELDS = ("run", "seed", "maneuver", "captured", "capture_time", "ee_error_at_capture", "target_initial_rate_deg_s",
-              "replans", "replan_time_median", "replan_time_max", "status")
+CLI = str(Path(sys.executable).with_name("capdet-mc"))
 
 
-def _rigid_merge(req: CaptureRequest) -> CaptureOutcome:
-    """Test double of hook (b): checks what the hook receives against the planar truth, and answers with the rate
-    of an impulsive, momentum-conserving rigid merge (joints and rotor locked) - not the post-capture simulation."""
-    fss = ChaserModel.from_urdf(default_fss_urdf(), "Link_EE")
-    D = fss.dynamics(fss.new_data(), req.chaser_state)
-    data = req.chaser.new_data()
-    _, ee, _ = req.chaser.points(data, req.q)
-    np.testing.assert_allclose(req.frame.point_to_table(D.r_e), ee, atol=1e-12)  # same kinematics, 3-D and planar
-    assert float(wrap(req.frame.target_yaw(req.target_attitude) - req.target_state[2])) == pytest.approx(0.0, abs=1e-12)
-    p_c, h_c, r_c = req.chaser.momentum(data, req.q, req.v)
-    xt = req.target_state
-    m_t, I_t = req.target.mass, req.target.inertia
-    M = req.chaser.mass + m_t
-    r_g = (req.chaser.mass * r_c + m_t * xt[:2]) / M
-    P = p_c + m_t * xt[3:5]
-    H = h_c + I_t * xt[5] + m_t * (xt[0] * xt[4] - xt[1] * xt[3]) - (r_g[0] * P[1] - r_g[1] * P[0])
-    com_b = r_c - req.q[:2]  # chaser CoM from the base origin
-    I_c = req.chaser.mass_matrix(data, req.q)[2, 2] - req.chaser.mass * float(com_b @ com_b)  # locked, about the chaser CoM
-    I = I_c + req.chaser.mass * float((r_c - r_g) @ (r_c - r_g)) + I_t + m_t * float((xt[:2] - r_g) @ (xt[:2] - r_g))
-    return CaptureOutcome(pd.DataFrame({"run": [], "t": [], "phase": []}), float("nan"), float(np.rad2deg(H / I)))
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONWARNINGS="ignore")
+    return subprocess.run([CLI, *args], capture_output=True, text=True, timeout=600, cwd=cwd, env=env)
 
 
 @pytest.fixture(scope="module")
-def capture_only_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
-    out = tmp_path_factory.mktemp("capture_only")
-    doc = run_experiment(None, 1, SEED, out, "capture_only", capture=_rigid_merge)
-    return doc, out
+def experiment(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    """``capdet-mc experiment --runs 1``: one full 70 s capture-and-detumble run of the shipped config, its 5 s
+    deceleration and 10 s drift, and run 0 again as capture-only (Fig. 16). ~15 s on one core."""
+    out = tmp_path_factory.mktemp("experiment")
+    r = run_cli("experiment", "--runs", "1", "--seed", str(SEED), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "run 1/1 (run 0): captured" in r.stdout and "comparison (capture_only)" in r.stdout  # progress lines
+    return json.loads((out / "experiment.json").read_text()), out
 
 
-def test_capture_only_testbed_run_end_to_end(capture_only_run: tuple[dict, Path]) -> None:
-    """The shipped config, the one guidance pipeline (capture_only plans stay in the table's plane), one full run."""
-    doc, out = capture_only_run
+def test_testbed_run_captures_and_detumbles(experiment: tuple[dict, Path]) -> None:
+    doc, _ = experiment
     r = doc["runs"][0]
     for f in RUN_FIELDS:
         assert f in r
-    assert r["status"] == "captured" and r["captured"]
-    assert r["ee_error_at_capture_est"] <= CFG.capture.gripper_threshold < r["ee_error_at_capture"] + 0.02
-    assert r["replans"] == 1 and r["replan_time_max"] > 0
+    assert r["status"] == "captured" and r["captured"] and doc["captured"] == 1
+    # the gripper is armed at the 5 cm trigger (estimates) and engages at the planned capture time
+    assert r["ee_error_at_trigger_est"] <= CFG.capture.gripper_threshold < r["ee_error_at_trigger"] + 0.01
+    assert r["trigger_time"] < r["capture_time"] == pytest.approx(CFG.guidance.t_f)
+    assert r["ee_error_at_capture"] < 0.02
     assert r["target_initial_rate_deg_s"] == pytest.approx(5.0)
-    assert "grasp_force_peak" in r and "combined_rate_deg_s" in r  # filled by the hook
+    # detumbled: the combined body's rate after the 5 s deceleration below 10 % of the target's initial rate
+    assert r["combined_rate_deg_s"] < 0.1 * r["target_initial_rate_deg_s"]
+    pc = r["post_capture"]
+    assert pc["momentum_error"] < 1e-6  # the grasp and the internal deceleration conserve the momenta
+    assert pc["grasp_force_peak"] == pytest.approx(r["grasp_force_peak"]) and r["grasp_force_peak"] > 0
+    # capture-only, same draws: the combined body keeps the tumble
+    c = doc["comparison"]
+    assert c["maneuver"] == "capture_only" and c["status"] == "captured"
+    assert c["combined_rate_deg_s"] > 0.5 * c["target_initial_rate_deg_s"]
+
+
+def test_replans_every_10_s_until_t_ps_within_a_second(experiment: tuple[dict, Path]) -> None:
+    doc, out = experiment
+    r = doc["runs"][0]
+    rep = pd.read_parquet(out / "replans.parquet")
+    for col in ("t", "status", "iterations_step1", "iterations_step2", "compute_time", "cost_step1", "cost_step2"):
+        assert col in rep
+    t_ps = r["t_ps"]
+    np.testing.assert_allclose(rep["t"], np.arange(0.0, t_ps, 10.0))
+    assert list(rep["kind"]) == ["initial"] + ["replan"] * (len(rep) - 1)
+    assert r["replans"] == len(rep) and r["replan_time_max"] == pytest.approx(rep["compute_time"].max())
+    assert r["replan_time_max"] <= 1.0  # the onboard budget of issue 12 (one core; the paper's Atom had 10 s)
+    assert rep["used"].sum() >= 5  # a re-plan with one Step 2 interval left may fail; the plan in force is kept
+    ok = rep[rep["status"] == "feasible"]
+    assert (ok["iterations_step1"] >= 1).all() and (ok["iterations_step2"] >= 1).all() and (ok["cost_step1"] > 0).all()
+
+
+def test_telemetry_holds_the_plan_in_force_the_actuators_and_the_contact(experiment: tuple[dict, Path]) -> None:
+    doc, out = experiment
+    r = doc["runs"][0]
     tel = pd.read_parquet(out / "telemetry.parquet")
     rep = pd.read_parquet(out / "replans.parquet")
-    assert list(rep["kind"]) == ["initial"] and rep["status"].iloc[0] == "feasible" and bool(rep["planar"].iloc[0])
-    assert rep["iterations_step1"].iloc[0] >= 1 and rep["iterations_step2"].iloc[0] >= 1
-    # one row per 50 Hz sample from t = 0 to the capture trigger
-    k = np.arange(len(tel))
-    np.testing.assert_allclose(tel["t"], k * 0.02, atol=1e-9)
-    assert tel["t"].iloc[-1] == pytest.approx(r["capture_time"])
-    assert (tel["plan_id"] == 0).all() and (tel["run"] == 0).all()
+    app = tel[tel["phase"] == "approach"]
+    cap = tel[tel["phase"] != "approach"]
+    # one row per 50 Hz sample: the approach to the grasp, then deceleration and drift
+    np.testing.assert_allclose(app["t"], np.arange(len(app)) * 0.02, atol=1e-9)
+    assert app["t"].iloc[-1] == pytest.approx(r["capture_time"] - 0.02) and cap["t"].iloc[0] == pytest.approx(r["capture_time"])
+    np.testing.assert_allclose(np.diff(cap["t"]), 0.02, atol=1e-9)
+    assert cap["t"].iloc[-1] == pytest.approx(r["capture_time"] + CFG.capture.deceleration_s + CFG.capture.drift_s)
+    assert set(cap["phase"]) == {"deceleration", "drift"}
+    # the plan in force switches at the re-plans that were flown
+    used = rep[rep["used"]]
+    for _, u in used.iterrows():
+        at = app[np.isclose(app["t"], u["t"])]
+        assert int(at["plan_id"].iloc[0]) == int(u["plan_id"]) and at["plan_t"].iloc[0] == pytest.approx(u["t"])
     # the loop followed the plan in the truth
-    assert np.max(np.hypot(tel["x"] - tel["ref_x"], tel["y"] - tel["ref_y"])) < 0.02
-    for j in (1, 2, 3):
-        assert np.max(np.abs(tel[f"theta_{j}"] - tel[f"ref_theta_{j}"])) < np.deg2rad(1.0)
+    assert np.max(np.hypot(app["x"] - app["ref_x"], app["y"] - app["ref_y"])) < 0.03
     # actuator limits after modulation and saturation
     lim = np.array([1.8, 1.8, 2.5])
-    assert (np.abs(tel[["app_tau_1", "app_tau_2", "app_tau_3"]].to_numpy()) <= lim + 1e-12).all()
-    assert (np.abs(tel["app_n"]) <= CFG.chaser.wheel.torque_max + 1e-12).all()
-    on = ((tel["thrusters_on"].to_numpy()[:, None] >> np.arange(8)) & 1).sum(axis=1)
-    assert on.max() <= 8
-    f_app = np.hypot(tel["app_fx"], tel["app_fy"])
+    assert (np.abs(app[["app_tau_1", "app_tau_2", "app_tau_3"]].to_numpy()) <= lim + 1e-12).all()
+    assert (np.abs(app["app_wheel_torque"]) <= CFG.chaser.wheel.torque_max + 1e-12).all()
+    f_app = np.hypot(app["app_fx"], app["app_fy"])
     assert f_app.max() <= 2 * np.sqrt(2) * 0.15 * 1.1 + 1e-12  # at most two thrusters per direction, +10 %
-    # the estimate is close to the truth
-    assert np.max(np.hypot(tel["est_x"] - tel["x"], tel["est_y"] - tel["y"])) < 0.01
+    # constraints in the truth: keep-out before t_ps against R_KO itself, joint limits
+    m = r["margins"]
+    assert m["keepout_min"] >= 0.0 and m["joint_limit_min"] > 0.0
+    assert app["keepout_margin"][app["t"] < r["t_ps"]].min() == pytest.approx(m["keepout_min"])
+    # the contact force: none before the grasp, the grasp's after it, the rotor at constant speed
+    assert (app[["contact_fx", "contact_fy", "contact_n"]].to_numpy() == 0).all()
+    assert np.hypot(cap["contact_fx"], cap["contact_fy"]).max() == pytest.approx(r["grasp_force_peak"], rel=0.05)
+    np.testing.assert_allclose(cap["wheel_speed"], cap["wheel_speed"].iloc[0], rtol=1e-6)
     # the target held its station and rate until capture (the small fluctuations of Fig. 14)
-    assert np.max(np.abs(np.rad2deg(tel["tgt_psi_dot"]) - 5.0)) < 0.5
-    for name in ("fig13_snapshots.png", "fig14_angular_velocity.png", "fig15_velocity_joints.png"):
-        assert (out / name).stat().st_size > 10_000
-    assert json.loads((out / "experiment.json").read_text())["runs"][0]["status"] == "captured"
+    assert np.max(np.abs(np.rad2deg(app["tgt_psi_dot"]) - 5.0)) < 0.5
+    # once the stopping transient has decayed both bodies turn together at the combined rate (the last 5 s of drift)
+    end = cap[cap["t"] >= r["capture_time"] + CFG.capture.deceleration_s + 5.0]
+    np.testing.assert_allclose(end["psi_dot"], end["tgt_psi_dot"], atol=np.deg2rad(0.01))
 
 
-@pytest.mark.slow  # two full 70 s runs (~20 s on one core, ~35 s with two BLAS threads on a shared machine)
-def test_capture_detumble_with_a_planar_capture_attitude() -> None:
-    """capture_detumble needs the planar capture angle the guidance does not choose yet (experiment_support): with
-    it, the closed loop ends 2 cm or closer to the fixture at t_f, and the two vehicles' angular momentum about
-    their combined CoM is what the plan makes it there (near zero) - but not at the 5 cm trigger, ~2 s earlier."""
-    r = run_once(CFG, "capture_detumble", 0, SEED, planner=planar_planner, continue_to_tf=True)
-    s = r.summary
-    assert s["status"] == "captured", s.get("message")
-    assert s["ee_error_at_tf"] < 0.02
-    assert s["capture_time"] < CFG.guidance.t_f - 1.0
-    h_t = s["target_spin_angular_momentum"]
-    assert abs(s["combined_angular_momentum_at_capture"]) > abs(h_t)  # Step 1's force still changes it after the trigger
-    armed = ExperimentConfig(capture={"trigger_window": 0.0})
-    s2 = run_once(armed, "capture_detumble", 0, SEED, planner=planar_planner).summary
-    assert s2["status"] == "captured" and s2["capture_time"] == pytest.approx(CFG.guidance.t_f)
-    assert abs(s2["combined_angular_momentum_at_capture"]) < 0.1 * abs(h_t)
+def test_figures_and_report(experiment: tuple[dict, Path]) -> None:
+    _, out = experiment
+    for name in ("fig13_snapshots", "fig14_angular_velocity", "fig15_velocity_joints", "fig16_capture_only", "fig17_step1_effort",
+                 "fig18_step2_effort"):
+        assert (out / f"{name}.png").stat().st_size > 10_000
+    md = (out / "experiment.md").read_text()
+    assert "**Captured: 1 of 1.**" in md and "below 10 % of the target's initial rate: **1 of 1**" in md
 
 
-def test_failed_guidance_is_recorded_and_the_other_runs_go_on(tmp_path: Path) -> None:
-    weak = ExperimentConfig(guidance={"force_max": 0.02})
-    doc = run_experiment(weak, 2, SEED, tmp_path, "capture_detumble")
-    assert [r["status"] for r in doc["runs"]] == ["guidance_infeasible", "guidance_infeasible"]
-    assert [r["guidance"]["failed_step"] for r in doc["runs"]] == ["step1", "step1"]
+def test_a_failing_guidance_is_recorded_and_the_other_runs_go_on(tmp_path: Path) -> None:
+    """Run 0's guidance is infeasible, run 1's raises, run 2 flies (shortened to 12 s)."""
+    calls: list[float] = []
+
+    def planner(sc, warm):  # noqa: ANN001, ANN202
+        calls.append(sc.maneuver.elapsed)
+        if len(calls) == 1:
+            return solve_maneuver(with_overrides(sc, {"limits.force_max": 1e-3}))
+        if len(calls) == 2:
+            raise RuntimeError("guidance crashed")
+        return default_planner(sc, warm)
+
+    doc = run_experiment(CFG, 3, SEED, tmp_path, planner=planner, figures=False, comparison=False, t_end=12.0)
+    st = [r["status"] for r in doc["runs"]]
+    assert st == ["guidance_infeasible", "error", "stopped"]
+    assert doc["runs"][0]["guidance"]["failed_step"] == "step1"
+    assert "guidance crashed" in doc["runs"][1]["message"]
     rep = pd.read_parquet(tmp_path / "replans.parquet")
-    assert list(rep["run"]) == [0, 1] and (rep["status"] == "infeasible").all()
-    assert len(pd.read_parquet(tmp_path / "telemetry.parquet")) == 0
+    assert list(rep["run"]) == [0, 2, 2] and list(rep["t"]) == [0.0, 0.0, 10.0]
+    tel = pd.read_parquet(tmp_path / "telemetry.parquet")
+    assert set(tel["run"]) == {2} and tel["t"].max() == pytest.approx(12.0)
+
+
+def test_replans_start_from_the_estimated_state_warm_started(tmp_path: Path) -> None:
+    """Each update's scenario holds the elapsed time and the chaser's estimated state (as the telemetry has it), the
+    target's predicted yaw at that time within 0.2 deg of its estimate, and the plan in force as the warm start."""
+    seen: list[tuple] = []
+
+    def planner(sc, warm):  # noqa: ANN001, ANN202
+        res = default_planner(sc, warm)
+        seen.append((sc, warm, res))
+        return res
+
+    r = run_once(CFG, "capture_detumble", 0, SEED, planner=planner, t_end=25.0)
+    assert [s.maneuver.elapsed for s, _, _ in seen] == pytest.approx([0.0, 10.0, 20.0])
+    assert seen[0][1] is None and seen[1][1] is seen[0][2].plan and seen[2][1] is seen[1][2].plan
+    nominal = PlanarChaser.from_urdf(default_fss_urdf(), "Link_EE")
+    alpha = r.updates[0].frame.alpha
+    for (sc, _, res), upd in zip(seen, r.updates, strict=True):
+        t = sc.maneuver.elapsed
+        row = r.telemetry[np.isclose(r.telemetry["t"], t)].iloc[0]
+        q_est = row[["est_x", "est_y", "est_psi", "est_theta_1", "est_theta_2", "est_theta_3"]].to_numpy(float)
+        com, _, _ = nominal.points(nominal.new_data(), q_est)
+        c = sc.chaser
+        np.testing.assert_allclose(upd.frame.point_to_table(c.initial_distance * np.array(c.initial_direction)), com, atol=1e-9)
+        np.testing.assert_allclose(upd.frame.origin, row[["tgt_est_x", "tgt_est_y"]].to_numpy(float), atol=1e-12)
+        np.testing.assert_allclose(c.initial_joints, q_est[3:], atol=1e-12)
+        assert float(wrap(upd.frame.base_yaw(np.array(c.initial_attitude)) - q_est[2])) == pytest.approx(0.0, abs=1e-9)
+        yaw0 = float(upd.frame.target_yaw(np.array(sc.target.attitude)))
+        sign = np.sign(sc.target.spin_axis[2])
+        assert np.rad2deg(abs(float(wrap(yaw0 + sign * np.deg2rad(sc.target.rate_deg_s) * t - row["tgt_est_psi"])))) < 0.2
+        assert upd.frame.alpha == alpha
+        assert res.trajectory is not None and res.trajectory["t"].iloc[0] == pytest.approx(t)
+        assert res.trajectory["t"].iloc[-1] == pytest.approx(CFG.guidance.t_f)
 
 
 def test_a_plan_that_leaves_the_table_plane_is_refused() -> None:
-    def tilted(sc):  # noqa: ANN001, ANN202
+    def tilted(sc, warm):  # noqa: ANN001, ANN202
         res = solve_maneuver(sc)
         tr = res.trajectory.copy()
         q = (Rotation.from_rotvec([0.0, 0.02, 0.0]) * Rotation.from_quat(tr[["q0_x", "q0_y", "q0_z", "q0_w"]].to_numpy())).as_quat()
         tr[["q0_x", "q0_y", "q0_z", "q0_w"]] = q
-        return ManeuverResult(res.summary, tr, res.chaser_urdf)
+        return ManeuverResult(res.summary, tr, res.chaser_urdf, None, res.plan)
 
-    s = run_once(CFG, "capture_only", 0, SEED, planner=tilted).summary
+    s = run_once(CFG, "capture_only", 0, SEED, planner=tilted, t_end=1.0).summary
     assert s["status"] == "guidance_not_planar" and "tilt" in s["message"]
 
 
-def test_replan_hook_is_called_every_period_with_the_estimated_state() -> None:
-    """Hook (a): called at 10, 20 s (a 25 s run), with the estimated chaser state at that time in a frame at the
-    target's estimated CoM; an answer that is not a feasible planar plan is recorded and the plan in force kept."""
-    calls: list[ReplanRequest] = []
+@pytest.mark.parametrize(
+    ("patch", "field"),
+    [({"target": {"rate_deg_s": 0}}, "target.rate_deg_s"), ({"capture": {"gripper_threshold": 0}}, "capture.gripper_threshold"),
+     ({"capture": {"gripper_thresold": 0.05}}, "capture.gripper_thresold")],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, patch: dict, field: str) -> None:
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump(patch))
+    r = run_cli("experiment", str(p), "--runs", "1", "--out", str(tmp_path / "out"))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(p) in lines[0] and f"'{field}'" in lines[0] and "Traceback" not in r.stderr
+    assert not (tmp_path / "out").exists()
 
-    def replan(req: ReplanRequest) -> ManeuverResult:
-        calls.append(req)
-        return solve_maneuver(with_overrides(req.scenario, {"limits.force_max": 1e-3}))  # infeasible: Step 1
 
-    r = run_once(CFG, "capture_only", 0, SEED, replan=replan, t_end=25.0)
-    assert [c.t for c in calls] == pytest.approx([10.0, 20.0])
-    assert list(r.replans["kind"]) == ["initial", "replan", "replan"]
-    assert list(r.replans["used"]) == [True, False, False]
-    assert (r.telemetry["plan_id"] == 0).all()
-    nominal = PlanarChaser.from_urdf(default_fss_urdf(), "Link_EE")
-    fss = ChaserModel.from_urdf(default_fss_urdf(), "Link_EE")
-    for c in calls:
-        row = r.telemetry[np.isclose(r.telemetry["t"], c.t)].iloc[0]
-        q_est = row[["est_x", "est_y", "est_psi", "est_theta_1", "est_theta_2", "est_theta_3"]].to_numpy(float)
-        com, _, _ = nominal.points(nominal.new_data(), q_est)
-        r_c, _ = fss.positions(fss.new_data(), c.chaser_state)
-        np.testing.assert_allclose(c.frame.point_to_table(r_c), com, atol=1e-12)
-        np.testing.assert_allclose(c.frame.origin, row[["tgt_est_x", "tgt_est_y"]].to_numpy(float), atol=1e-12)
-        psi_t = float(c.frame.target_yaw(np.array(c.scenario.target.attitude)))
-        assert float(wrap(psi_t - row["tgt_est_psi"])) == pytest.approx(0.0, abs=1e-12)
-        assert c.frame.alpha == pytest.approx(r.plans[0].frame.alpha)
+def test_bad_options_are_one_line_and_exit_2(tmp_path: Path) -> None:
+    for args, needle in ((["--runs", "0"], "--runs"), (["--maneuver", "capture_all"], "--maneuver"), (["--seed", "-1"], "--seed")):
+        r = run_cli("experiment", *args, "--out", str(tmp_path / "out"))
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and needle in r.stderr, r.stderr

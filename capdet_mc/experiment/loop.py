@@ -345,7 +345,10 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     nav_c = VehicleNavigation(cfg.navigation, dt, rng_nav_c, qc[:3], vc[:3], qc[3 : 3 + n], vc[3 : 3 + n])
     nav_t = VehicleNavigation(cfg.navigation, dt, rng_nav_t, xt[:3], xt[3:6])
 
-    # ---------------- the run's scenario and frame (alpha from the estimated start), the plan at t = 0
+    # ---------------- the run's scenario and frame (alpha from the estimated start), the plan at t = 0 (from the
+    # estimate after the first sample's measurement)
+    nav_c.step(qc[0], qc[1], qc[2], vc[2], qc[3 : 3 + n])
+    nav_t.step(xt[0], xt[1], xt[2], xt[5])
     pose_c, _ = nav_c.pose()
     pose_t, vel_t = nav_t.pose()
     sc0, frame0 = build_scenario(cfg, maneuver, pose_c[:2], pose_t[:2], float(pose_t[2]), float(vel_t[2]))
@@ -421,9 +424,10 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     sub = 2
     for k in range(k_max + 1):
         t = k * dt
-        # 1. navigation
-        nav_c.step(qc[0], qc[1], qc[2], vc[2], qc[3 : 3 + n])
-        nav_t.step(xt[0], xt[1], xt[2], xt[5])
+        # 1. navigation (the sample at t = 0 was measured before the first plan)
+        if k > 0:
+            nav_c.step(qc[0], qc[1], qc[2], vc[2], qc[3 : 3 + n])
+            nav_t.step(xt[0], xt[1], xt[2], xt[5])
         pc, pvc = nav_c.pose()
         th_e, thd_e = nav_c.joints()
         q_est = np.concatenate([pc, th_e])
