@@ -98,10 +98,15 @@ def run_request(req: dict[str, Any], jobs_done: int) -> dict[str, Any]:
         if fault in ("segv", "crash"):
             os.kill(os.getpid(), signal.SIGSEGV if fault == "segv" else signal.SIGKILL)
             time.sleep(60)
-        from capdet_mc.config import Scenario
-        from capdet_mc.maneuver.solve import solve_maneuver
+        if req.get("kind") == "experiment":  # a closed-loop experiment run (capdet_mc.experiment.campaign)
+            from capdet_mc.experiment.campaign import run_request as run_experiment_request
 
-        reply: dict[str, Any] = {"ok": True, "summary": solve_maneuver(Scenario.model_validate(req["scenario"])).summary}
+            reply: dict[str, Any] = {"ok": True, "row": run_experiment_request(req["scenario"])}
+        else:
+            from capdet_mc.config import Scenario
+            from capdet_mc.maneuver.solve import solve_maneuver
+
+            reply = {"ok": True, "summary": solve_maneuver(Scenario.model_validate(req["scenario"])).summary}
     except Exception as e:  # noqa: BLE001 - every exception is a job result
         reply = {"ok": False, "error": f"{type(e).__name__}: {e}".strip().replace("\n", " "), "traceback": traceback.format_exc(limit=8)}
     if (jobs_done + 1) % GC_EVERY == 0:

@@ -44,7 +44,7 @@ def run_job(jp: JobProcess, payload: dict[str, Any]) -> dict[str, Any]:
     """One job on the solver process ``jp`` -> its finished row (never raises for a job failure)."""
     row = dict(payload["row"])
     t0 = time.perf_counter()
-    request = {"key": payload["key"], "scenario": payload["scenario"], "fault": payload["fault"]}
+    request = {"key": payload["key"], "scenario": payload["scenario"], "fault": payload["fault"], "kind": payload.get("kind", "maneuver")}
     jp.max_jobs = payload["max_jobs"]
     try:
         kind, data = jp.run(request, payload["time_limit"])
@@ -53,7 +53,9 @@ def run_job(jp: JobProcess, payload: dict[str, Any]) -> dict[str, Any]:
     if kind == "result":
         row.update(solver_cpu_time=data["cpu_seconds"], solver_rss_mb=data["rss_mb"], solver_peak_rss_mb=data["peak_rss_mb"],
                    solver_process_jobs=jp.jobs, solver_pid=jp.info["pid"], code_version=jp.info["code_version"])  # the code that solved
-        if data["ok"]:
+        if data["ok"] and "row" in data:  # an experiment run: its columns come from the job itself
+            row.update(data["row"])
+        elif data["ok"]:
             sch.summary_to_row(row, data["summary"])
         else:
             sch.failure_row(row, "error", data["error"])
@@ -189,6 +191,9 @@ class CampaignRunner:
         """What a job needs to run anywhere: its row so far, its scenario, fault, time limit and recycling."""
         from ..model.target import initial_state
 
+        if getattr(self.campaign, "kind", "maneuver") == "experiment":  # capdet_mc.experiment.campaign.ExperimentCampaign
+            p = self.campaign.job_payload(job, attempt, self._code_version)  # type: ignore[attr-defined]
+            return {**p, "fault": fault_for(job.key, self.faults), "time_limit": self.time_limit, "max_jobs": self.max_jobs_per_process}
         sc = self.campaign.scenario(job)
         q, w = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
         row = sch.base_row(key=job.key, campaign=self.campaign.name, cell=job.cell, axes=job.axes, scenario=sc, sample=job.sample,

@@ -45,6 +45,16 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   dynamics estimate 3 n^2 r + 2 n r_dot over the plan, as a share of F_max / m_c), ``budget_tidal_500km``
   (2 n^2 max r, the tidal term acting in the plan's inertial axes), ``budget_drag`` (worst-case differential
   drag at 500 km) (:mod:`capdet_mc.verification.orbit`; feasible plans only);
+* closed-loop experiment runs (``kind: experiment`` campaigns, :mod:`capdet_mc.experiment.campaign`; null for
+  maneuver jobs): ``testbed`` (poseidyn | spatial), ``exp_status`` (the run's own status: captured, missed,
+  guidance_<status>, error), ``captured``, ``trigger_time`` and ``capture_time`` (s), ``ee_error_at_capture`` (m),
+  ``grasp_force_peak`` (N), ``grasp_torque_peak`` (N m), ``target_initial_rate_deg_s``, ``combined_rate_deg_s`` (after
+  the deceleration) and ``combined_rate_rel`` (of the target's initial rate), ``replans`` and ``replans_used``
+  (guidance solutions computed, flown), ``replan_time_median`` / ``replan_time_max`` (s), the truth's margins
+  ``keepout_min`` (before t_ps, against R_KO), ``keepout_preset_min`` (pre-set period) and ``joint_limit_min`` (m, m,
+  rad), and ``exp_json`` (the run's experiment.json entry verbatim). Such a row's ``status`` is ``captured`` or
+  ``missed`` (:data:`EXPERIMENT_STATUSES`), the guidance's ``infeasible`` / ``not_converged`` when the plan at t = 0
+  failed (``failed_step`` says where), or a runner status;
 * timings: ``step{1,2}_solve_time`` (whole SCP), ``step{1,2}_solver_time`` (inside the conic
   solver), ``terminal_time``, ``preset_time``, ``verify_time``, ``post_capture_time``, ``total_time`` (the solver's own total) and
   ``wall_time`` (the job as measured by the campaign runner, including process overhead),
@@ -78,12 +88,14 @@ SCHEMA_VERSION = SUMMARY_SCHEMA_VERSION
 
 #: Terminal statuses. The first three come from the solver, the last three from the runner.
 SOLVER_STATUSES = ("feasible", "infeasible", "not_converged")
+#: Outcomes of a closed-loop experiment run (kind: experiment) whose guidance planned.
+EXPERIMENT_STATUSES = ("captured", "missed")
 RUNNER_STATUSES = ("timeout", "error", "crashed")
-STATUSES = SOLVER_STATUSES + RUNNER_STATUSES
+STATUSES = SOLVER_STATUSES + EXPERIMENT_STATUSES + RUNNER_STATUSES
 #: Statuses that ``--retry-failed`` runs again (the job did not produce a solver verdict).
 FAILED_STATUSES = frozenset({"timeout", "error", "crashed"})
 #: Statuses that count as "done" in ``capdet-mc status``.
-DONE_STATUSES = frozenset(SOLVER_STATUSES)
+DONE_STATUSES = frozenset(SOLVER_STATUSES + EXPERIMENT_STATUSES)
 
 _F = pa.float64()
 _S = pa.string()
@@ -130,6 +142,12 @@ SCHEMA = pa.schema(
         *_fields(_F, "step1_keepout_intrusion", "budget_cw_500km", "budget_cw_geo", "budget_tidal_500km", "budget_drag"),
         # the solver's capture and verification blocks verbatim (JSON), for anything not a column
         *_fields(_S, "capture_json", "verification_json"),
+        # closed-loop experiment runs (kind: experiment), null for maneuver jobs
+        *_fields(_S, "testbed", "exp_status"), pa.field("captured", pa.bool_()),
+        *_fields(_F, "trigger_time", "capture_time", "ee_error_at_capture", "grasp_force_peak", "grasp_torque_peak",
+                 "target_initial_rate_deg_s", "combined_rate_deg_s", "combined_rate_rel", "replan_time_median", "replan_time_max",
+                 "keepout_min", "keepout_preset_min", "joint_limit_min"),
+        *_fields(_I, "replans", "replans_used"), pa.field("exp_json", _S),
         # timings, s
         *_fields(_F, "step1_solve_time", "step2_solve_time", "step1_solver_time", "step2_solver_time", "terminal_time", "preset_time",
             "verify_time", "post_capture_time", "total_time", "wall_time", "solver_cpu_time"),

@@ -44,7 +44,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -108,7 +108,11 @@ class SlurmConfig(_Strict):
 class CampaignFile(_Strict):
     name: str
     description: str = ""
+    kind: Literal["maneuver", "experiment"] = Field(
+        "maneuver", description="jobs are maneuvers (a scenario each) or closed-loop experiment runs "
+        "(capdet_mc.experiment.campaign: base_experiment, axes over its fields, a run per sample)")
     base_scenario: str | None = None
+    base_experiment: str | None = Field(None, description="kind experiment: the experiment YAML (default: the POSEIDYN testbed)")
     overrides: dict[str, Any] = Field(default_factory=dict)
     sweep: dict[str, Any] = Field(default_factory=dict)
     samples: int = Field(1, ge=1)
@@ -353,26 +357,9 @@ def _axis_values(path: str, raw: Any, base: Scenario, source: str) -> tuple[Any,
     return tuple(spec.values(ints))
 
 
-def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> Campaign:
-    """Validate a campaign mapping (``base_dir`` resolves a relative ``base_scenario``)."""
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
-    try:
-        cfg = CampaignFile.model_validate(data)
-    except ValidationError as e:
-        raise ConfigError(format_validation_error(source, e)) from None
-
-    p = default_scenario_path() if cfg.base_scenario is None else (base_dir or Path.cwd()) / cfg.base_scenario  # an absolute one stays
-    if not p.is_file():
-        raise ConfigError(f"{source}: field 'base_scenario': no such file {p}")
-    base, base_raw = load_scenario(p), read_yaml(p)
-    if cfg.overrides:
-        flat = _flatten(cfg.overrides)
-        for k in RESERVED_AXES & set(flat):
-            raise ConfigError(f"{source}: field 'overrides.{k}': reserved (set by root_seed and samples)")
-        base = with_overrides(base, flat, f"{source}: overrides")
-
-    # axes
+def build_axes(cfg: CampaignFile, base: Any, source: str, apply: Any) -> list[Axis]:
+    """The sweep's axes over ``base``, each value checked by ``apply(base, overrides, where)`` (which raises
+    ConfigError when the value does not give a valid base)."""
     axes: list[Axis] = []
     lasts = [path.rsplit(".", 1)[-1] for path in cfg.sweep]
     for path, spec in cfg.sweep.items():
@@ -390,9 +377,37 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
         if any(cases) and not all(cases):
             raise ConfigError(f"{source}: field 'sweep.{path}': values must be all scalars/lists or all mappings (cases)")
         for v in vals:
-            with_overrides(base, cell_overrides({path: v}), f"{source}: field 'sweep.{path}' value {format_value(v)} gives")
+            apply(base, cell_overrides({path: v}), f"{source}: field 'sweep.{path}' value {format_value(v)} gives")
         axes.append(Axis(path, short, vals))
+    return axes
 
+
+def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> Campaign:
+    """Validate a campaign mapping (``base_dir`` resolves a relative ``base_scenario``)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
+    try:
+        cfg = CampaignFile.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(format_validation_error(source, e)) from None
+
+    if cfg.kind == "experiment":
+        from ..experiment.campaign import experiment_campaign
+
+        return experiment_campaign(cfg, data, source, base_dir)
+    if cfg.base_experiment is not None:
+        raise ConfigError(f"{source}: field 'base_experiment': only for kind: experiment (a maneuver campaign has base_scenario)")
+    p = default_scenario_path() if cfg.base_scenario is None else (base_dir or Path.cwd()) / cfg.base_scenario  # an absolute one stays
+    if not p.is_file():
+        raise ConfigError(f"{source}: field 'base_scenario': no such file {p}")
+    base, base_raw = load_scenario(p), read_yaml(p)
+    if cfg.overrides:
+        flat = _flatten(cfg.overrides)
+        for k in RESERVED_AXES & set(flat):
+            raise ConfigError(f"{source}: field 'overrides.{k}': reserved (set by root_seed and samples)")
+        base = with_overrides(base, flat, f"{source}: overrides")
+
+    axes = build_axes(cfg, base, source, with_overrides)
     camp = Campaign(cfg, source, base, axes, raw=data, base_raw=base_raw)
     if camp.n_cells <= MAX_VALIDATED_CELLS:
         for c in range(camp.n_cells):

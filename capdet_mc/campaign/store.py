@@ -238,6 +238,7 @@ def campaign_meta(campaign: Any) -> dict[str, Any]:
     return {
         "fingerprint": campaign.fingerprint,
         "name": campaign.name,
+        "kind": getattr(campaign, "kind", "maneuver"),
         "source": str(Path(campaign.source).resolve()),
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "schema_version": sch.SCHEMA_VERSION,

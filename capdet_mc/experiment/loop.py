@@ -337,7 +337,8 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     base_nom = np.asarray(cfg.chaser.base_position, float)
     frame_nom, _ = start_frame(gch, theta0, base_nom, np.asarray(tgt_cfg.position, float))
     psi_c0 = float(frame_nom.base_yaw(Rotation.from_matrix(R_START_G).as_quat()))
-    qc = np.concatenate([base_nom + disp.chaser_position, [psi_c0 + disp.chaser_yaw], theta0 + disp.chaser_joints, [0.0]])
+    th_start = np.clip(theta0 + disp.chaser_joints, nominal.joint_min, nominal.joint_max)  # not past a joint's stop
+    qc = np.concatenate([base_nom + disp.chaser_position, [psi_c0 + disp.chaser_yaw], th_start, [0.0]])
     vc = np.zeros(truth.nv)
     xt = np.array([*tgt_cfg.position, tgt_cfg.initial_attitude_rad + disp.target_yaw, 0.0, 0.0, tgt_cfg.rate_rad])
     summary["target_initial_rate_deg_s"] = float(np.rad2deg(xt[5]))
@@ -359,6 +360,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
 
     def solve_at(t: float, q_est: Array, v_est: Array, pt_e: Array, vt_e: Array, previous: GuidanceUpdate | None) -> GuidanceUpdate:
         frame = GuidanceFrame(pt_e[:2].copy(), frame0.alpha)
+        q_est = np.concatenate([q_est[:3], np.clip(q_est[3:], nominal.joint_min, nominal.joint_max)])  # estimates within the limits
         fit = fit_target_yaw(yaw_t, yaw_y, t, g.target_fit_s) if t > 0 else None
         psi_now, rate = fit if fit is not None else (float(pt_e[2]), float(vt_e[2]))
         q_start = frame.target_quat(psi_now - rate * t)

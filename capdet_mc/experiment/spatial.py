@@ -295,6 +295,8 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     s_nom = initial_chaser_state(sc0, model, data)
     q0_true = (_rotation_within(rng_d, np.deg2rad(d.chaser_yaw_deg)) * Rotation.from_quat(s_nom.q0)).as_quat()
     th_true = s_nom.theta + np.deg2rad(rng_d.uniform(-d.chaser_joints_deg, d.chaser_joints_deg, n))
+    lim = ~model.continuous  # a joint cannot start past its stop (the paper's stowed joint 2 is at its +90 deg limit)
+    th_true[lim] = np.clip(th_true[lim], model.joint_min[lim], model.joint_max[lim])
     r0_true = s_nom.r0 + rng_d.uniform(-d.chaser_position, d.chaser_position, 3)
     x = state_vector(ChaserState(r0_true, q0_true, th_true, np.zeros(6 + n)))
     xr = np.concatenate([q_r, w_r])  # target: attitude, inertial rate
@@ -339,6 +341,9 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         bias = bias + rng_c.normal(0, b_walk * np.sqrt(dt), 3)
         af.update(_qmul_rotvec(rng_c.normal(0, att_s, 3), s0.q0))
         pf.step(s0.r0 + rng_c.normal(0, pos_s, 3), np.zeros(3))
+        for f, r, th in zip(jf, res, s0.theta, strict=True):
+            f.predict()
+            f.update(np.array([np.round(th / r) * r]))
         tf_.predict()
         qk, _ = back.state(PRE_S - (k + 1) * dt)
         tf_.update(_qmul_rotvec(rng_t.normal(0, ta_s, 3), qk))
@@ -353,6 +358,14 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
 
     def solve_at(t: float, s_est: ChaserState, previous: ManeuverResult | None) -> ManeuverResult:
         assert s_est.u is not None
+        # the guidance gets joint estimates within the limits, and no rate out of a joint at its stop (the estimate's
+        # noise can cross a limit; the paper's stowed joint 2 sits on its +90 deg stop)
+        th, u = s_est.theta.copy(), s_est.u.copy()
+        th[lim] = np.clip(th[lim], model.joint_min[lim], model.joint_max[lim])
+        at_max, at_min = lim & (th >= model.joint_max - 1e-9), lim & (th <= model.joint_min + 1e-9)
+        u[6:][at_max] = np.minimum(u[6:][at_max], 0.0)
+        u[6:][at_min] = np.maximum(u[6:][at_min], 0.0)
+        s_est = ChaserState(s_est.r0, s_est.q0, th, u)
         back = TargetMotion.propagate(tmodel, tf_.q, -tf_.w, max(t, 1e-9)).state(t) if t > 0 else (tf_.q, -tf_.w)
         q_start, w_start = back[0], -back[1]
         r_c, v_c = model.com_motion(data, s_est)

@@ -1,0 +1,189 @@
+"""Experiment runs as a job kind of ``capdet-mc run``: a campaign whose jobs are closed-loop runs.
+
+A campaign YAML with ``kind: experiment``::
+
+    name: paper-3d-closed-loop
+    kind: experiment
+    base_experiment: paper3d-experiment.yaml   # an experiment YAML (capdet_mc.experiment.config), relative to this file;
+                                               # default: the POSEIDYN testbed's defaults
+    overrides: {capture.drift_s: 5.0}          # dotted experiment fields (and ``maneuver``)
+    sweep:                                     # axes over experiment fields (or ``maneuver``: capture_detumble | capture_only)
+      spatial.rate_deg_s: [1, 2, 3, 4, 5]
+      navigation.mocap_position_sigma: [0.001, 0.01]
+    samples: 20                                # runs per cell: run index = sample
+    root_seed: 2019                            # the experiment's seed
+
+Job ``(cell, sample s)`` is run ``s`` of the cell's experiment config with seed ``root_seed`` (so sample s draws the
+same noise and dispersions in every cell, and for the 3-D testbed the same target state: paired comparisons), and
+the maneuver kind of the cell (``maneuver``, default capture_detumble). Its row (:data:`capdet_mc.campaign.schema.SCHEMA`)
+holds the run's experiment.json fields (``captured``, ``combined_rate_deg_s``, ``grasp_force_peak``, re-plan times,
+margins; ``exp_json`` the entry verbatim) and its ``status`` is captured / missed, the guidance's infeasible /
+not_converged when the plan at t = 0 failed, or error. Telemetry is not kept (``capdet-mc experiment`` writes it for
+single experiments); ``capdet-mc report`` has a section for such campaigns (:mod:`capdet_mc.report.experiment`).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from ..campaign import schema as sch
+from ..campaign.spec import Campaign, CampaignFile, Job, _canonical, _flatten, build_axes
+from ..config import ConfigError, read_yaml, set_path
+from .config import ExperimentConfig, experiment_from_dict, load_experiment
+
+#: the campaign field that is not an experiment config field: the maneuver kind of a cell
+MANEUVER = "maneuver"
+KINDS = ("capture_detumble", "capture_only")
+
+
+def experiment_with_overrides(cfg: ExperimentConfig, overrides: dict[str, Any], source: str) -> tuple[ExperimentConfig, str]:
+    """(the config with dotted-path overrides, the maneuver kind ``overrides['maneuver']``, default capture_detumble);
+    ConfigError (one line) on a bad field or value."""
+    data = copy.deepcopy(cfg.model_dump(mode="python"))
+    kind = "capture_detumble"
+    for k, v in overrides.items():
+        if k == MANEUVER:
+            if v not in KINDS:
+                raise ConfigError(f"{source}: field 'maneuver': expected one of {', '.join(KINDS)}, got {v!r}")
+            kind = str(v)
+            continue
+        set_path(data, k, v)
+    return experiment_from_dict(data, source), kind
+
+
+def _check(base: ExperimentConfig, overrides: dict[str, Any], where: str) -> ExperimentConfig:
+    cfg, _ = experiment_with_overrides(base, overrides, where)
+    return cfg
+
+
+class ExperimentCampaign(Campaign):
+    """A campaign of closed-loop runs (module docstring): ``base`` is an :class:`ExperimentConfig`."""
+
+    kind = "experiment"
+
+    def __init__(self, cfg: CampaignFile, source: str, base: ExperimentConfig, axes: list, raw: dict[str, Any],
+                 base_raw: Any, base_maneuver: str) -> None:
+        super().__init__(cfg, source, base, axes, raw=raw, base_raw=base_raw)  # type: ignore[arg-type]
+        self.base_maneuver = base_maneuver
+        self._configs: dict[int, tuple[ExperimentConfig, str]] = {}
+
+    def cell_config(self, cell_index: int) -> tuple[ExperimentConfig, str]:
+        """(the cell's experiment config, its maneuver kind)."""
+        if cell_index not in self._configs:
+            where = f"{self.source}: cell {self.cell_labels[cell_index]}"
+            over = {MANEUVER: self.base_maneuver, **_cell(self.cells[cell_index])}
+            self._configs[cell_index] = experiment_with_overrides(self.base, over, where)  # type: ignore[arg-type]
+        return self._configs[cell_index]
+
+    def cell_scenario(self, cell_index: int) -> ExperimentConfig:  # type: ignore[override]
+        return self.cell_config(cell_index)[0]
+
+    def scenario(self, job: Job) -> ExperimentConfig:  # type: ignore[override]
+        return self.cell_config(job.cell_index)[0]
+
+    @cached_property
+    def fingerprint_payload(self) -> dict[str, Any]:
+        return {**super().fingerprint_payload, "kind": "experiment", "maneuver": self.base_maneuver}
+
+    def job_payload(self, job: Job, attempt: int, code_version: str) -> dict[str, Any]:
+        """The job's row so far and its request (everything the solver process needs)."""
+        cfg, kind = self.cell_config(job.cell_index)
+        row = sch.empty_row()
+        row.update(key=job.key, campaign=self.name, cell=job.cell, sample=int(job.sample), seed=int(self.cfg.root_seed),
+                   axes_json=json.dumps(job.axes, sort_keys=True, separators=(",", ":")), maneuver=kind, testbed=cfg.testbed,
+                   strategy="nowait", code_version=code_version, attempt=int(attempt), **_nominal(cfg))
+        request = {"config": cfg.model_dump(mode="json"), "maneuver": kind, "run": int(job.sample), "seed": int(self.cfg.root_seed)}
+        return {"key": job.key, "row": row, "scenario": request, "kind": "experiment"}
+
+
+def _cell(cell: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for path, v in cell.items():
+        out.update(_flatten(v) if isinstance(v, dict) else {path: v})
+    return out
+
+
+def _nominal(cfg: ExperimentConfig) -> dict[str, Any]:
+    """The cell's nominal t_f, tumbling rate (deg/s), terminal velocity formulation and backend (row columns)."""
+    if cfg.testbed == "spatial":
+        from .spatial import spatial_scenario
+
+        sc = spatial_scenario(cfg, "capture_detumble", 0, 0)
+        return {"t_f": float(sc.maneuver.t_f), "rate_deg_s": float(sc.target.rate_deg_s),
+                "terminal_velocity": sc.maneuver.terminal_velocity, "backend": sc.guidance.backend}
+    g = cfg.guidance
+    return {"t_f": float(g.t_f), "rate_deg_s": float(cfg.target.rate_deg_s), "terminal_velocity": g.terminal_velocity, "backend": g.backend}
+
+
+def experiment_campaign(cfg: CampaignFile, data: dict[str, Any], source: str, base_dir: Path | None) -> ExperimentCampaign:
+    """The campaign of a ``kind: experiment`` file (validated: every cell a valid experiment config)."""
+    if cfg.base_scenario is not None:
+        raise ConfigError(f"{source}: field 'base_scenario': a kind: experiment campaign takes base_experiment (its scenario "
+                          "is the experiment's own, e.g. spatial.scenario)")
+    if cfg.base_experiment is None:
+        base, base_raw = ExperimentConfig(), {}
+    else:
+        p = (base_dir or Path.cwd()) / cfg.base_experiment
+        if not p.is_file():
+            raise ConfigError(f"{source}: field 'base_experiment': no such file {p}")
+        base, base_raw = load_experiment(p), read_yaml(p)
+    base_maneuver = "capture_detumble"
+    if cfg.overrides:
+        flat = _flatten(cfg.overrides)
+        base, base_maneuver = experiment_with_overrides(base, flat, f"{source}: overrides")
+    axes = build_axes(cfg, base, source, _check)
+    camp = ExperimentCampaign(cfg, source, base, axes, raw=data, base_raw=_canonical(base_raw), base_maneuver=base_maneuver)
+    from .run import check_config
+
+    for c in range(camp.n_cells):
+        check_config(camp.cell_config(c)[0])  # every cell fits its models (URDF, scenario) before any job runs
+    return camp
+
+
+# --------------------------------------------------------------------------- the job (in the solver process)
+def run_request(req: dict[str, Any]) -> dict[str, Any]:
+    """Run one experiment job (``req``: config, maneuver, run, seed) -> its row's columns."""
+    from .run import run_one
+
+    cfg = ExperimentConfig.model_validate(req["config"])
+    r = run_one(cfg, req["maneuver"], int(req["run"]), int(req["seed"]))
+    return summary_row(r.summary)
+
+
+_STATUS = {"captured": "captured", "missed": "missed", "guidance_infeasible": "infeasible", "guidance_not_converged": "not_converged",
+           "guidance_not_planar": "infeasible", "guidance_error": "error", "error": "error"}
+
+
+def summary_row(s: dict[str, Any]) -> dict[str, Any]:
+    """A run's experiment.json entry as row columns (schema names)."""
+    from .run import _clean
+
+    m = s.get("margins") or {}
+    g = s.get("guidance") or {}
+    status = _STATUS.get(str(s.get("status")), "error")
+    failed = g.get("failed_step") if status in ("infeasible", "not_converged") else None
+    if s.get("status") == "guidance_not_planar":
+        failed = "planar"
+    row = {"status": status, "failed_step": failed, "exp_status": s.get("status"), "message": (s.get("message") or "")[:2000] or None,
+           "captured": bool(s.get("captured")), "t_ps": s.get("t_ps"), "replans": s.get("replans"), "replans_used": s.get("replans_used"),
+           "keepout_min": m.get("keepout_min"), "keepout_preset_min": m.get("keepout_preset_min"),
+           "joint_limit_min": m.get("joint_limit_min"), "exp_json": json.dumps(_clean(s), separators=(",", ":"))}
+    for k in ("trigger_time", "capture_time", "ee_error_at_capture", "grasp_force_peak", "grasp_torque_peak",
+              "target_initial_rate_deg_s", "combined_rate_deg_s", "combined_rate_rel", "replan_time_median", "replan_time_max"):
+        row[k] = s.get(k)
+    pc = s.get("post_capture") or {}
+    if pc:
+        row["pc_joint_torque_ratio"] = pc.get("joint_torque_limit_ratio")
+        row["pc_momentum_error"] = pc.get("momentum_error")
+        row["pc_joint_angle_margin"] = pc.get("joint_angle_margin")
+        row["pc_contact_linear_mismatch"] = pc.get("contact_linear_mismatch")
+        row["pc_contact_angular_mismatch"] = pc.get("contact_angular_mismatch")
+        row["pc_combined_rate_deg_s"] = pc.get("combined_rate_deg_s")
+    return _clean(row)
+
+
+__all__ = ["ExperimentCampaign", "experiment_campaign", "experiment_with_overrides", "run_request", "summary_row"]
