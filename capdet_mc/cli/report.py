@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from ..config import ConfigError
 from .errors import fail, guarded
 
 
@@ -20,10 +21,21 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Figures of the paper's Sec. 5 (Figs. 7-10) and more, with the table behind each, from a campaign."""
         from ..report.data import load_campaign
+        from ..report.experiment import build_experiment_report, is_experiment
         from ..report.index import build_report
 
-        camp = load_campaign(results_dir)
         dest = out if out is not None else Path(results_dir) / "report"
+        if is_experiment(results_dir):  # a kind: experiment campaign has its own section (capdet_mc.report.experiment)
+            try:
+                rep = build_experiment_report(results_dir, dest)
+            except ConfigError:
+                raise
+            except Exception as e:  # noqa: BLE001 - a section that raises is a bug: one line, exit code 1
+                fail(f"{results_dir}: the report failed: {type(e).__name__}: {e}".replace("\n", " "), code=1)
+            typer.echo(f"{results_dir}: experiment campaign; {len(rep.figures)} figures")
+            typer.echo(f"wrote {rep.index_md} and {rep.index_html}")
+            return
+        camp = load_campaign(results_dir)
         try:
             rep = build_report(camp, dest)
         except Exception as e:  # noqa: BLE001 - a section that raises is a bug: one line, exit code 1
