@@ -171,8 +171,9 @@ def build_experiment_report(results_dir: str | Path, out: Path) -> Report:
     rows = []
     for label in cells + ["all"]:
         x = df if label == "all" else df[df["cell_label"] == label]
+        within = 100 * float((x["replan_time_max"] <= 1.0).mean())
         rows.append({"cell": label, "replans_median": _q(x["replans"], 0.5), "replan_time_median_s": _q(x["replan_time_median"], 0.5),
-                     "replan_time_worst_s": _q(x["replan_time_max"], 1.0), "within_1s_pct": 100 * float((x["replan_time_max"] <= 1.0).mean()),
+                     "replan_time_worst_s": _q(x["replan_time_max"], 1.0), "within_1s_pct": within,
                      "keepout_min_m": _q(x["keepout_min"], 0.0), "keepout_preset_min_m": _q(x["keepout_preset_min"], 0.0),
                      "joint_limit_min_rad": _q(x["joint_limit_min"], 0.0)})
     d.table("experiment_guidance_constraints", pd.DataFrame(rows),
