@@ -185,6 +185,9 @@ NONDETERMINISTIC_COLUMNS = frozenset(
         "code_version",
         "attempt",
         "finished_at",
+        "replan_time_median",  # an experiment run's guidance compute times (and its verbatim entry, which holds them)
+        "replan_time_max",
+        "exp_json",
     }
 )
 #: Columns a job's result is a pure function of (campaign file, key): compare these across runs.
