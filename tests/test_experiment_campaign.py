@@ -127,3 +127,23 @@ def test_the_shipped_3d_campaign_is_100_dispersed_runs_at_1_to_5_deg_s() -> None
     p = c.job_payload(jobs[7], 1, "test")
     assert p["kind"] == "experiment" and p["scenario"]["run"] == jobs[7].sample and p["scenario"]["seed"] == 2019
     assert p["row"]["rate_deg_s"] == float(jobs[7].axes["spatial.rate_deg_s"]) and p["row"]["t_f"] == 90.0
+
+
+@pytest.mark.slow  # a second run of the campaign (~10 s)
+def test_rows_depend_only_on_the_campaign_and_the_key(campaign_dir: tuple[Path, Path], tmp_path: Path) -> None:
+    """The same campaign on one worker in another folder: every deterministic column equal, and the runs' entries
+    equal but for their compute times."""
+    f, out = campaign_dir
+    run_campaign(load_campaign(f), workers=1, out_dir=tmp_path / "again", progress="none")
+    a = {r["key"]: r for r in store.read_results(out).to_pylist()}
+    b = {r["key"]: r for r in store.read_results(tmp_path / "again").to_pylist()}
+    assert a.keys() == b.keys()
+    for k in a:
+        for col in sch.DETERMINISTIC_COLUMNS:
+            x, y = a[k][col], b[k][col]
+            assert x == y or (isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y)), (k, col, x, y)
+        ea, eb = json.loads(a[k]["exp_json"]), json.loads(b[k]["exp_json"])
+        for e in (ea, eb):
+            e.pop("replan_time_median")
+            e.pop("replan_time_max")
+        assert ea == eb

@@ -76,7 +76,7 @@ def test_replans_every_10_s_until_t_ps_within_a_second(experiment: tuple[dict, P
     np.testing.assert_allclose(rep["t"], np.arange(0.0, t_ps, 10.0))
     assert list(rep["kind"]) == ["initial"] + ["replan"] * (len(rep) - 1)
     assert r["replans"] == len(rep) and r["replan_time_max"] == pytest.approx(rep["compute_time"].max())
-    assert r["replan_time_max"] <= 1.0  # the onboard budget of issue 12 (one core; the paper's Atom had 10 s)
+    assert r["replan_time_max"] <= 1.0  # the onboard budget: 1 s of one core (the paper's Atom had 10 s)
     assert rep["used"].sum() >= 5  # a re-plan with one Step 2 interval left may fail; the plan in force is kept
     ok = rep[rep["status"] == "feasible"]
     assert (ok["iterations_step1"] >= 1).all() and (ok["iterations_step2"] >= 1).all() and (ok["cost_step1"] > 0).all()

@@ -172,9 +172,12 @@ def fig16(tel: pd.DataFrame, comp: pd.DataFrame, doc: dict, path: Path) -> Path:
         wc, wt = _rates(d)
         ax.plot(d["t"], wc, color=CHASER, label="chaser base")
         ax.plot(d["t"], wt, color=TARGET, label="target")
+        cap = d[d["phase"] != "approach"]
         if "combined_rate" in d:
-            cap = d[d["phase"] != "approach"]
             ax.plot(cap["t"], np.rad2deg(np.abs(cap["combined_rate"])), color="k", ls="--", lw=1, label="combined body (rigid)")
+        elif "wcomb_x" in d:
+            w = np.linalg.norm(cap[["wcomb_x", "wcomb_y", "wcomb_z"]].to_numpy(), axis=1)
+            ax.plot(cap["t"], np.rad2deg(w), color="k", ls="--", lw=1, label="combined body (rigid)")
         s = doc["runs"][0] if kind == main else doc["comparison"]
         if s.get("capture_time") is not None:
             ax.axvline(s["capture_time"], color="0.4", ls=":", lw=1)

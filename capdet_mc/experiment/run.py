@@ -41,7 +41,7 @@ from .loop import Planner, RunResult, check_against_urdf, default_planner, run_o
 
 SCHEMA_VERSION = 2
 MANEUVERS = ("capture_detumble", "capture_only")
-#: the per-run fields of experiment.json that every run has (issue 12)
+#: the per-run fields of experiment.json that every run has
 RUN_FIELDS = ("run", "seed", "maneuver", "captured", "capture_time", "ee_error_at_capture", "grasp_force_peak",
               "target_initial_rate_deg_s", "combined_rate_deg_s", "replans", "replan_time_median", "replan_time_max", "status")
 

@@ -4,7 +4,7 @@ capture and detumble with its cause. Every number is recomputed from the rows; f
 CSV under ``tables/``, ``report.md`` and ``report.html`` as for maneuver campaigns.
 
 *Detumbled* means captured with the combined body's rate after the deceleration below ``DETUMBLE_SHARE`` (10 %) of the
-target's initial rate (issue 12's criterion).
+target's initial rate (the experiment's target).
 """
 
 from __future__ import annotations
