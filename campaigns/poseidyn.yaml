@@ -87,7 +87,8 @@ capture:
 dispersions:                                  # per run, uniform in +- these, from the run's seed
   thruster_force: 0.1                         # relative, each thruster
   target_attitude_deg: 5.0
-  inertia: 0.05                               # relative, every body
+  inertia: 0.05                               # relative, every chaser body
+  target_inertia: 0.05                        # relative, the target (3-D: each principal moment)
   mass: 0.02                                  # relative, every body
   chaser_position: 0.01                       # m per axis (pre-positioning)
   chaser_yaw_deg: 1.0

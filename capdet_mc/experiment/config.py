@@ -227,7 +227,10 @@ class DispersionConfig(_Strict):
 
     thruster_force: float = Field(0.10, ge=0, lt=1, description="relative error of each thruster's force")
     target_attitude_deg: float = Field(5.0, ge=0, description="target yaw at the start, deg")
-    inertia: float = Field(0.05, ge=0, lt=1, description="relative error of every body's rotational inertia")
+    inertia: float = Field(0.05, ge=0, lt=1, description="relative error of every chaser body's rotational inertia")
+    target_inertia: float = Field(
+        0.05, ge=0, lt=1, description="relative error of the target's rotational inertia (3-D: of each principal moment, "
+        "so the true tumble departs from the guidance's model)")
     mass: float = Field(0.02, ge=0, lt=1, description="relative error of every body's mass")
     chaser_position: float = Field(0.01, ge=0, description="chaser pre-positioning error per axis, m")
     chaser_yaw_deg: float = Field(1.0, ge=0, description="chaser pre-positioning yaw error, deg")

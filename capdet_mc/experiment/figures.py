@@ -193,8 +193,8 @@ def fig16(tel: pd.DataFrame, comp: pd.DataFrame, doc: dict, path: Path) -> Path:
 
 
 def fig_effort(rep: pd.DataFrame, step: int, path: Path) -> Path:
-    """Iterations (A) and compute time (B) of one step per guidance update (every run; the wall time of the whole
-    solve in grey)."""
+    """Iterations (A) and compute time (B) of one step per guidance update (every run; the step's own wall time, and in
+    grey the whole update's CPU time)."""
     fig, (a, b) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     rs = rep[~((rep["status"] == "infeasible") & (rep["failed_step"] == "preset"))]
     for _, d in rs.groupby("run"):
@@ -208,7 +208,7 @@ def fig_effort(rep: pd.DataFrame, step: int, path: Path) -> Path:
     a.set_title(f"(A) Step {step} iterations per guidance update (x: not feasible)")
     b.set_ylabel("s")
     b.set_xlabel("maneuver time of the update (s)")
-    b.set_title(f"(B) Step {step} computation time (grey: the whole guidance solve), one core")
+    b.set_title(f"(B) Step {step} computation time (grey: the whole update, CPU s of one core)")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path

@@ -140,7 +140,7 @@ class Dispersion:
             target_yaw=float(np.deg2rad(u(d.target_attitude_deg))),
             chaser_scales=BodyScales(1.0 + u(d.mass, n_bodies), 1.0 + u(d.inertia, n_bodies)),
             target_mass=float(1.0 + u(d.mass)),
-            target_inertia=float(1.0 + u(d.inertia)),
+            target_inertia=float(1.0 + u(d.target_inertia)),
             tilt=tilt_mag * np.array([np.cos(tilt_dir), np.sin(tilt_dir)]),
             chaser_torque=float(u(1.0) * alpha * chaser_yaw_inertia),
             target_torque=float(u(1.0) * alpha * target_yaw_inertia),
@@ -169,8 +169,11 @@ class RunResult:
     capture: CaptureResult | None = None
 
 
-def _guidance_row(run: int, plan_id: int, t: float, kind: str, result: ManeuverResult, compute_time: float,
+def _guidance_row(run: int, plan_id: int, t: float, kind: str, result: ManeuverResult, compute_time: tuple[float, float],
                   planar_msg: str | None, used: bool) -> dict[str, Any]:
+    """One row of replans.parquet; compute_time = (CPU seconds of this process, wall seconds) of the guidance call: the
+    CPU time is the one core's time the update took (BLAS single-threaded), the wall time also counts a shared
+    machine's other load."""
     sm = result.summary
     s1, s2 = sm.steps.step1, sm.steps.step2
     return {
@@ -178,7 +181,7 @@ def _guidance_row(run: int, plan_id: int, t: float, kind: str, result: ManeuverR
         "message": (sm.message or "")[:300], "planar": (planar_msg is None) if sm.status == "feasible" else None,
         "planarity": planar_msg or "", "used": used,
         "iterations_step1": int(s1.iterations), "iterations_step2": int(s2.iterations),
-        "compute_time": compute_time, "time_step1": float(sm.timing.get("step1", np.nan)),
+        "compute_time": compute_time[0], "compute_wall_time": compute_time[1], "time_step1": float(sm.timing.get("step1", np.nan)),
         "time_step2": float(sm.timing.get("step2", np.nan)), "time_terminal": float(sm.timing.get("terminal", np.nan)),
         "cost_step1": s1.cost if s1.cost is not None else np.nan, "cost_step2": s2.cost if s2.cost is not None else np.nan,
         "t_ps": sm.t_ps if sm.t_ps is not None else np.nan,
@@ -365,10 +368,10 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         psi_now, rate = fit if fit is not None else (float(pt_e[2]), float(vt_e[2]))
         q_start = frame.target_quat(psi_now - rate * t)
         sc = replan_scenario(sc0, gch, t, chaser_state_3d(frame, q_est, v_est, n), q_start, rate)
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         res = planner(sc, previous.result.plan if previous is not None else None)
-        ct = time.perf_counter() - tic
-        upd = GuidanceUpdate(len(updates), t, frame, res, ct)
+        ct = (time.process_time() - cpu, time.perf_counter() - tic)
+        upd = GuidanceUpdate(len(updates), t, frame, res, ct[0])
         updates.append(upd)
         ok = res.summary.status == "feasible" and res.trajectory is not None
         msg = planar_problem(res.trajectory, frame) if ok else None  # type: ignore[arg-type]

@@ -78,12 +78,13 @@ def write_markdown(out_dir: str | Path) -> Path:
                   100 * r["combined_rate_rel"] if r.get("combined_rate_rel") is not None else None, r.get("replans"),
                   r.get("replan_time_median"), r.get("replan_time_max")] for r in runs])
     L.append("")
-    L.append("## Guidance updates (one core, OPENBLAS_NUM_THREADS=1)")
+    L.append("## Guidance updates (CPU time of one core, OPENBLAS_NUM_THREADS=1)")
     if len(rep):
         rs = rep[~((rep["status"] == "infeasible") & (rep["failed_step"] == "preset"))]
         L.append(f"- {len(rs)} solutions ({int(rs['used'].sum())} flown); statuses: "
                  + ", ".join(f"{k} {v}" for k, v in rs.groupby(['status', 'failed_step'], dropna=False).size().items()))
-        L.append(f"- compute time per solution (s): {_stat(rs['compute_time'].tolist())}")
+        L.append(f"- compute time per solution, CPU s of one core: {_stat(rs['compute_time'].tolist())}; wall s (a shared machine's "
+                 f"load included): {_stat(rs['compute_wall_time'].tolist())}")
         for st in (1, 2):
             L.append(f"- Step {st}: iterations {_stat([float(x) for x in rs[f'iterations_step{st}']])}; "
                      f"time (s) {_stat(rs[f'time_step{st}'].tolist())}")

@@ -60,7 +60,7 @@ def planar_problem(traj: pd.DataFrame, frame: GuidanceFrame) -> str | None:
 @dataclass
 class GuidanceUpdate:
     """One guidance solution delivered to the loop: id, the maneuver time it was computed at (from the estimate
-    then), its frame, the result (its ``plan`` the warm start of the next re-plan), wall compute time (s), and the
+    then), its frame, the result (its ``plan`` the warm start of the next re-plan), CPU compute time (s), and the
     tracker's reference when it was flown (feasible and planar)."""
 
     plan_id: int

@@ -9,8 +9,9 @@ Files in ``out_dir`` (each written atomically, :mod:`capdet_mc.files`):
   / drift; the truth, the contact force and torque, joint and wheel torques, the combined body's rate; columns of
   :func:`capdet_mc.experiment.capture.simulate_capture`). Table frame, SI, radians.
 * ``replans.parquet``: one row per guidance solution (the one at t = 0 included, ``kind`` initial / replan): run,
-  time, status, failed step, whether it was flown (``used``), iterations, time and cost of each step, wall compute
-  time (``compute_time``).
+  time, status, failed step, whether it was flown (``used``), iterations, time (the guidance's own, wall) and cost of
+  each step, the update's compute time as CPU seconds of one core (``compute_time``; BLAS single-threaded) and as wall
+  time (``compute_wall_time``, which a shared machine's load inflates). ``replan_time_*`` of a run are CPU times.
 * ``experiment.json``: ``runs: [...]``, per run ``run, seed, maneuver, captured, capture_time, ee_error_at_capture,
   grasp_force_peak, target_initial_rate_deg_s, combined_rate_deg_s, replans, replan_time_median, replan_time_max,
   status`` and more (trigger time, combined_rate_rel, the capture's loads and margins, constraint margins of the

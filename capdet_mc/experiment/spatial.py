@@ -5,7 +5,7 @@ simulation's machinery (:func:`capdet_mc.model.dynamics.forward_rhs`, Pinocchio'
 target a free rigid body, Euler's equations), at ``tracking.rate_hz`` (50 Hz):
 
 * **Truth**: the scenario's chaser with every body's mass and inertia dispersed (``dispersions.mass``,
-  ``dispersions.inertia``), the target with its principal moments dispersed per axis (``dispersions.inertia``) and
+  ``dispersions.inertia``), the target with its principal moments dispersed per axis (``dispersions.target_inertia``) and
   its attitude at the start rotated by up to ``dispersions.target_attitude_deg`` about a random axis from the
   scenario's draw (``maneuver.seed`` = the experiment's seed, ``maneuver.sample`` = the run); the chaser starts at
   the scenario's initial state plus position, attitude (``chaser_yaw_deg`` about a random axis) and joint errors.
@@ -281,9 +281,9 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     i_sc = 1.0 + rng_d.uniform(-d.inertia, d.inertia, nb)
     truth = dispersed_chaser(model, m_sc, i_sc)
     ev, V = np.linalg.eigh(tmodel.inertia_body)
-    ev_true = ev * (1.0 + rng_d.uniform(-d.inertia, d.inertia, 3))
+    ev_true = ev * (1.0 + rng_d.uniform(-d.target_inertia, d.target_inertia, 3))
     if ev_true.max() > ev_true.sum() - ev_true.max():
-        raise ConfigError("field 'dispersions.inertia': the dispersed target inertia is not a rigid body's (triangle inequality)")
+        raise ConfigError("field 'dispersions.target_inertia': the dispersed target inertia is not a rigid body's (triangle inequality)")
     m_t = tmodel.mass * float(1.0 + rng_d.uniform(-d.mass, d.mass))
     t_true = dataclasses.replace(tmodel, inertia_body=V @ np.diag(ev_true) @ V.T, mass=m_t)
     thr_scale = 1.0 + rng_d.uniform(-d.thruster_force, d.thruster_force, 6)
@@ -378,9 +378,9 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
             "chaser.initial_joint_rates": s_est.u[6:].tolist(), "target.attitude": np.asarray(q_start).tolist(),
             "target.rate_deg_s": float(np.rad2deg(rate)), "target.spin_axis": (w_start / max(rate, 1e-12)).tolist()},
             f"<{sc0.name} re-plan at {t:g} s>")
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         r = planner(sc, previous.plan if previous is not None else None)
-        ct = time.perf_counter() - tic
+        ct = (time.process_time() - cpu, time.perf_counter() - tic)
         used = r.summary.status == "feasible" and r.plan is not None and r.plan.rows is not None
         rows.append(_guidance_row(run, len(rows), t, "initial" if previous is None else "replan", r, ct, None, used))
         return r
