@@ -133,20 +133,28 @@ def test_reference_reproduces_the_plan_rows(plan: tuple, planar: PlanarChaser) -
 
 def test_reference_is_self_consistent_between_rows(plan: tuple, planar: PlanarChaser) -> None:
     """Between rows: d/dt of the reference configuration is its velocity, d/dt of the CoM its velocity (central
-    differences), and the CoM's acceleration is Step 1's held force over the mass. The joints exactly (cubic Hermite);
-    the yaw to 2e-5 rad/s (the attitude interpolant spreads a row's mismatch with the rate's midpoint rotation over
-    the interval, capdet_mc.verification.simulate.Reference) and the base position, which follows the yaw through the
-    CoM offset, to 1e-5 m/s."""
+    differences), and the CoM's acceleration is Step 1's held force over the mass. The joints exactly (cubic Hermite).
+    The yaw's derivative is the rate plus the interval's constant correction (the attitude interpolant spreads the
+    row's mismatch with the rate's midpoint rotation over the interval, capdet_mc.verification.simulate.Reference),
+    computed here independently from the rows' yaws and rates; the base position, which follows the yaw through the
+    CoM offset, to 10x that correction's size in m/s (lever of about 0.5 m, plus 1e-6)."""
     res, frame = plan
     ref = PlanReference(res, frame, planar)
+    tr = res.trajectory
+    t_rows = tr["t"].to_numpy(float)
+    psi = np.array([frame.base_yaw(q) for q in tr[["q0_x", "q0_y", "q0_z", "q0_w"]].to_numpy(float)])
+    w_rows = tr["w0_z"].to_numpy(float)
     h = 1e-5
     for t in np.linspace(0.37, 69.3, 23):
         dq = (ref.state(t + h)[0] - ref.state(t - h)[0]) / (2 * h)
         dq[2] = float(wrap(ref.state(t + h)[0][2] - ref.state(t - h)[0][2])) / (2 * h)
         v = ref.state(t)[1]
+        k = min(int(np.searchsorted(t_rows, t, side="right")) - 1, len(t_rows) - 2)
+        dt = t_rows[k + 1] - t_rows[k]
+        corr = float(wrap(psi[k + 1] - psi[k] - 0.5 * (w_rows[k] + w_rows[k + 1]) * dt)) / dt
         np.testing.assert_allclose(dq[3:], v[3:], atol=1e-7)
-        np.testing.assert_allclose(dq[2], v[2], atol=2e-5)
-        np.testing.assert_allclose(dq[:2], v[:2], atol=1e-5)
+        np.testing.assert_allclose(dq[2], v[2] + corr, atol=1e-7)
+        np.testing.assert_allclose(dq[:2], v[:2], atol=10 * abs(corr) + 1e-6)
         r_p, v_p = ref.com(t + h)
         r_m, v_m = ref.com(t - h)
         np.testing.assert_allclose((r_p - r_m) / (2 * h), ref.com(t)[1], atol=1e-9)
