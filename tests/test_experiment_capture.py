@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capdet_mc.experiment.capture import planar_momenta, simulate_capture, target_frame_w
+from capdet_mc.experiment.capture import deceleration_within_range, planar_momenta, simulate_capture, target_frame_w
 from capdet_mc.experiment.config import CaptureConfig, ExperimentConfig
 from capdet_mc.experiment.planar import PlanarBody, PlanarChaser, rot2
 from capdet_mc.experiment.testbed import default_fss_urdf, target_model
@@ -75,6 +75,22 @@ def test_joints_stop_the_wheel_keeps_its_speed_and_the_bodies_turn_as_one() -> N
     m0 = planar_momenta(ch, d, q, v, tgt, xt, I_W)
     assert float(m0["I_locked"]) > 0
     assert last["combined_rate"] == pytest.approx((float(m0["H"]) - I_W * v[-1]) / I, rel=1e-7)  # the integrator keeps H to ~1e-8
+
+
+def test_a_deceleration_that_would_overrun_a_joint_stop_is_shortened_to_stop_inside_the_range() -> None:
+    """Joint 1 at -1.0 rad moving at -0.2 rad/s travels 0.8 rad in an 8 s deceleration, past its -90 deg stop: the
+    shortened deceleration stops it 1 deg inside (the simulated truth's smallest margin), the full one does not."""
+    ch, tgt, q, v, xt = closure()
+    margin = np.deg2rad(1.0)
+    T = deceleration_within_range(8.0, q[3:6], v[3:6], ch.joint_min, ch.joint_max, margin)
+    assert T == pytest.approx(2.0 * (1.0 - (np.pi / 2 - margin)) / -0.2)
+    short = simulate_capture(ch, tgt, G_BODY, CaptureConfig(deceleration_s=T, drift_s=0.5).post_capture(), q, v, xt, 0.0, 0.02, I_W, 0.1)
+    assert short.deceleration_s == T
+    assert short.joint_angle_margin == pytest.approx(margin, abs=1e-5)
+    full = simulate_capture(ch, tgt, G_BODY, CaptureConfig(deceleration_s=8.0, drift_s=0.5).post_capture(), q, v, xt, 0.0, 0.02, I_W, 0.1)
+    assert full.joint_angle_margin < -0.2
+    # a joint already at its stop moving outwards cannot stop inside; it does not shorten the deceleration
+    assert deceleration_within_range(8.0, [-np.pi / 2, 0.0, 0.0], [-0.2, 0.0, 0.0], ch.joint_min, ch.joint_max, margin) == 8.0
 
 
 def test_tilt_and_residual_torques_change_the_momenta_by_their_impulses() -> None:

@@ -93,7 +93,11 @@ def test_telemetry_holds_the_plan_in_force_the_actuators_and_the_contact(experim
     np.testing.assert_allclose(app["t"], np.arange(len(app)) * 0.02, atol=1e-9)
     assert app["t"].iloc[-1] == pytest.approx(r["capture_time"] - 0.02) and cap["t"].iloc[0] == pytest.approx(r["capture_time"])
     np.testing.assert_allclose(np.diff(cap["t"]), 0.02, atol=1e-9)
-    assert cap["t"].iloc[-1] == pytest.approx(r["capture_time"] + CFG.capture.deceleration_s + CFG.capture.drift_s)
+    t_dec = r["post_capture"]["deceleration_s"]  # Table 3's 5 s, shortened where a joint would leave its range
+    assert 0 < t_dec <= CFG.capture.deceleration_s
+    t_end = r["capture_time"] + t_dec + CFG.capture.drift_s  # the last 50 Hz sample of the drift
+    assert t_end - 0.02 < cap["t"].iloc[-1] <= t_end + 1e-9
+    assert r["post_capture"]["joint_angle_margin"] >= np.deg2rad(CFG.capture.joint_range_margin_deg) - 1e-4
     assert set(cap["phase"]) == {"deceleration", "drift"}
     # the plan in force switches at the re-plans that were flown
     used = rep[rep["used"]]

@@ -80,7 +80,8 @@ class CaptureResult:
     """The capture on the table. SI, table frame; times in s of maneuver time.
 
     telemetry: one row per control-rate sample after closure (columns in :func:`simulate_capture`); model: the
-    grasp's description; t_close; grasp_force_peak (N, |F|), grasp_torque_peak (N m, |T|), their times;
+    grasp's description; t_close; deceleration_s (the deceleration flown, s); grasp_force_peak (N, |F|),
+    grasp_torque_peak (N m, |T|), their times;
     joint_torque_peak [n] (N m, deceleration and drift) and joint_torque_limit_ratio (largest |tau_i| / limit_i),
     wheel_torque_peak (N m, what the speed loop needs to hold the rotor, against its limit: wheel_torque_ratio);
     joint_angle_margin (rad, smallest distance to a limit over the capture, < 0 outside); contact_linear_mismatch
@@ -93,6 +94,7 @@ class CaptureResult:
     telemetry: pd.DataFrame
     model: str
     t_close: float
+    deceleration_s: float
     grasp_force_peak: float
     grasp_force_peak_time: float
     grasp_torque_peak: float
@@ -121,6 +123,23 @@ class CaptureResult:
                 continue
             out[k] = v.tolist() if isinstance(v, np.ndarray) else v
         return out
+
+
+def deceleration_within_range(T: float, theta: Array, u: Array, joint_min: Array, joint_max: Array, margin: float,
+                              limited: Array | None = None) -> float:
+    """The post-capture deceleration time (s): ``T``, shortened so that every limited joint stops at least ``margin``
+    (rad) inside its range. Both profiles of :class:`JointDeceleration` travel ``u T / 2`` from closure, so a joint at
+    ``theta`` [n] moving at ``u`` [n] (rad, rad/s) with ``room`` to its limit ahead stops inside it for
+    ``T <= 2 room / |u|``. A joint already within ``margin`` of the limit it moves towards cannot stop inside and does
+    not shorten it (the capture's ``joint_angle_margin`` reports it). ``limited`` [n] bool: joints with a range
+    (default all)."""
+    theta, u = np.asarray(theta, float), np.asarray(u, float)
+    lim = np.ones(len(u), bool) if limited is None else np.asarray(limited, bool)
+    room = np.where(u > 0, np.asarray(joint_max, float) - margin - theta, theta - (np.asarray(joint_min, float) + margin))
+    ok = lim & (np.abs(u) > 0) & (room > 0)
+    if not ok.any():
+        return float(T)
+    return float(min(T, float(np.min(2.0 * room[ok] / np.abs(u[ok])))))
 
 
 class PlanarGrasp:
@@ -269,7 +288,7 @@ def simulate_capture(chaser: PlanarChaser, target: PlanarBody, g_body: Array, cf
     t_last = float(df["combined_rate"].iloc[-1])
     return CaptureResult(
         telemetry=df, model=model_description(cfg) + "; arm joints decelerated, reaction wheel at constant speed; planar truth",
-        t_close=t_close, grasp_force_peak=float(F.max()), grasp_force_peak_time=float(t_rel[i_f]),
+        t_close=t_close, deceleration_s=float(T), grasp_force_peak=float(F.max()), grasp_force_peak_time=float(t_rel[i_f]),
         grasp_torque_peak=float(Tn.max()), grasp_torque_peak_time=float(t_rel[i_t]),
         joint_torque_peak=np.abs(tau).max(axis=0), joint_torque_limit_ratio=float((np.abs(tau) / chaser.torque_max).max()),
         wheel_torque_peak=float(df["app_wheel_torque"].abs().max()),

@@ -207,6 +207,10 @@ class CaptureConfig(_Strict):
     engage: Literal["planned_time", "closing_time"] = Field("planned_time", description="when the contact engages (see the class)")
     closing_time_s: float = Field(0.5, ge=0, description="engage = closing_time: trigger to contact, s")
     deceleration_s: float = Field(5.0, gt=0, description="post-capture manipulator deceleration, s (Table 3)")
+    within_joint_range: bool = Field(
+        True, description="shorten the deceleration so that every limited joint stops joint_range_margin_deg inside its "
+        "range (its travel is u_f T / 2); false: always deceleration_s")
+    joint_range_margin_deg: float = Field(1.0, ge=0, description="see within_joint_range, deg")
     profile: Literal["constant", "smooth"] = Field("constant", description="deceleration profile (as post_capture.profile)")
     drift_s: float = Field(10.0, ge=0, description="free drift after the deceleration, s")
     stiffness: float = Field(2000.0, gt=0, description="grasp contact, N/m (1 cm under 20 N: a compliant, flexure-jointed gripper)")
@@ -215,9 +219,11 @@ class CaptureConfig(_Strict):
     rotational_damping: float = Field(5.0, ge=0, description="grasp contact, N m s/rad")
     rtol: float = Field(1e-7, gt=0, le=1e-4, description="capture integrator's relative tolerance (RK45, atol = 0.1 rtol)")
 
-    def post_capture(self) -> PostCaptureConfig:
-        """The same grasp as the 3-D post-capture simulation's configuration (the contact law is shared)."""
-        return PostCaptureConfig(deceleration_s=self.deceleration_s, profile=self.profile, drift_s=self.drift_s,
+    def post_capture(self, deceleration_s: float | None = None) -> PostCaptureConfig:
+        """The same grasp as the 3-D post-capture simulation's configuration (the contact law is shared);
+        ``deceleration_s``: the run's (default ``self.deceleration_s``)."""
+        T = self.deceleration_s if deceleration_s is None else float(deceleration_s)
+        return PostCaptureConfig(deceleration_s=T, profile=self.profile, drift_s=self.drift_s,
                                  stiffness=self.stiffness, damping=self.damping, rotational_stiffness=self.rotational_stiffness,
                                  rotational_damping=self.rotational_damping, rtol=self.rtol)
 

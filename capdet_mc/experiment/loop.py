@@ -48,7 +48,7 @@ from ..maneuver.solve import ManeuverResult, solve_maneuver
 from ..model.chaser import ChaserState
 from ..model.keepout import union_signed_distance
 from ..model.target import TargetModel
-from .capture import CaptureResult, planar_momenta, simulate_capture
+from .capture import CaptureResult, deceleration_within_range, planar_momenta, simulate_capture
 from .config import ExperimentConfig
 from .navigation import VehicleNavigation
 from .plan import GuidanceUpdate, PlanReference, planar_problem, planarity
@@ -508,7 +508,11 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         if engage:
             summary.update(captured=True, capture_time=t, ee_error_at_capture=d_true, ee_error_at_capture_est=d_est,
                            **_momenta(truth, tdata, qc, vc, target, xt, cfg.chaser.wheel.inertia))
-            res = simulate_capture(truth, target, g_body, cc.post_capture(), qc, vc, xt, t, dt, cfg.chaser.wheel.inertia,
+            t_dec = cc.deceleration_s
+            if cc.within_joint_range:
+                t_dec = deceleration_within_range(t_dec, qc[3 : 3 + n], vc[3 : 3 + n], truth.joint_min, truth.joint_max,
+                                                  float(np.deg2rad(cc.joint_range_margin_deg)))
+            res = simulate_capture(truth, target, g_body, cc.post_capture(t_dec), qc, vc, xt, t, dt, cfg.chaser.wheel.inertia,
                                    cfg.chaser.wheel.torque_max, disp.chaser_torque, disp.target_torque, run, plan.plan_id)
             cap.append(res)
             rate0 = abs(float(summary["target_initial_rate_deg_s"]))

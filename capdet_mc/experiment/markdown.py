@@ -61,7 +61,10 @@ def write_markdown(out_dir: str | Path) -> Path:
              f"{cfg['capture']['gripper_threshold']:g} m of the fixture; contact engages "
              + ("at the planned capture time t_f" if cfg["capture"]["engage"] == "planned_time"
                 else f"{cfg['capture']['closing_time_s']:g} s after the trigger")
-             + f"; {cfg['capture']['deceleration_s']:g} s deceleration, {cfg['capture']['drift_s']:g} s free drift.")
+             + f"; {cfg['capture']['deceleration_s']:g} s deceleration"
+             + (f" (shortened where a joint would leave its range less {cfg['capture']['joint_range_margin_deg']:g} deg)"
+                if cfg["capture"].get("within_joint_range") else "")
+             + f", {cfg['capture']['drift_s']:g} s free drift.")
     L.append("")
     L.append(f"**Captured: {cap} of {n}.** Combined rate after the deceleration below 10 % of the target's initial "
              f"rate: **{det} of {n}**.")
@@ -120,7 +123,8 @@ def write_markdown(out_dir: str | Path) -> Path:
         L.append(f"Model: {pcs[0]['model']}.")
         L.append("")
         rows = []
-        for k, lab in (("grasp_force_peak", "grasp force peak (N)"), ("grasp_torque_peak", "grasp torque peak (N m)"),
+        for k, lab in (("deceleration_s", "deceleration flown (s)"),
+                       ("grasp_force_peak", "grasp force peak (N)"), ("grasp_torque_peak", "grasp torque peak (N m)"),
                        ("joint_torque_limit_ratio", "joint torque / limit (largest)"), ("wheel_torque_ratio", "wheel torque / limit"),
                        ("joint_angle_margin", "joint-limit margin during the capture (rad, < 0: outside)"),
                        ("contact_linear_mismatch", "contact velocity mismatch at closure (m/s)"),
@@ -130,7 +134,8 @@ def write_markdown(out_dir: str | Path) -> Path:
                        ("momentum_error", "momentum error (relative, external impulses removed)")):
             vals = [p[k] for p in pcs if p.get(k) is not None]
             if vals:
-                rows.append([lab, float(np.median(vals)), float(min(vals)) if "margin" in k else float(max(vals))])
+                low = "margin" in k or k == "deceleration_s"  # worst = smallest
+                rows.append([lab, float(np.median(vals)), float(min(vals)) if low else float(max(vals))])
         L += _table(["quantity", "median", "worst"], rows)
         L.append("")
     comp = doc.get("comparison")

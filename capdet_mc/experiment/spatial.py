@@ -54,6 +54,7 @@ from ..model.keepout import union_signed_distance
 from ..model.target import TargetModel, TargetMotion, initial_state
 from ..verification.postcapture import simulate_post_capture
 from ..verification.simulate import Controls, Reference
+from .capture import deceleration_within_range
 from .config import ExperimentConfig
 from .loop import Planner, RunResult, _guidance_row, default_planner, keepout_split
 from .navigation import ARCSEC, KalmanFilter, _wiener, encoder_model, start_filter
@@ -479,7 +480,12 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
             t_engage = t_f if cc.engage == "planned_time" else t + cc.closing_time_s
         if t_engage is not None and t >= t_engage - 1e-9:
             summary.update(captured=True, capture_time=t, ee_error_at_capture=d_true, ee_error_at_capture_est=d_est)
-            pc = simulate_post_capture(truth, t_true, sc0.post_capture, s, xr[:4], xr[4:], t, "tracking")
+            pcc = sc0.post_capture
+            if cc.within_joint_range:
+                t_dec = deceleration_within_range(pcc.deceleration_s, s.theta, s.u[6:], truth.joint_min, truth.joint_max,
+                                                  float(np.deg2rad(cc.joint_range_margin_deg)), ~truth.continuous)
+                pcc = pcc.model_copy(update={"deceleration_s": t_dec})
+            pc = simulate_post_capture(truth, t_true, pcc, s, xr[:4], xr[4:], t, "tracking")
             rate0 = float(summary["target_initial_rate_deg_s"])
             summary.update(grasp_force_peak=pc.grasp_force_peak, grasp_torque_peak=pc.grasp_torque_peak,
                            combined_rate_deg_s=pc.combined_rate_deg_s,
