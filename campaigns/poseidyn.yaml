@@ -77,6 +77,8 @@ capture:
                                               # (closing_time: closing_time_s after the trigger; see README)
   closing_time_s: 0.5
   deceleration_s: 5.0                         # s (Table 3)
+  within_joint_range: true                    # (choice) shortened so that every limited joint stops inside its range ...
+  joint_range_margin_deg: 1.0                 # ... by this (the travel is u_f T / 2)
   profile: constant
   drift_s: 10.0                               # free drift after the deceleration
   stiffness: 2000.0                           # (choice) grasp contact: N/m, N s/m, N m/rad, N m s/rad
