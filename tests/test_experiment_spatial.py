@@ -82,6 +82,61 @@ def test_tumbling_body_filter_is_consistent() -> None:
     _check(out, 6)
 
 
+def _tumble(I_b: np.ndarray):  # noqa: ANN202
+    I_inv = np.linalg.inv(I_b)
+
+    def rhs(x: np.ndarray) -> np.ndarray:
+        q, w = x[:4] / np.linalg.norm(x[:4]), x[4:]
+        R = cv.quat_to_matrix(q)
+        wb = R.T @ w
+        return np.concatenate([0.5 * cv.quat_mul(np.array([*w, 0.0]), q), R @ (I_inv @ -np.cross(wb, I_b @ wb))])
+
+    return rhs
+
+
+def _moments_run(seed: int, r: int, steps: int, s_p: float, sa: float, rw: float):  # noqa: ANN202
+    """A body whose principal moments differ from the filter's model by exp(p), p ~ N(0, s_p^2) per moment, and the
+    filter estimating them: (NEES per step, true p, the filter)."""
+    ev = np.array([54.84, 72.55, 98.54])
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(r,)))
+    p_true = rng.normal(0, s_p, 3)
+    rhs = _tumble(np.diag(ev * np.exp(p_true)))
+    x = np.concatenate([Rotation.random(random_state=rng).as_quat(), np.deg2rad(5.0) * rng.normal(size=3) / np.sqrt(3)])
+    P0 = np.diag([sa**2] * 3 + [np.deg2rad(0.3) ** 2] * 3)
+    e0 = rng.multivariate_normal(np.zeros(6), P0)
+    f = TumblingBodyFilter(np.diag(ev), cv.quat_mul(cv.quat_exp(0.5 * e0[:3]), x[:4]), x[4:] + e0[3:], P0, sa, rw, DT, s_p)
+    nees = np.zeros(steps)
+    for k in range(steps):
+        x = rk4(rhs, x, DT)
+        x[:4] /= np.linalg.norm(x[:4])
+        x[4:] += rng.normal(0, rw * np.sqrt(DT), 3)
+        f.predict()
+        f.update(cv.quat_mul(cv.quat_exp(0.5 * rng.normal(0, sa, 3)), x[:4]))
+        e = np.concatenate([_err(x[:4], f.q), x[4:] - f.w, p_true - f.p])
+        nees[k] = e @ np.linalg.solve(f.P, e)
+    return nees, p_true, f
+
+
+def test_tumbling_body_filter_estimating_the_moments_is_consistent() -> None:
+    """The same with the body's principal moments off the model's by the filter's prior: NEES of the 9-state error."""
+    out = np.array([_moments_run(14, r, STEPS, 0.03, np.deg2rad(0.2), np.deg2rad(0.05))[0] for r in range(RUNS)])
+    _check(out, 9)
+
+
+def test_tumbling_body_filter_learns_the_moment_ratios() -> None:
+    """Over 40 s of a 5 deg/s tumble the ratios of the principal moments (all that Euler's equations see) come out
+    with half the model's error or less (summed over three bodies), and the inertia handed to the guidance is the
+    estimate's."""
+    err_model = err_est = 0.0
+    for r in range(3):
+        _, p_true, f = _moments_run(15, r, 2000, 0.03, np.deg2rad(0.2), np.deg2rad(0.05))
+        d_true, d_est = p_true - p_true.mean(), f.p - f.p.mean()  # log-ratios: the common scale taken out
+        err_model += float(np.abs(d_true).sum())
+        err_est += float(np.abs(d_est - d_true).sum())
+        np.testing.assert_allclose(np.sort(np.linalg.eigvalsh(f.inertia)), np.array([54.84, 72.55, 98.54]) * np.exp(f.p), rtol=1e-12)
+    assert err_est < 0.5 * err_model
+
+
 def test_position_filter_with_a_known_input_is_consistent() -> None:
     s, rp = 0.01, 1e-3
     out = np.zeros((RUNS, STEPS))

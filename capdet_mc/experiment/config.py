@@ -267,6 +267,9 @@ class SpatialConfig(_Strict):
         "takes out the thrusters' force errors")
     target_attitude_sigma_deg: float = Field(0.2, gt=0, description="target pose sensor: attitude noise (1 sigma per axis), deg")
     target_rate_walk_deg_s2: float = Field(0.05, gt=0, description="target filter process noise: angular rate walk, deg/s^2 per sqrt(Hz)")
+    target_inertia_sigma: float = Field(
+        0.03, ge=0, lt=1, description="target filter: prior relative uncertainty (1 sigma) of each principal moment, which it "
+        "estimates from the tumble and gives the guidance; 0 = the guidance keeps the scenario's inertia")
 
 
 class ExperimentConfig(_Strict):

@@ -15,9 +15,11 @@ target a free rigid body, Euler's equations), at ``tracking.rate_hz`` (50 Hz):
   axis with the applied thrust over the nominal mass as a known input, its attitude and gyro bias by a
   multiplicative extended Kalman filter (:class:`AttitudeGyroFilter`), its joints by the encoder filters of
   :mod:`.navigation`; the target's attitude and rate by an extended Kalman filter on its torque-free motion with the
-  guidance's model inertia (:class:`TumblingBodyFilter`, process noise ``spatial.target_rate_walk_deg_s2``).
+  guidance's model inertia, whose principal moments it estimates as well (:class:`TumblingBodyFilter`, prior
+  ``spatial.target_inertia_sigma``, process noise ``spatial.target_rate_walk_deg_s2``).
 * **Guidance** every ``guidance.replan_period`` from the estimate (``maneuver.elapsed``, ``chaser.initial_*``, the
-  target's state propagated back to the maneuver's start with the model), warm-started, as on the table.
+  target's state propagated back to the maneuver's start, and its inertia, as the filter estimates them), warm-started,
+  as on the table.
 * **Tracking**: Step 1's force plus a CoM PD (``spatial.position_bandwidth``, zeta = 1) by six body-fixed on/off
   thrusters (one per body axis and sense, ``spatial.actuator_margin x force_max`` each, +- ``dispersions.thruster_force``)
   under Delta-Sigma modulation; attitude and joints by the verification's computed-torque law (the exact CoM-frame
@@ -161,55 +163,95 @@ class AttitudeGyroFilter:
 
 
 class TumblingBodyFilter:
-    """EKF of a torque-free body's attitude and inertial rate from attitude measurements, with a model inertia.
-    Error state ``[dphi, dw]`` (inertial); the nominal state propagates by Euler's equations (RK4 over dt), the error
-    by their finite-difference Jacobian; a random walk of the rate takes up the model's inertia error."""
+    """EKF of a torque-free body's attitude and inertial rate from attitude measurements, with a model inertia, and
+    optionally of the body's principal moments.
 
-    def __init__(self, inertia_body: Array, q: Array, w: Array, P: Array, att_sigma: float, rate_walk: float, dt: float) -> None:
-        self.I = np.asarray(inertia_body, float)
-        self.I_inv = np.linalg.inv(self.I)
-        self.q, self.w, self.P = np.asarray(q, float).copy(), np.asarray(w, float).copy(), np.asarray(P, float).copy()
+    Error state ``[dphi, dw]`` (inertial) or, with ``inertia_sigma`` > 0, ``[dphi, dw, dp]``: ``p`` [3] the log-scales
+    of the principal moments of the model inertia (its eigenvalues ``ev`` along its eigenvectors ``V``; the body's
+    inertia ``V diag(ev exp(p)) V^T``), a constant with prior sigma ``inertia_sigma`` (relative). Euler's equations
+    see only the moments' ratios: the common scale is unobservable and stays at its prior (the estimate moves only
+    along the ratios). The nominal state propagates by Euler's equations (RK4 over dt), the error by their
+    finite-difference Jacobian; a random walk of the rate takes up what model error remains."""
+
+    def __init__(self, inertia_body: Array, q: Array, w: Array, P: Array, att_sigma: float, rate_walk: float, dt: float,
+                 inertia_sigma: float = 0.0) -> None:
+        self.I0 = np.asarray(inertia_body, float)
+        self.ev, self.V = np.linalg.eigh(self.I0)
+        self.n_p = 3 if inertia_sigma > 0 else 0
+        self.p = np.zeros(3)
+        self._set_inertia()
+        self.q, self.w = np.asarray(q, float).copy(), np.asarray(w, float).copy()
+        nx = 6 + self.n_p
+        self.P = np.zeros((nx, nx))
+        self.P[:6, :6] = np.asarray(P, float)
+        if self.n_p:
+            self.P[6:, 6:] = inertia_sigma**2 * np.eye(3)
         self.dt = dt
         self.R = att_sigma**2 * np.eye(3)
         self.Qw = rate_walk**2 * dt * np.eye(3)
 
-    def _f(self, x: Array) -> Array:
+    def _set_inertia(self) -> None:
+        self.I = self.V @ np.diag(self.ev * np.exp(self.p)) @ self.V.T
+        self.I_inv = self.V @ np.diag(1.0 / (self.ev * np.exp(self.p))) @ self.V.T
+
+    @property
+    def inertia(self) -> Array:
+        """The estimated inertia, body frame [3 x 3] (the model's while the moments are not estimated)."""
+        return self.I.copy()
+
+    def _f(self, x: Array, I_inv: Array | None = None, I: Array | None = None) -> Array:
+        I_inv = self.I_inv if I_inv is None else I_inv
+        I = self.I if I is None else I
         q, w = x[:4] / np.linalg.norm(x[:4]), x[4:]
         R = cv.quat_to_matrix(q)
         wb = R.T @ w
-        wb_dot = self.I_inv @ (-np.cross(wb, self.I @ wb))
+        wb_dot = I_inv @ (-np.cross(wb, I @ wb))
         return np.concatenate([0.5 * cv.quat_mul(np.array([*w, 0.0]), q), R @ wb_dot])  # q_dot = 1/2 [w; 0] (x) q, inertial w
 
-    def _wdot(self, q: Array, w: Array) -> Array:
-        return self._f(np.concatenate([q, w]))[4:]
+    def _wdot(self, q: Array, w: Array, p: Array | None = None) -> Array:
+        if p is None:
+            return self._f(np.concatenate([q, w]))[4:]
+        d = self.ev * np.exp(p)
+        return self._f(np.concatenate([q, w]), self.V @ np.diag(1.0 / d) @ self.V.T, self.V @ np.diag(d) @ self.V.T)[4:]
 
     def predict(self) -> None:
+        nx = 6 + self.n_p
         J = np.zeros((3, 3))
         h = 1e-6
         for i in range(3):
             e = np.zeros(3)
             e[i] = h
             J[:, i] = (self._wdot(self.q, self.w + e) - self._wdot(self.q, self.w - e)) / (2 * h)
+        F = np.eye(nx)
+        F[:3, 3:6] = np.eye(3) * self.dt
+        F[3:6, 3:6] += J * self.dt
+        if self.n_p:
+            hp = 1e-5
+            for i in range(3):
+                e = np.zeros(3)
+                e[i] = hp
+                F[3:6, 6 + i] = (self._wdot(self.q, self.w, self.p + e) - self._wdot(self.q, self.w, self.p - e)) / (2 * hp) * self.dt
         x = rk4(self._f, np.concatenate([self.q, self.w]), self.dt)
         self.q, self.w = x[:4] / np.linalg.norm(x[:4]), x[4:]
-        F = np.eye(6)
-        F[:3, 3:] = np.eye(3) * self.dt
-        F[3:, 3:] += J * self.dt
-        Q = np.zeros((6, 6))
-        Q[3:, 3:] = self.Qw
+        Q = np.zeros((nx, nx))
+        Q[3:6, 3:6] = self.Qw
         Q[:3, :3] = self.Qw * self.dt**2 / 3.0
         self.P = F @ self.P @ F.T + Q
 
     def update(self, q_meas: Array) -> None:
+        nx = 6 + self.n_p
         y = _rotvec(cv.quat_mul(q_meas, cv.quat_conj(self.q)))
-        H = np.zeros((3, 6))
+        H = np.zeros((3, nx))
         H[:, :3] = np.eye(3)
         S = H @ self.P @ H.T + self.R
         K = np.linalg.solve(S, H @ self.P).T
         dx = K @ y
         self.q = _qmul_rotvec(dx[:3], self.q)
-        self.w = self.w + dx[3:]
-        A = np.eye(6) - K @ H
+        self.w = self.w + dx[3:6]
+        if self.n_p:
+            self.p = self.p + dx[6:]
+            self._set_inertia()
+        A = np.eye(nx) - K @ H
         self.P = A @ self.P @ A.T + K @ self.R @ K.T
 
 
@@ -336,7 +378,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     back = TargetMotion.propagate(t_true, q_r, -w_r, PRE_S)
     qb, wb = back.state(PRE_S)
     tf_ = TumblingBodyFilter(tmodel.inertia_body, _qmul_rotvec(rng_t.normal(0, ta_s, 3), qb), -wb + rng_t.normal(0, w_s0, 3),
-                             np.diag([ta_s**2] * 3 + [w_s0**2] * 3), ta_s, rw, dt)
+                             np.diag([ta_s**2] * 3 + [w_s0**2] * 3), ta_s, rw, dt, sp.target_inertia_sigma)
     for k in range(k_pre):
         af.predict(s0.R0.T @ np.zeros(3) + bias + rng_c.normal(0, g_s, 3))
         bias = bias + rng_c.normal(0, b_walk * np.sqrt(dt), 3)
@@ -367,7 +409,8 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         u[6:][at_max] = np.minimum(u[6:][at_max], 0.0)
         u[6:][at_min] = np.maximum(u[6:][at_min], 0.0)
         s_est = ChaserState(s_est.r0, s_est.q0, th, u)
-        back = TargetMotion.propagate(tmodel, tf_.q, -tf_.w, max(t, 1e-9)).state(t) if t > 0 else (tf_.q, -tf_.w)
+        t_est = dataclasses.replace(tmodel, inertia_body=tf_.inertia)  # the target as the filter knows it now
+        back = TargetMotion.propagate(t_est, tf_.q, -tf_.w, max(t, 1e-9)).state(t) if t > 0 else (tf_.q, -tf_.w)
         q_start, w_start = back[0], -back[1]
         r_c, v_c = model.com_motion(data, s_est)
         dist = float(np.linalg.norm(r_c))
@@ -377,7 +420,8 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
             "chaser.initial_attitude": (s_est.q0 / np.linalg.norm(s_est.q0)).tolist(), "chaser.initial_joints": s_est.theta.tolist(),
             "chaser.initial_com_velocity": v_c.tolist(), "chaser.initial_base_rate": s_est.u[3:6].tolist(),
             "chaser.initial_joint_rates": s_est.u[6:].tolist(), "target.attitude": np.asarray(q_start).tolist(),
-            "target.rate_deg_s": float(np.rad2deg(rate)), "target.spin_axis": (w_start / max(rate, 1e-12)).tolist()},
+            "target.rate_deg_s": float(np.rad2deg(rate)), "target.spin_axis": (w_start / max(rate, 1e-12)).tolist(),
+            "target.inertia": t_est.inertia_body.tolist()},
             f"<{sc0.name} re-plan at {t:g} s>")
         tic, cpu = time.perf_counter(), time.process_time()
         r = planner(sc, previous.plan if previous is not None else None)
@@ -564,6 +608,8 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         x[3:7] /= np.linalg.norm(x[3:7])
         xr[:4] /= np.linalg.norm(xr[:4])
     summary["t_ps"], summary["t_f"] = t_ps, t_f
+    # the target filter's principal moments (kg m^2, along the model's principal axes) at the end, against the truth's
+    summary["target_moments_estimate"] = (tf_.ev * np.exp(tf_.p)).tolist()
     summary["t_end"] = tel[-1]["t"] if tel else None
     summary["ee_error_at_end"] = tel[-1]["ee_fixture_distance"] if tel else None
     ns = max(stats["samples"], 1)
