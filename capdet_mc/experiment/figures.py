@@ -208,7 +208,7 @@ def fig_effort(rep: pd.DataFrame, step: int, path: Path) -> Path:
     a.set_title(f"(A) Step {step} iterations per guidance update (x: not feasible)")
     b.set_ylabel("s")
     b.set_xlabel("maneuver time of the update (s)")
-    b.set_title(f"(B) Step {step} computation time (grey: the whole update, CPU s of one core)")
+    b.set_title(f"(B) Step {step} computation time, wall (grey: the whole update, CPU s of one core)")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
