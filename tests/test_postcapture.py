@@ -191,7 +191,7 @@ def test_capture_detumble_stops_the_tumble(detumble, chaser, target):
     assert s.status == "feasible" and s.post_capture is not None
     pc = s.post_capture
     assert pc.start == "tracking"
-    # the combined body's rate after the deceleration: below 1 % of the target's initial rate (issue 11's target)
+    # the combined body's rate after the deceleration: below 1 % of the target's initial rate
     assert pc.combined_rate_deg_s < 0.01 * sc.target.rate_deg_s
     # ... the simulated target's own rate too, once the contact's vibration has decayed (end of the drift)
     h = res.post_capture

@@ -31,7 +31,7 @@ CLI = str(Path(sys.executable).with_name("capdet-mc"))
 
 
 def columns(n: int) -> list[str]:
-    """The trajectory columns of issue 2, in its order."""
+    """The trajectory columns a user reads, in their documented order."""
     xyz, xyzw = "xyz", "xyzw"
     return (["t"] + [f"r0_{a}" for a in xyz] + [f"q0_{a}" for a in xyzw] + [f"v0_{a}" for a in xyz]
             + [f"w0_{a}" for a in xyz] + [f"theta_{j}" for j in range(1, n + 1)]
