@@ -126,7 +126,7 @@ class CaptureResult:
 
 
 def deceleration_within_range(T: float, theta: Array, u: Array, joint_min: Array, joint_max: Array, margin: float,
-                              limited: Array | None = None) -> float:
+                              limited: NDArray[np.bool_] | None = None) -> float:
     """The post-capture deceleration time (s): ``T``, shortened so that every limited joint stops at least ``margin``
     (rad) inside its range. Both profiles of :class:`JointDeceleration` travel ``u T / 2`` from closure, so a joint at
     ``theta`` [n] moving at ``u`` [n] (rad, rad/s) with ``room`` to its limit ahead stops inside it for
@@ -223,14 +223,14 @@ def simulate_capture(chaser: PlanarChaser, target: PlanarBody, g_body: Array, cf
     m0 = planar_momenta(chaser, data, q, v, target, x, rotor_inertia)
     M_tot = chaser.mass + target.mass
     tilt = target.tilt
-    rows: list[dict[str, float]] = []
+    rows: list[dict[str, float | str]] = []
     y = y0.copy()
     t_rel_all: list[float] = []
     rate_end_decel = 0.0
     base_rate = target_rate = rel_rate = 0.0
     err_p = err_h = 0.0
-    p_scale = max(float(np.linalg.norm(m0["P"])), 1e-12)  # type: ignore[arg-type]
-    h_scale = max(abs(float(m0["H"])), float(m0["I_locked"]) * abs(float(x[5])), 1e-12)  # type: ignore[arg-type]
+    p_scale = max(float(np.linalg.norm(m0["P"])), 1e-12)
+    h_scale = max(abs(float(m0["H"])), float(m0["I_locked"]) * abs(float(x[5])), 1e-12)
     for phase, a, b in [(0, 0.0, T)] + ([(1, T, T + drift)] if drift > 0 else []):
         k0 = int(np.ceil(a / dt - 1e-9)) if phase == 0 else int(np.floor(a / dt + 1e-9)) + 1
         ts = np.arange(k0, int(np.floor(b / dt + 1e-9)) + 1) * dt
@@ -245,8 +245,8 @@ def simulate_capture(chaser: PlanarChaser, target: PlanarBody, g_body: Array, cf
             com, vcom = chaser.com_velocity(data, qq, vv)
             _, ee, _ = chaser.points(data, qq)
             g = xx[:2] + rot2(float(xx[2])) @ g_body
-            err_p = max(err_p, float(np.linalg.norm(mom["P"] - m0["P"] - M_tot * tilt * tr)) / p_scale)  # type: ignore[operator]
-            err_h = max(err_h, abs(float(mom["H"]) - float(m0["H"]) - (chaser_torque + target_torque) * tr) / h_scale)  # type: ignore[arg-type]
+            err_p = max(err_p, float(np.linalg.norm(mom["P"] - m0["P"] - M_tot * tilt * tr)) / p_scale)
+            err_h = max(err_h, abs(float(mom["H"]) - float(m0["H"]) - (chaser_torque + target_torque) * tr) / h_scale)
             row = {"phase": "deceleration" if phase == 0 else "drift", "t": t_close + float(tr)}
             row.update({"x": qq[0], "y": qq[1], "psi": qq[2], "vx": vv[0], "vy": vv[1], "psi_dot": vv[2]})
             for j in range(n):
@@ -256,7 +256,7 @@ def simulate_capture(chaser: PlanarChaser, target: PlanarBody, g_body: Array, cf
                         "tgt_x": xx[0], "tgt_y": xx[1], "tgt_psi": xx[2], "tgt_vx": xx[3], "tgt_vy": xx[4], "tgt_psi_dot": xx[5],
                         "fix_x": g[0], "fix_y": g[1], "contact_fx": ex["F"][1], "contact_fy": ex["F"][2],
                         "contact_n": ex["T"][0], "contact_deflection": float(np.linalg.norm(ex["defl"])),
-                        "combined_rate": float(mom["rate_rigid"]),  # type: ignore[arg-type]
+                        "combined_rate": float(mom["rate_rigid"]),
                         "ee_fixture_distance": float(np.linalg.norm(ee - g)),
                         "_F": float(np.linalg.norm(ex["F"])), "_T": float(np.linalg.norm(ex["T"]))})
             rows.append(row)
@@ -265,7 +265,7 @@ def simulate_capture(chaser: PlanarChaser, target: PlanarBody, g_body: Array, cf
         if phase == 0:
             qq, vv, xx = sys_.split(y)
             mom = planar_momenta(chaser, data, qq, vv, target, xx, rotor_inertia)
-            w = float(mom["rate_rigid"])  # type: ignore[arg-type]
+            w = float(mom["rate_rigid"])
             rate_end_decel = w
             base_rate, target_rate = float(vv[2]), float(xx[5])
             rel_rate = max(abs(base_rate - w), abs(target_rate - w))

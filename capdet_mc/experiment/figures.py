@@ -24,6 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+import pinocchio as pin  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from .config import ExperimentConfig  # noqa: E402
@@ -45,7 +46,7 @@ def _square(center: Array, half: tuple[float, float], psi: float, offset: Array 
 def _draw_vehicles(ax: plt.Axes, row: pd.Series, model: PlanarChaser, data: pin.Data, cfg: ExperimentConfig) -> None:
     n = model.n
     q = np.array([row["x"], row["y"], row["psi"], *[row[f"theta_{j + 1}"] for j in range(n)]])
-    _, _, joints = model.points(data, q)  # type: ignore[arg-type]
+    _, _, joints = model.points(data, q)
     base = _square(q[:2], (0.135, 0.135), float(q[2]))
     ax.plot(base[:, 0], base[:, 1], color=CHASER, lw=1.0)
     arm = np.vstack([q[:2] + rot2(float(q[2])) @ np.array([0.0, 0.135]), joints])

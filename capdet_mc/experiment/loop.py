@@ -374,7 +374,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         upd = GuidanceUpdate(len(updates), t, frame, res, ct[0])
         updates.append(upd)
         ok = res.summary.status == "feasible" and res.trajectory is not None
-        msg = planar_problem(res.trajectory, frame) if ok else None  # type: ignore[arg-type]
+        msg = planar_problem(res.trajectory, frame) if ok else None
         used = ok and msg is None
         guid_rows.append(_guidance_row(run, upd.plan_id, t, "initial" if previous is None else "replan", res, ct, msg, used))
         if used:
@@ -550,7 +550,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     ko = _keepout_margins(tel, updates, tmodel, r_ko)
     tel.extra["keepout_margin"] = ko
     tt = np.array([r[0] for r in tel.rows])
-    stats.update(keepout_split(tt, ko, t_ps, float(plan.result.plan.step1.t[-2])))  # type: ignore[union-attr]
+    stats.update(keepout_split(tt, ko, t_ps, float(plan.result.plan.step1.t[-2])))  # type: ignore[union-attr,index]
     summary["margins"] = _margins(stats, cfg)
     if cap:
         summary["status"] = "captured"
@@ -627,10 +627,10 @@ def _momenta(truth: PlanarChaser, data: pin.Data, q: Array, v: Array, target: Pl
     the rotor at its speed. A momentum-conserving grasp and an internal deceleration, thrusters off and the rotor's
     relative speed held, keep the first."""
     m = planar_momenta(truth, data, q, v, target, xt, wheel_inertia)
-    return {f"combined_angular_momentum{suffix}": float(m["H"]) - float(m["rotor"]),  # type: ignore[arg-type]
-            f"wheel_relative_momentum{suffix}": float(m["rotor"]),  # type: ignore[arg-type]
+    return {f"combined_angular_momentum{suffix}": float(m["H"]) - float(m["rotor"]),
+            f"wheel_relative_momentum{suffix}": float(m["rotor"]),
             f"target_spin_angular_momentum{suffix}": target.inertia * float(xt[5]),
-            f"combined_rate_rigid_deg_s{suffix}": float(np.rad2deg(m["rate_rigid"]))}  # type: ignore[arg-type]
+            f"combined_rate_rigid_deg_s{suffix}": float(np.rad2deg(m["rate_rigid"]))}
 
 
 __all__ = ["Dispersion", "Planner", "RunResult", "chaser_state_3d", "default_planner", "fit_target_yaw", "keepout_split", "run_once",

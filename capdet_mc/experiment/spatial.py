@@ -409,6 +409,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         u[6:][at_max] = np.minimum(u[6:][at_max], 0.0)
         u[6:][at_min] = np.maximum(u[6:][at_min], 0.0)
         s_est = ChaserState(s_est.r0, s_est.q0, th, u)
+        u_est = u
         t_est = dataclasses.replace(tmodel, inertia_body=tf_.inertia)  # the target as the filter knows it now
         back = TargetMotion.propagate(t_est, tf_.q, -tf_.w, max(t, 1e-9)).state(t) if t > 0 else (tf_.q, -tf_.w)
         q_start, w_start = back[0], -back[1]
@@ -418,8 +419,8 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         sc = with_overrides(sc0, {
             "maneuver.elapsed": float(t), "chaser.initial_distance": dist, "chaser.initial_direction": (r_c / dist).tolist(),
             "chaser.initial_attitude": (s_est.q0 / np.linalg.norm(s_est.q0)).tolist(), "chaser.initial_joints": s_est.theta.tolist(),
-            "chaser.initial_com_velocity": v_c.tolist(), "chaser.initial_base_rate": s_est.u[3:6].tolist(),
-            "chaser.initial_joint_rates": s_est.u[6:].tolist(), "target.attitude": np.asarray(q_start).tolist(),
+            "chaser.initial_com_velocity": v_c.tolist(), "chaser.initial_base_rate": u_est[3:6].tolist(),
+            "chaser.initial_joint_rates": u_est[6:].tolist(), "target.attitude": np.asarray(q_start).tolist(),
             "target.rate_deg_s": float(np.rad2deg(rate)), "target.spin_axis": (w_start / max(rate, 1e-12)).tolist(),
             "target.inertia": t_est.inertia_body.tolist()},
             f"<{sc0.name} re-plan at {t:g} s>")
@@ -444,6 +445,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         def __init__(self, r: ManeuverResult) -> None:
             p = r.plan
             assert p is not None and p.rows is not None and p.step1 is not None and p.t_ps is not None
+            assert p.step1.t is not None and p.step1.f0 is not None
             rw_ = p.rows
             self.plan, self.t_ps = p, float(p.t_ps)
             self.t_f = float(r.summary.t_f)
@@ -578,7 +580,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         ko = float(union_signed_distance(tmodel, Dt.r_c[None, :], R_t[None])[0]) - ref.ko(t)
         stats["samples"] += 1
         _, vc_t = truth.com_motion(tdata, s)
-        row = {"run": run, "plan_id": plan_id, "phase": "approach", "t": t, "plan_t": plan_t}
+        row: dict[str, Any] = {"run": run, "plan_id": plan_id, "phase": "approach", "t": t, "plan_t": plan_t}
         for pre, arr, ax in (("r0", s.r0, "xyz"), ("q0", s.q0, "xyzw"), ("w0", s.u[3:6], "xyz"), ("rc", Dt.r_c, "xyz"),
                              ("vc", vc_t, "xyz"), ("ee", Dt.r_e, "xyz"), ("fix", fix, "xyz"), ("qr", xr[:4], "xyzw"),
                              ("wr", xr[4:], "xyz"), ("vr", np.zeros(3), "xyz"), ("est_rc", r_c_e, "xyz"), ("est_vc", v_c_e, "xyz"),
@@ -589,7 +591,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
             for i, a_ in enumerate(ax):
                 row[f"{pre}_{a_}"] = float(arr[i])
         for j in range(n):
-            row[f"theta_{j + 1}"], row[f"dtheta_{j + 1}"] = float(s.theta[j]), float(s.u[6 + j])  # type: ignore[index]
+            row[f"theta_{j + 1}"], row[f"dtheta_{j + 1}"] = float(s.theta[j]), float(s.u[6 + j])
             row[f"est_theta_{j + 1}"], row[f"ref_theta_{j + 1}"] = float(se.theta[j]), float(th_ref[j])
             row[f"tau_{j + 1}"] = float(tm[j])
         row.update(thrusters_on=float(np.dot(on.astype(int), 1 << np.arange(6))), ee_fixture_distance=d_true,
@@ -614,7 +616,7 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     summary["ee_error_at_end"] = tel[-1]["ee_fixture_distance"] if tel else None
     ns = max(stats["samples"], 1)
     kos = keepout_split(np.array([r["t"] for r in tel]), np.array([r["keepout_margin"] for r in tel]), t_ps,
-                        float(ref.plan.step1.t[-2]))  # type: ignore[union-attr]
+                        float(ref.plan.step1.t[-2]))  # type: ignore[union-attr,index]
     summary["margins"] = {
         **kos,
         "joint_limit_min": stats["joint_margin"] if np.isfinite(stats["joint_margin"]) else None,

@@ -103,7 +103,7 @@ class DeltaSigma:
         self.f_max = float(f_max)
         self.acc = np.zeros(n)
 
-    def step(self, commands: Array) -> Array:
+    def step(self, commands: Array) -> NDArray[np.bool_]:
         duty = np.clip(np.asarray(commands, float) / self.f_max, 0.0, 1.0)
         self.acc += duty
         on = self.acc >= 0.5

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -112,7 +113,7 @@ class PostCaptureHistory:
     """
 
     t: Array
-    phase: Array
+    phase: NDArray[np.int8]
     force: Array
     torque: Array
     deflection: Array
@@ -137,7 +138,7 @@ class PostCaptureHistory:
     def to_frame(self) -> pd.DataFrame:
         """One row per sample: ``t, phase, f_*, n_*`` (contact wrench on the target), ``d_*, rot_*``, ``tau_i, theta_i,
         dtheta_i`` (i from 1), ``r0_*, q0_*, v0_*, w0_*, rc_*, vc_*, rr_*, qr_*, vr_*, wr_*, p_*, h_*, wcomb_*``."""
-        cols: dict[str, Array] = {"t": self.t, "phase": self.phase}
+        cols: dict[str, NDArray[Any]] = {"t": self.t, "phase": self.phase}
         for name, arr in (("f", self.force), ("n", self.torque), ("d", self.deflection), ("rot", self.rotation)):
             for i, ax in enumerate("xyz"):
                 cols[f"{name}_{ax}"] = arr[:, i]
@@ -388,7 +389,8 @@ class _Coupled:
         dc, dr = r_c - r_g, r_r - r_g
         h = h_c + cv.cross(dc, p_c) + I_r @ w_r + m_r * cv.cross(dr, v_r)  # eq. 12
         I_tot = (I_c + m_c * (dc @ dc * np.eye(3) - np.outer(dc, dc)) + I_r + m_r * (dr @ dr * np.eye(3) - np.outer(dr, dr)))
-        return p_c + m_r * v_r, h, np.linalg.solve(I_tot, h), r_c, p_c / m_c
+        w = np.asarray(np.linalg.solve(I_tot, h), dtype=np.float64)
+        return p_c + m_r * v_r, h, w, r_c, p_c / m_c
 
 
 def contact_modes(chaser: ChaserModel, target: TargetModel, cfg: PostCaptureConfig, s: ChaserState, q_r: Array,
