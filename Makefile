@@ -16,7 +16,7 @@ export UV_PYTHON_DOWNLOADS := never
 export UV_PROJECT_ENVIRONMENT := $(VENV)
 export UV_SYSTEM_CERTS := 1
 
-.PHONY: venv run test lint bench profile lock lock-upgrade test-latest versions clean
+.PHONY: venv run test lint format bench profile lock lock-upgrade test-latest versions clean
 
 $(UV):
 	$(PY) -m venv $(TOOLS)
@@ -38,12 +38,17 @@ run: $(STAMP)
 	$(BIN)/capdet-mc solve --out results/default-solve --rate-deg-s 3
 	$(BIN)/capdet-mc show results/default-solve
 
-test: $(STAMP)
-	$(BIN)/ruff check capdet_mc tests
+test: lint
 	$(BIN)/pytest -q
 
+## ruff (lint and format) and mypy on the whole package; `make format` applies ruff's formatting
 lint: $(STAMP)
 	$(BIN)/ruff check capdet_mc tests bench
+	$(BIN)/ruff format --check capdet_mc tests bench
+	$(BIN)/mypy
+
+format: $(STAMP)
+	$(BIN)/ruff format capdet_mc tests bench
 
 ## After editing dependencies in pyproject.toml: re-resolve, keeping every pin that still fits.
 lock: | $(UV)
@@ -66,7 +71,7 @@ test-latest: | $(UV)
 ## The versions of the main libraries in the project environment.
 define VERSIONS_PY
 import importlib.metadata as m
-print("versions:", ", ".join(f"{p} {m.version(p)}" for p in ("numpy", "scipy", "pin", "clarabel", "osqp", "casadi", "pydantic", "pyarrow", "pytest", "ruff")))
+print("versions:", ", ".join(f"{p} {m.version(p)}" for p in ("numpy", "scipy", "pin", "clarabel", "osqp", "casadi", "pydantic", "pyarrow", "pytest", "ruff", "mypy")))
 endef
 export VERSIONS_PY
 

@@ -33,11 +33,31 @@ from capdet_mc.campaign.store import read_results  # noqa: E402
 
 EXACT = ("status", "failed_step", "verified", "wait_attempts")
 COSTS = ("step1_cost", "step2_cost")
-NUMBERS = ("t_start", "cl_ee_position_error", "cl_h_comb_error", "cl_peak_control_fraction", "cl_saturated_fraction",
-           "step1_iterations", "step2_iterations", "step2_dynamics_residual", "step2_momentum_residual_rel",
-           "step1_keepout_intrusion", "pc_grasp_force_peak", "pc_combined_rate_rel")
-TIMES = ("total_time", "step1_solve_time", "step2_solve_time", "step1_solver_time", "step2_solver_time", "verify_time",
-         "post_capture_time", "wall_time", "solver_cpu_time")
+NUMBERS = (
+    "t_start",
+    "cl_ee_position_error",
+    "cl_h_comb_error",
+    "cl_peak_control_fraction",
+    "cl_saturated_fraction",
+    "step1_iterations",
+    "step2_iterations",
+    "step2_dynamics_residual",
+    "step2_momentum_residual_rel",
+    "step1_keepout_intrusion",
+    "pc_grasp_force_peak",
+    "pc_combined_rate_rel",
+)
+TIMES = (
+    "total_time",
+    "step1_solve_time",
+    "step2_solve_time",
+    "step1_solver_time",
+    "step2_solver_time",
+    "verify_time",
+    "post_capture_time",
+    "wall_time",
+    "solver_cpu_time",
+)
 
 
 def load(folder: Path) -> pd.DataFrame:
@@ -75,8 +95,10 @@ def compare(before: pd.DataFrame, after: pd.DataFrame, tol: dict[str, float], n_
         rel = ((b[col] - a[col]).abs() / a[col].abs().clip(lower=1e-12))[both]
         over = rel > tol[col]
         q = rel.quantile([0.5, 0.9, 1.0]) if len(rel) else pd.Series([np.nan] * 3, index=[0.5, 0.9, 1.0])
-        lines.append(f"  {col}: {int(both.sum())} compared, relative difference median {q[0.5]:.2e}, 90% {q[0.9]:.2e}, "
-                     f"max {q[1.0]:.2e}; {int(over.sum())} beyond {tol[col]:g}")
+        lines.append(
+            f"  {col}: {int(both.sum())} compared, relative difference median {q[0.5]:.2e}, 90% {q[0.9]:.2e}, "
+            f"max {q[1.0]:.2e}; {int(over.sum())} beyond {tol[col]:g}"
+        )
         for k in rel.index[over.to_numpy()]:
             reasons[k].append(f"{col} {a.at[k, col]:.6g} -> {b.at[k, col]:.6g} ({rel[k]:+.2%})")
         bad |= over.reindex(keys, fill_value=False)
@@ -93,8 +115,10 @@ def compare(before: pd.DataFrame, after: pd.DataFrame, tol: dict[str, float], n_
         if not both.any():
             continue
         r = (b[col] / a[col])[both]
-        lines.append(f"    {col}: {r.median():.3f}x per key, {b[col][both].sum() / a[col][both].sum():.3f}x of sums "
-                     f"(before {a[col][both].mean():.3f} s, after {b[col][both].mean():.3f} s mean)")
+        lines.append(
+            f"    {col}: {r.median():.3f}x per key, {b[col][both].sum() / a[col][both].sum():.3f}x of sums "
+            f"(before {a[col][both].mean():.3f} s, after {b[col][both].mean():.3f} s mean)"
+        )
     n_bad = int(bad.sum())
     lines.append(f"RESULT: {n_bad} of {len(keys)} keys differ beyond the tolerances")
     for k in list(keys[bad.to_numpy()])[:n_list]:
@@ -110,8 +134,7 @@ def main() -> None:
     ap.add_argument("--step2-tol", type=float, default=0.02, help="Step 2's eps_rel")
     ap.add_argument("--list", type=int, default=30, help="keys listed when they differ")
     args = ap.parse_args()
-    ok, text = compare(load(args.before), load(args.after), {"step1_cost": args.step1_tol, "step2_cost": args.step2_tol},
-                       args.list)
+    ok, text = compare(load(args.before), load(args.after), {"step1_cost": args.step1_tol, "step2_cost": args.step2_tol}, args.list)
     print(text)
     sys.exit(0 if ok else 1)
 

@@ -223,20 +223,26 @@ def run(jobs: list[tuple[str, Any]], share: bool = True) -> list[dict[str, Any]]
         sec["total"], calls["total"] = total, 1
         sec["wall"], calls["wall"] = wall, 1
         st = s.steps
-        rows.append({"key": key, "status": s.status, "strategy": s.strategy, "sec": sec, "calls": calls,
-                     "step1_iterations": st.step1.iterations if st.step1 else None,
-                     "step2_iterations": st.step2.iterations if st.step2 else None,
-                     "candidates": len(s.wait.candidates) if s.wait else 1,
-                     "solver_time": sum((getattr(st, k).solver_time or 0.0) for k in ("step1", "step2")
-                                        if getattr(st, k) is not None)})
+        rows.append(
+            {
+                "key": key,
+                "status": s.status,
+                "strategy": s.strategy,
+                "sec": sec,
+                "calls": calls,
+                "step1_iterations": st.step1.iterations if st.step1 else None,
+                "step2_iterations": st.step2.iterations if st.step2 else None,
+                "candidates": len(s.wait.candidates) if s.wait else 1,
+                "solver_time": sum((getattr(st, k).solver_time or 0.0) for k in ("step1", "step2") if getattr(st, k) is not None),
+            }
+        )
     return rows
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     n = len(rows)
     tot = sum(r["sec"]["total"] for r in rows)
-    out = ["| stage | s per job (mean) | share | calls per job | ms per call | median s (jobs where it ran) |",
-           "|---|---|---|---|---|---|"]
+    out = ["| stage | s per job (mean) | share | calls per job | ms per call | median s (jobs where it ran) |", "|---|---|---|---|---|---|"]
     for label, title, indent in ROWS:
         vals = [r["sec"].get(label, 0.0) for r in rows]
         ran = [v for r, v in zip(rows, vals, strict=True) if r["calls"].get(label)]
@@ -246,8 +252,10 @@ def table(rows: list[dict[str, Any]]) -> str:
             continue
         name = ("&nbsp;&nbsp;&nbsp;" * indent) + title
         per_call = f"{1e3 * s / calls:.2f}" if calls else "-"
-        out.append(f"| {name} | {s / n:.4f} | {100 * s / tot:.1f} % | {calls / n:.2f} | {per_call} | "
-                   f"{statistics.median(ran) if ran else 0.0:.4f} |")
+        out.append(
+            f"| {name} | {s / n:.4f} | {100 * s / tot:.1f} % | {calls / n:.2f} | {per_call} | "
+            f"{statistics.median(ran) if ran else 0.0:.4f} |"
+        )
     return "\n".join(out)
 
 
@@ -272,8 +280,7 @@ def summary_lines(rows: list[dict[str, Any]]) -> list[str]:
         f"Step 1: {statistics.mean(it1) if it1 else 0:.1f} iterations per solve (mean), "
         f"{1e3 * sum(s1) / max(sum(it1), 1):.1f} ms per iteration; Step 2: "
         f"{statistics.mean(it2) if it2 else 0:.1f} subproblems per solve (mean)",
-        f"guidance (terminal + Step 1 + pre-set + Step 2, every candidate solved) / its conic solves: "
-        f"{guidance / max(solver, 1e-9):.2f}x",
+        f"guidance (terminal + Step 1 + pre-set + Step 2, every candidate solved) / its conic solves: {guidance / max(solver, 1e-9):.2f}x",
     ]
     return lines
 
@@ -292,11 +299,19 @@ def cprofile_top(jobs: list[tuple[str, Any]], k: int) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--jobs", type=int, default=50)
-    ap.add_argument("--post-capture", choices=("campaign", "on", "off"), default="campaign",
-                    help="post-capture simulation: as paper-fig7.yaml says (default), or forced on / off")
+    ap.add_argument(
+        "--post-capture",
+        choices=("campaign", "on", "off"),
+        default="campaign",
+        help="post-capture simulation: as paper-fig7.yaml says (default), or forced on / off",
+    )
     ap.add_argument("--cprofile", type=int, default=0, help="also print cProfile's top K functions by own time")
-    ap.add_argument("--no-share", action="store_true", help="solve every job from scratch (a campaign's wait job takes its "
-                    "nowait job's maneuver as candidate 0 when the two run one after the other, as here by default)")
+    ap.add_argument(
+        "--no-share",
+        action="store_true",
+        help="solve every job from scratch (a campaign's wait job takes its "
+        "nowait job's maneuver as candidate 0 when the two run one after the other, as here by default)",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "profile")
     args = ap.parse_args()
     jobs = jobs_of(args.jobs, args.post_capture)
@@ -306,9 +321,11 @@ def main() -> None:
         top = cprofile_top(jobs, args.cprofile)
     install()
     rows = run(jobs, share=not args.no_share)
-    head = (f"paper-fig7, {len(jobs)} jobs ({len(jobs) // 2} nowait/wait pairs): N1 = N2 = 101, "
-            f"tracking check on, open loop off, wait = search, post-capture {'on' if pc else 'off'}; one process"
-            + ("" if args.no_share else "; a wait job takes its nowait job's maneuver as candidate 0 (run one after the other)"))
+    head = (
+        f"paper-fig7, {len(jobs)} jobs ({len(jobs) // 2} nowait/wait pairs): N1 = N2 = 101, "
+        f"tracking check on, open loop off, wait = search, post-capture {'on' if pc else 'off'}; one process"
+        + ("" if args.no_share else "; a wait job takes its nowait job's maneuver as candidate 0 (run one after the other)")
+    )
     text = "\n".join([head, "", *summary_lines(rows), "", table(rows)])
     print(text)
     if args.cprofile:

@@ -41,9 +41,7 @@ def random_quat(rng: np.random.Generator) -> np.ndarray:
     return Rotation.random(random_state=rng).as_quat()
 
 
-def random_chaser_state(
-    model: ChaserModel, rng: np.random.Generator, speed: float = 1.0, with_u: bool = True
-) -> ChaserState:
+def random_chaser_state(model: ChaserModel, rng: np.random.Generator, speed: float = 1.0, with_u: bool = True) -> ChaserState:
     """A random state: r0 within a few metres, uniform attitude, joints inside the limits.
 
     ``speed`` scales u (linear m/s, angular rad/s, joint rad/s all O(speed)).

@@ -85,8 +85,7 @@ def angular_momentum_residual(f: SolveFolder) -> tuple[float, float]:
         slerp = Slerp([0.0, dt], Rotation.from_quat(q0[k : k + 2]))
         acc = (dth[k + 1] - dth[k]) / dt
         th_mid = th[k] + dth[k] * dt / 2 + 0.5 * acc * (dt / 2) ** 2
-        levers = [f.base_lever(q0[k], th[k]), f.base_lever(slerp([dt / 2]).as_quat()[0], th_mid),
-                  f.base_lever(q0[k + 1], th[k + 1])]
+        levers = [f.base_lever(q0[k], th[k]), f.base_lever(slerp([dt / 2]).as_quat()[0], th_mid), f.base_lever(q0[k + 1], th[k + 1])]
         lever_int = dt / 6 * (levers[0] + 4 * levers[1] + levers[2])
         impulse = n0[k] * dt + np.cross(lever_int, f0[k])
         total += float(np.linalg.norm(h[k + 1] - h[k] - impulse))
@@ -117,8 +116,7 @@ def com_path(f: SolveFolder, samples_per_row: int = 20) -> tuple[np.ndarray, np.
     """The CoM between rows by Newton's law under Step 1's held force, from the first row: (t, r_c, v_c) on a grid
     that contains every row and every Step 1 knot (exact piecewise-quadratic integration)."""
     knots = step1_knots(f)
-    fine = np.unique(np.concatenate([np.linspace(a, b, samples_per_row + 1) for a, b in zip(f.t[:-1], f.t[1:], strict=True)]
-                                    + [knots]))
+    fine = np.unique(np.concatenate([np.linspace(a, b, samples_per_row + 1) for a, b in zip(f.t[:-1], f.t[1:], strict=True)] + [knots]))
     m = f.s["chaser_mass"]
     r = np.array([f.tr[f"rc_{a}"].iloc[0] for a in "xyz"])
     v = np.array([f.tr[f"vc_{a}"].iloc[0] for a in "xyz"])
@@ -148,8 +146,7 @@ def target_attitudes(f: SolveFolder, t: np.ndarray) -> np.ndarray:
     q_init = np.asarray(tg["initial_attitude"])
     w_b = Rotation.from_quat(q_init).as_matrix().T @ np.asarray(tg["initial_angular_velocity"])
     t_start = f.s["t_start"] or 0.0
-    sol = solve_ivp(rhs, (0.0, t_start + t[-1]), np.concatenate([q_init, w_b]), method="DOP853", rtol=1e-12, atol=1e-14,
-                    dense_output=True)
+    sol = solve_ivp(rhs, (0.0, t_start + t[-1]), np.concatenate([q_init, w_b]), method="DOP853", rtol=1e-12, atol=1e-14, dense_output=True)
     qs = sol.sol(t_start + t)[:4].T
     return Rotation.from_quat(qs / np.linalg.norm(qs, axis=1, keepdims=True)).as_matrix()
 
@@ -233,8 +230,13 @@ def held_flow(f: SolveFolder, k: int, rtol: float = 1e-10) -> tuple[np.ndarray, 
     q0 = np.array([row[f"q0_{a}"] for a in "xyzw"])
     th = np.array([row[f"theta_{j}"] for j in range(1, n + 1)])
     R = Rotation.from_quat(q0).as_matrix()
-    v = np.concatenate([R.T @ np.array([row[f"v0_{a}"] for a in "xyz"]), R.T @ np.array([row[f"w0_{a}"] for a in "xyz"]),
-                        np.array([row[f"dtheta_{j}"] for j in range(1, n + 1)])])
+    v = np.concatenate(
+        [
+            R.T @ np.array([row[f"v0_{a}"] for a in "xyz"]),
+            R.T @ np.array([row[f"w0_{a}"] for a in "xyz"]),
+            np.array([row[f"dtheta_{j}"] for j in range(1, n + 1)]),
+        ]
+    )
     f0 = np.array([row[f"f0_{a}"] for a in "xyz"])
     n0 = np.array([row[f"n0_{a}"] for a in "xyz"])
     tau_m = np.array([row[f"tau_{j}"] for j in range(1, n + 1)])
@@ -279,7 +281,8 @@ def angular_momentum_residual_flow(f: SolveFolder) -> tuple[float, float, float]
         impulse = n0[k] * (t[k + 1] - t[k]) + np.cross(lever_int, f0[k])
         total += float(np.linalg.norm(h[k + 1] - h[k] - impulse))
         R1 = Rotation.from_quat(q0[k + 1]).as_matrix()
-        nxt = np.concatenate([r0[k + 1], q0[k + 1] * np.sign(q0[k + 1] @ x_end[3:7]), th[k + 1], R1.T @ v0[k + 1],
-                              R1.T @ w0[k + 1], dth[k + 1]])
+        nxt = np.concatenate(
+            [r0[k + 1], q0[k + 1] * np.sign(q0[k + 1] @ x_end[3:7]), th[k + 1], R1.T @ v0[k + 1], R1.T @ w0[k + 1], dth[k + 1]]
+        )
         worst_defect = max(worst_defect, float(np.max(np.abs(nxt - x_end))))
     return total, total / float(np.max(np.linalg.norm(h, axis=1))), worst_defect

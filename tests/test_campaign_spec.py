@@ -239,11 +239,21 @@ def test_submit_dry_run_writes_the_array_and_report_scripts(tmp_path: Path) -> N
 
 def test_a_case_axis_sets_several_fields_together(tmp_path):
     """Three behaviours that a cartesian product of strategy x criterion cannot express without duplicates."""
-    camp = campaign_from_dict({"name": "cases", "samples": 1, "sweep": {
-        "target.rate_deg_s": [5, 7],
-        "behaviour": [{"maneuver.strategy": "nowait"},
-                      {"maneuver": {"strategy": "wait", "wait_criterion": "u_m_f"}},
-                      {"maneuver.strategy": "wait", "maneuver.wait_criterion": "search"}]}}, str(tmp_path / "c.yaml"))
+    camp = campaign_from_dict(
+        {
+            "name": "cases",
+            "samples": 1,
+            "sweep": {
+                "target.rate_deg_s": [5, 7],
+                "behaviour": [
+                    {"maneuver.strategy": "nowait"},
+                    {"maneuver": {"strategy": "wait", "wait_criterion": "u_m_f"}},
+                    {"maneuver.strategy": "wait", "maneuver.wait_criterion": "search"},
+                ],
+            },
+        },
+        str(tmp_path / "c.yaml"),
+    )
     jobs = list(camp.jobs())
     assert camp.n_jobs == 6 and len({j.key for j in jobs}) == 6
     got = {(j.key, camp.scenario(j).maneuver.strategy, camp.scenario(j).maneuver.wait_criterion) for j in jobs}

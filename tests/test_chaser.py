@@ -137,18 +137,14 @@ def test_max_reach_is_the_maximum(chaser, max_reach):
     for _ in range(200):
         th = chaser.joint_min + (chaser.joint_max - chaser.joint_min) * rng.random(3)
         assert chaser.reach(data, th) <= max_reach + 1e-9
-    assert chaser.reach(data, np.array([1.0, 0.4, -0.8])) == pytest.approx(
-        chaser.reach(data, np.array([-2.0, 0.4, -0.8]))
-    )
+    assert chaser.reach(data, np.array([1.0, 0.4, -0.8])) == pytest.approx(chaser.reach(data, np.array([-2.0, 0.4, -0.8])))
 
 
 # --------------------------------------------------------------------------- kinematics
 def test_positions_match_hand_kinematics(chaser, random_state):
     data = chaser.new_data()
     for th in (GRASP, STOWED, np.zeros(3)):
-        s = ChaserState(
-            np.array([0.4, -1.0, 2.0]), Rotation.from_euler("xyz", [0.3, -0.2, 1.1]).as_quat(), th
-        )
+        s = ChaserState(np.array([0.4, -1.0, 2.0]), Rotation.from_euler("xyz", [0.3, -0.2, 1.1]).as_quat(), th)
         bodies, _, r_e_ref, _ = hand_kinematics(s.r0, s.q0, s.theta)
         r_c, r_e = chaser.positions(data, s)
         assert np.allclose(r_e, r_e_ref, atol=1e-12)
@@ -387,9 +383,7 @@ def test_wrap_to_range(chaser):
 
 
 def test_limits_override_and_errors(tmp_path):
-    m = ChaserModel.from_config(
-        ChaserConfig(), LimitsConfig(joint_min=[-1, -1, -1], joint_max=[1, 1, 1], joint_torque_max=2.0)
-    )
+    m = ChaserModel.from_config(ChaserConfig(), LimitsConfig(joint_min=[-1, -1, -1], joint_max=[1, 1, 1], joint_torque_max=2.0))
     assert m.continuous.tolist() == [False, False, False]
     assert np.allclose(m.joint_torque_max, 2.0)
     with pytest.raises(ConfigError, match="limits.joint_min"):

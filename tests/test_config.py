@@ -142,17 +142,11 @@ def test_deg_keys_converted_to_radians(tmp_path):
     # the shipped YAML writes the joints in degrees and they arrive in radians
     raw = yaml.safe_load(default_scenario_path().read_text())
     assert "grasp_joints_deg" in raw["chaser"]
-    assert np.allclose(
-        load_scenario().chaser.grasp_joints, np.deg2rad(raw["chaser"]["grasp_joints_deg"]), atol=0
-    )
-    sc = load_scenario(
-        _write(tmp_path, {"limits": {"joint_min_deg": [-180, -90, -100], "joint_max_deg": [180, 90, 100]}})
-    )
+    assert np.allclose(load_scenario().chaser.grasp_joints, np.deg2rad(raw["chaser"]["grasp_joints_deg"]), atol=0)
+    sc = load_scenario(_write(tmp_path, {"limits": {"joint_min_deg": [-180, -90, -100], "joint_max_deg": [180, 90, 100]}}))
     assert np.allclose(sc.limits.joint_max, [math.pi, math.pi / 2, np.deg2rad(100.0)], atol=1e-15)
     # fields whose own name says degrees stay in degrees
-    sc = load_scenario(
-        _write(tmp_path, {"guidance": {"step2": {"rho_theta_deg": 0.25}}, "target": {"rate_deg_s": 7.0}})
-    )
+    sc = load_scenario(_write(tmp_path, {"guidance": {"step2": {"rho_theta_deg": 0.25}}, "target": {"rate_deg_s": 7.0}}))
     assert sc.guidance.step2.rho_theta_deg == 0.25 and sc.target.rate_deg_s == 7.0
 
 

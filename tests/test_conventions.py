@@ -74,9 +74,7 @@ def test_quat_conj_is_inverse(rng):
     for _ in range(N_RANDOM):
         q = random_quat(rng)
         assert np.allclose(cv.quat_mul(q, cv.quat_conj(q)), [0, 0, 0, 1], atol=1e-14)
-        assert np.allclose(
-            Rotation.from_quat(cv.quat_conj(q)).as_matrix(), Rotation.from_quat(q).inv().as_matrix()
-        )
+        assert np.allclose(Rotation.from_quat(cv.quat_conj(q)).as_matrix(), Rotation.from_quat(q).inv().as_matrix())
 
 
 @pytest.mark.parametrize("scale", [1e-14, 1e-9, 1e-7, 1e-3, 0.3, 1.0, 2.5, 4.0])
@@ -122,9 +120,7 @@ def test_quat_exp_jacobian_fd(rng, scale):
         a = scale * rng.normal(size=3)
         J = cv.quat_exp_jacobian(a)
         assert J.shape == (4, 3)
-        J_fd = np.column_stack(
-            [(cv.quat_exp(a + h * e) - cv.quat_exp(a - h * e)) / (2 * h) for e in np.eye(3)]
-        )
+        J_fd = np.column_stack([(cv.quat_exp(a + h * e) - cv.quat_exp(a - h * e)) / (2 * h) for e in np.eye(3)])
         assert np.max(np.abs(J - J_fd)) < 1e-8, (scale, J, J_fd)
 
 
@@ -228,9 +224,7 @@ def test_base_generalized_force_is_virtual_power_of_force_at_com(rng):
     for _ in range(N_RANDOM):
         f0, n0, lever, r0dot, w0 = rng.normal(size=(5, 3))
         F0, N0 = cv.base_generalized_force(f0, n0, lever)
-        assert np.isclose(
-            F0 @ r0dot + N0 @ w0, f0 @ (r0dot + np.cross(w0, lever)) + n0 @ w0, rtol=1e-12, atol=1e-14
-        )
+        assert np.isclose(F0 @ r0dot + N0 @ w0, f0 @ (r0dot + np.cross(w0, lever)) + n0 @ w0, rtol=1e-12, atol=1e-14)
 
 
 def test_pin_base_wrench_is_the_generalised_force_mapped_to_pinocchio(rng):
@@ -247,9 +241,7 @@ def _paper_accel_from_aba(chaser, s: ChaserState, tau_paper):
     """u_dot from Pinocchio's ABA: u = T^-1 v, so d/dt u[:3] = R0 (v_dot[:3] + w_local x v[:3]) etc."""
     R0 = s.R0
     v = cv.pin_velocity(R0, s.u)
-    a = pin.aba(
-        chaser.pin_model, chaser.new_data(), s.q_pin(), v, cv.pin_generalized_force(R0, tau_paper)
-    ).copy()
+    a = pin.aba(chaser.pin_model, chaser.new_data(), s.q_pin(), v, cv.pin_generalized_force(R0, tau_paper)).copy()
     w_loc = v[3:6]
     u_dot = a.copy()
     u_dot[:3] = R0 @ (a[:3] + np.cross(w_loc, v[:3]))
@@ -310,12 +302,7 @@ def test_convective_terms_lagrange_identities(chaser, random_state):
         H = cv.paper_inertia(M, s.R0)
         c = cv.paper_convective(M, nle, s.R0, u)
         H_dot = central_diff(lambda t, s=s, u=u: _H(chaser, moved(s, u, t)), h)
-        dT = np.array(
-            [
-                0.5 * u @ central_diff(lambda t, j=j, s=s: _H(chaser, _shift_joint(s, j, t)), h) @ u
-                for j in range(chaser.n)
-            ]
-        )
+        dT = np.array([0.5 * u @ central_diff(lambda t, j=j, s=s: _H(chaser, _shift_joint(s, j, t)), h) @ u for j in range(chaser.n)])
         ref = H_dot @ u
         ref[3:6] += np.cross(u[:3], H[:3] @ u)
         ref[6:] -= dT

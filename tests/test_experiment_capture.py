@@ -102,8 +102,9 @@ def test_tilt_and_residual_torques_change_the_momenta_by_their_impulses() -> Non
     end = res.telemetry.iloc[-1]
     d = ch.new_data()
     qe = np.array([end["x"], end["y"], end["psi"], end["theta_1"], end["theta_2"], end["theta_3"], 0.0])
-    _, vcom = ch.com_velocity(d, qe, np.array([end["vx"], end["vy"], end["psi_dot"], end["dtheta_1"], end["dtheta_2"],
-                                                 end["dtheta_3"], end["wheel_speed"]]))
+    _, vcom = ch.com_velocity(
+        d, qe, np.array([end["vx"], end["vy"], end["psi_dot"], end["dtheta_1"], end["dtheta_2"], end["dtheta_3"], end["wheel_speed"]])
+    )
     p_end = ch.mass * vcom + tgt.mass * np.array([end["tgt_vx"], end["tgt_vy"]])
     _, vcom0 = ch.com_velocity(d, q, v)
     p0 = ch.mass * vcom0 + tgt.mass * xt[3:5]

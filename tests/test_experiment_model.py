@@ -59,9 +59,13 @@ def test_arm_reach_against_a_hand_computation(fss: ChaserModel) -> None:
     # grasp configuration [-60, 60, 0] deg: links at -60 and 0 deg from the front, link 3 straight on
     ang = np.cumsum(THF)
     pts = np.array([0.0, 0.135]) + np.cumsum(
-        np.array([[-np.sin(a) * L, np.cos(a) * L] for a, L in zip(ang, [0.38, 0.38, 0.18], strict=True)]), axis=0)
-    mids = [np.array([0.0, 0.135]) + np.array([-np.sin(ang[0]), np.cos(ang[0])]) * 0.19,
-            pts[0] + np.array([-np.sin(ang[1]), np.cos(ang[1])]) * 0.19, pts[1] + np.array([-np.sin(ang[2]), np.cos(ang[2])]) * 0.09]
+        np.array([[-np.sin(a) * L, np.cos(a) * L] for a, L in zip(ang, [0.38, 0.38, 0.18], strict=True)]), axis=0
+    )
+    mids = [
+        np.array([0.0, 0.135]) + np.array([-np.sin(ang[0]), np.cos(ang[0])]) * 0.19,
+        pts[0] + np.array([-np.sin(ang[1]), np.cos(ang[1])]) * 0.19,
+        pts[1] + np.array([-np.sin(ang[2]), np.cos(ang[2])]) * 0.09,
+    ]
     c = (MASSES[1:, None] * np.array(mids)).sum(axis=0) / MASSES.sum()
     assert fss.reach(data, THF) == pytest.approx(float(np.linalg.norm(pts[-1] - c)), rel=1e-12)
 
@@ -99,8 +103,7 @@ def test_truth_with_the_wheel_keeps_the_urdf_totals(planar: PlanarChaser) -> Non
 def test_scenario_puts_the_chaser_where_table_3_says(fss: ChaserModel) -> None:
     """The guidance's own initial state (pipeline.initial_chaser_state) from the computed initial_distance / direction:
     the base CoM at (3.3, 3.3) m on the table, upright (base +x along the normal), the target at -100 deg."""
-    sc, frame = build_scenario(CFG, "capture_detumble", np.array([3.3, 3.3]), np.array([1.0, 1.3]), np.deg2rad(-100.0),
-                                 np.deg2rad(5.0))
+    sc, frame = build_scenario(CFG, "capture_detumble", np.array([3.3, 3.3]), np.array([1.0, 1.3]), np.deg2rad(-100.0), np.deg2rad(5.0))
     ch, _ = build_chaser(sc)
     s0 = initial_chaser_state(sc, ch, ch.new_data())
     np.testing.assert_allclose(frame.point_to_table(s0.r0), [3.3, 3.3], atol=1e-12)
@@ -111,8 +114,7 @@ def test_scenario_puts_the_chaser_where_table_3_says(fss: ChaserModel) -> None:
 
 @pytest.fixture(scope="module")
 def plan() -> tuple:
-    sc, frame = build_scenario(CFG, "capture_only", np.array([3.3, 3.3]), np.array([1.0, 1.3]), np.deg2rad(-100.0),
-                                 np.deg2rad(5.0))
+    sc, frame = build_scenario(CFG, "capture_only", np.array([3.3, 3.3]), np.array([1.0, 1.3]), np.deg2rad(-100.0), np.deg2rad(5.0))
     res = solve_maneuver(sc)
     assert res.summary.status == "feasible"
     return res, frame

@@ -47,8 +47,15 @@ def test_pose_filter_is_consistent() -> None:
 
 
 def test_pose_filter_is_consistent_with_other_noise_levels() -> None:
-    nav = NavigationConfig(mocap_position_sigma=5e-3, mocap_yaw_sigma_deg=0.5, gyro_noise_deg_s=0.05, gyro_bias_deg_s=0.2,
-                           gyro_bias_walk_deg_s=1e-3, accel_sigma=0.05, angular_accel_sigma_deg_s2=2.0)
+    nav = NavigationConfig(
+        mocap_position_sigma=5e-3,
+        mocap_yaw_sigma_deg=0.5,
+        gyro_noise_deg_s=0.05,
+        gyro_bias_deg_s=0.2,
+        gyro_bias_walk_deg_s=1e-3,
+        accel_sigma=0.05,
+        angular_accel_sigma_deg_s2=2.0,
+    )
     _check(_nees_pose(nav), 7)
 
 

@@ -129,8 +129,14 @@ def test_telemetry_holds_the_plan_in_force_the_actuators_and_the_contact(experim
 
 def test_figures_and_report(experiment: tuple[dict, Path]) -> None:
     _, out = experiment
-    for name in ("fig13_snapshots", "fig14_angular_velocity", "fig15_velocity_joints", "fig16_capture_only", "fig17_step1_effort",
-                 "fig18_step2_effort"):
+    for name in (
+        "fig13_snapshots",
+        "fig14_angular_velocity",
+        "fig15_velocity_joints",
+        "fig16_capture_only",
+        "fig17_step1_effort",
+        "fig18_step2_effort",
+    ):
         assert (out / f"{name}.png").stat().st_size > 10_000
     md = (out / "experiment.md").read_text()
     assert "**Captured: 1 of 1.**" in md and "below 10 % of the target's initial rate: **1 of 1**" in md
@@ -206,8 +212,11 @@ def test_a_plan_that_leaves_the_table_plane_is_refused() -> None:
 
 @pytest.mark.parametrize(
     ("patch", "field"),
-    [({"target": {"rate_deg_s": 0}}, "target.rate_deg_s"), ({"capture": {"gripper_threshold": 0}}, "capture.gripper_threshold"),
-     ({"capture": {"gripper_thresold": 0.05}}, "capture.gripper_thresold")],
+    [
+        ({"target": {"rate_deg_s": 0}}, "target.rate_deg_s"),
+        ({"capture": {"gripper_threshold": 0}}, "capture.gripper_threshold"),
+        ({"capture": {"gripper_thresold": 0.05}}, "capture.gripper_thresold"),
+    ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, patch: dict, field: str) -> None:
     p = tmp_path / "bad.yaml"

@@ -180,8 +180,10 @@ def test_a_shortened_3d_run_replans_from_the_estimate_and_follows_the_plan() -> 
     rc = tel[["rc_x", "rc_y", "rc_z"]].to_numpy()
     assert np.linalg.norm(tel[["est_rc_x", "est_rc_y", "est_rc_z"]].to_numpy() - rc, axis=1).max() < 0.01
     assert np.linalg.norm(tel[["ref_rc_x", "ref_rc_y", "ref_rc_z"]].to_numpy() - rc, axis=1).max() < 0.03
-    q_err = Rotation.from_quat(tel[["est_qr_x", "est_qr_y", "est_qr_z", "est_qr_w"]].to_numpy()) * Rotation.from_quat(
-        tel[["qr_x", "qr_y", "qr_z", "qr_w"]].to_numpy()).inv()
+    q_err = (
+        Rotation.from_quat(tel[["est_qr_x", "est_qr_y", "est_qr_z", "est_qr_w"]].to_numpy())
+        * Rotation.from_quat(tel[["qr_x", "qr_y", "qr_z", "qr_w"]].to_numpy()).inv()
+    )
     assert np.rad2deg(q_err.magnitude()).max() < 0.5  # the target's attitude estimate
     assert s["margins"]["keepout_min"] >= 0.0
     assert s["target_initial_rate_deg_s"] == pytest.approx(3.0)

@@ -90,8 +90,7 @@ def test_verified_is_the_stated_verdict(folder: SolveFolder) -> None:
     """summary.verified recomputed from the closed-loop errors and the README's thresholds (1 cm, 1 % of |h_r|
     plus 1e-3 N m s, saturation on at most 5 % of the control samples)."""
     cl = folder.s["verification"]["closed_loop"]
-    expect = (cl["ee_position_error"] <= 0.01 and cl["h_comb_error"] <= 0.01 * cl["h_r_norm"] + 1e-3
-              and cl["saturated_fraction"] <= 0.05)
+    expect = cl["ee_position_error"] <= 0.01 and cl["h_comb_error"] <= 0.01 * cl["h_r_norm"] + 1e-3 and cl["saturated_fraction"] <= 0.05
     assert folder.s["verified"] is expect
 
 

@@ -144,8 +144,10 @@ def test_box_gradient_against_finite_differences(boxes_rng):
     p = p[keep]
     d, g = box_signed_distance(p, c, h, R)
     eps = 1e-6
-    fd = np.stack([(box_signed_distance(p + eps * e, c, h, R)[0] - box_signed_distance(p - eps * e, c, h, R)[0]) / (2 * eps)
-                   for e in np.eye(3)], axis=1)
+    fd = np.stack(
+        [(box_signed_distance(p + eps * e, c, h, R)[0] - box_signed_distance(p - eps * e, c, h, R)[0]) / (2 * eps) for e in np.eye(3)],
+        axis=1,
+    )
     np.testing.assert_allclose(g, fd, atol=1e-7)
     np.testing.assert_allclose(np.linalg.norm(g, axis=1), 1.0, atol=1e-12)
     assert inside[keep].sum() > 20 and (~inside[keep]).sum() > 20
@@ -216,10 +218,12 @@ def test_union_distance_is_the_minimum_over_boxes_at_any_attitude(target):
     per_box = []
     for i, bx in enumerate(target.boxes):
         # each box rotated into the inertial frame by the target attitude, computed point by point
-        di = np.array([box_signed_distance(p[j : j + 1], R_r[j] @ bx.center, bx.half_extents, R_r[j] @ bx.rotation)[0][0]
-                       for j in range(k)])
-        gi = np.array([box_signed_distance(p[j : j + 1], R_r[j] @ bx.center, bx.half_extents, R_r[j] @ bx.rotation)[1][0]
-                       for j in range(k)])
+        di = np.array(
+            [box_signed_distance(p[j : j + 1], R_r[j] @ bx.center, bx.half_extents, R_r[j] @ bx.rotation)[0][0] for j in range(k)]
+        )
+        gi = np.array(
+            [box_signed_distance(p[j : j + 1], R_r[j] @ bx.center, bx.half_extents, R_r[j] @ bx.rotation)[1][0] for j in range(k)]
+        )
         np.testing.assert_allclose(d[:, i], di, atol=1e-12)
         np.testing.assert_allclose(g[:, i], gi, atol=1e-12)
         per_box.append(di)
@@ -242,8 +246,7 @@ def test_union_distance_outside_is_the_euclidean_distance_to_the_shape(target):
 
 def test_union_of_overlapping_custom_boxes():
     """A T-shaped union: points in the overlap are inside both boxes; min over boxes keeps the sign right."""
-    boxes = (Box(np.zeros(3), np.array([1.0, 0.2, 0.2]), np.eye(3)),
-             Box(np.array([0.0, 0.0, 0.5]), np.array([0.2, 0.2, 0.7]), np.eye(3)))
+    boxes = (Box(np.zeros(3), np.array([1.0, 0.2, 0.2]), np.eye(3)), Box(np.array([0.0, 0.0, 0.5]), np.array([0.2, 0.2, 0.7]), np.eye(3)))
     tm = TargetModel(1.0, np.eye(3), np.zeros(3), np.array([0.0, 0.0, 1.0]), boxes)
     p = np.array([[0.0, 0.0, 0.1], [0.9, 0.0, 0.0], [0.0, 0.0, 1.1], [0.6, 0.0, 0.8], [3.0, 0.0, 0.0]])
     R = np.broadcast_to(np.eye(3), (len(p), 3, 3))
@@ -277,8 +280,7 @@ def test_linearised_keepout_never_overestimates_the_distance(target):
     assert np.all(lin[far] <= true + 1e-12)
     # the hull gradient is the facet normal: finite differences of the (piecewise-linear) value
     eps = 1e-7
-    fd = np.stack([(hull.signed_distance(P + eps * e)[0] - hull.signed_distance(P - eps * e)[0]) / (2 * eps)
-                   for e in np.eye(3)], axis=1)
+    fd = np.stack([(hull.signed_distance(P + eps * e)[0] - hull.signed_distance(P - eps * e)[0]) / (2 * eps) for e in np.eye(3)], axis=1)
     vals = np.sort(P @ A.T - b, axis=1)
     clear = vals[:, -1] - vals[:, -2] > 1e-5  # away from ties between facets
     np.testing.assert_allclose(fd[clear], n[clear], atol=1e-6)

@@ -119,8 +119,7 @@ def test_far_orbit_is_the_field_free_simulation(chaser, random_state):
     np.testing.assert_allclose(xa[-1], xb[-1], atol=1e-12)
     assert s0.u is not None
     k = 4
-    ref = Reference(np.linspace(0, T, k), np.tile(s0.q0, (k, 1)), np.zeros((k, 3)), np.tile(s0.theta, (k, 1)),
-                    np.zeros((k, chaser.n)))
+    ref = Reference(np.linspace(0, T, k), np.tile(s0.q0, (k, 1)), np.zeros((k, 3)), np.tile(s0.theta, (k, 1)), np.zeros((k, chaser.n)))
     out_a = simulate_tracking(chaser, s0, ctrl, ref, T, 1.0, chaser.joint_torque_max, orbit=far)
     out_b = simulate_tracking(chaser, s0, ctrl, ref, T, 1.0, chaser.joint_torque_max)
     np.testing.assert_allclose(out_a[1][-1], out_b[1][-1], atol=1e-12)
@@ -162,10 +161,16 @@ def test_budget_of_a_solved_plan_from_its_trajectory(solved):
     assert cl_orbit.com_position_error > 0.05  # drag alone: 5.9e-5 m/s^2 over 90 s, ~0.2 m open loop
 
 
-@pytest.mark.parametrize("orbit,field", [({}, "verify.orbit.altitude_km"), ({"altitude_km": 0}, "verify.orbit.altitude_km"),
-                                         ({"altitude_km": 500, "radial": [0, 0, 3]}, "verify.orbit.radial"),
-                                         ({"altitude_km": 500, "normal": [0, 0, 0]}, "verify.orbit.normal"),
-                                         ({"altitude_km": 500, "drag": {"area": -1}}, "verify.orbit.drag.area")])
+@pytest.mark.parametrize(
+    "orbit,field",
+    [
+        ({}, "verify.orbit.altitude_km"),
+        ({"altitude_km": 0}, "verify.orbit.altitude_km"),
+        ({"altitude_km": 500, "radial": [0, 0, 3]}, "verify.orbit.radial"),
+        ({"altitude_km": 500, "normal": [0, 0, 0]}, "verify.orbit.normal"),
+        ({"altitude_km": 500, "drag": {"area": -1}}, "verify.orbit.drag.area"),
+    ],
+)
 def test_bad_orbit_config_is_one_line(orbit, field):
     with pytest.raises(ConfigError) as e:
         with_overrides(load_scenario(), {"verify.orbit": orbit})

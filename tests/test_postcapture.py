@@ -35,8 +35,9 @@ def _rpy(e: ET.Element | None) -> tuple[np.ndarray, np.ndarray]:
     return _vec(e.get("xyz")), Rotation.from_euler("xyz", _vec(e.get("rpy"))).as_matrix()
 
 
-def urdf_bodies(path: str, r0: np.ndarray, q0: np.ndarray, v0: np.ndarray, w0: np.ndarray, theta: np.ndarray,
-                u_m: np.ndarray) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+def urdf_bodies(
+    path: str, r0: np.ndarray, q0: np.ndarray, v0: np.ndarray, w0: np.ndarray, theta: np.ndarray, u_m: np.ndarray
+) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
     """Every link of a serial-chain URDF as (mass, CoM, inertia about its CoM, CoM velocity, angular velocity),
     inertial, from the file's numbers and our own forward kinematics (root link = base, revolute joints in file
     order get theta[i] and u_m[i]); nothing from Pinocchio or capdet_mc."""
@@ -74,8 +75,14 @@ def urdf_bodies(path: str, r0: np.ndarray, q0: np.ndarray, v0: np.ndarray, w0: n
         p, R, v, w = frames[name]
         xyz, Ri = _rpy(inert.find("origin"))
         a = inert.find("inertia").attrib  # type: ignore[union-attr]
-        Ib = np.array([[a["ixx"], a.get("ixy", 0), a.get("ixz", 0)], [a.get("ixy", 0), a["iyy"], a.get("iyz", 0)],
-                       [a.get("ixz", 0), a.get("iyz", 0), a["izz"]]], dtype=float)
+        Ib = np.array(
+            [
+                [a["ixx"], a.get("ixy", 0), a.get("ixz", 0)],
+                [a.get("ixy", 0), a["iyy"], a.get("iyz", 0)],
+                [a.get("ixz", 0), a.get("iyz", 0), a["izz"]],
+            ],
+            dtype=float,
+        )
         c = p + R @ xyz
         Rb = R @ Ri
         out.append((float(inert.find("mass").get("value")), c, Rb @ Ib @ Rb.T, v + np.cross(w, c - p), w))  # type: ignore[union-attr]
@@ -170,8 +177,10 @@ def test_momenta_conserved_through_grasp_and_drift(chaser, target, hard_grasp, p
 
 # --------------------------------------------------------------------------- the paper scenario
 def _solve(kind: str, rate: float = 3.0, **extra: object):
-    sc = with_overrides(load_scenario(), {"target.rate_deg_s": rate, "maneuver.kind": kind, "maneuver.seed": 0,
-                                          "maneuver.sample": 0, "verify.open_loop": False, **extra})
+    sc = with_overrides(
+        load_scenario(),
+        {"target.rate_deg_s": rate, "maneuver.kind": kind, "maneuver.seed": 0, "maneuver.sample": 0, "verify.open_loop": False, **extra},
+    )
     return sc, solve_maneuver(sc)
 
 
@@ -236,10 +245,18 @@ def test_combined_rate_independent_of_the_simulation(detumble, capture_only, cha
     for sc, res in (detumble, capture_only):
         h = res.post_capture
         i_T = int(np.flatnonzero(h["phase"].to_numpy() == 0)[-1])
-        row = {"r0": [f"r0_{a}" for a in "xyz"], "q0": [f"q0_{a}" for a in "xyzw"], "v0": [f"v0_{a}" for a in "xyz"],
-               "w0": [f"w0_{a}" for a in "xyz"], "theta": [f"theta_{j}" for j in (1, 2, 3)],
-               "u_m": [f"dtheta_{j}" for j in (1, 2, 3)], "r_r": [f"rr_{a}" for a in "xyz"], "q_r": [f"qr_{a}" for a in "xyzw"],
-               "v_r": [f"vr_{a}" for a in "xyz"], "w_r": [f"wr_{a}" for a in "xyz"]}
+        row = {
+            "r0": [f"r0_{a}" for a in "xyz"],
+            "q0": [f"q0_{a}" for a in "xyzw"],
+            "v0": [f"v0_{a}" for a in "xyz"],
+            "w0": [f"w0_{a}" for a in "xyz"],
+            "theta": [f"theta_{j}" for j in (1, 2, 3)],
+            "u_m": [f"dtheta_{j}" for j in (1, 2, 3)],
+            "r_r": [f"rr_{a}" for a in "xyz"],
+            "q_r": [f"qr_{a}" for a in "xyzw"],
+            "v_r": [f"vr_{a}" for a in "xyz"],
+            "w_r": [f"wr_{a}" for a in "xyz"],
+        }
         state = {k: h[c].iloc[i_T].to_numpy(dtype=float) for k, c in row.items()}
         h_final, w_ind = combined_rigid_rate(str(chaser.urdf_path), target, state)
         w_rep = np.array(res.summary.post_capture.combined_angular_velocity)
@@ -264,12 +281,15 @@ def test_plan_start_without_tracking():
     assert pc.combined_rate_deg_s < 1e-6  # the plan's capture has h_comb = 0 exactly (eq. 18)
 
 
-@pytest.mark.parametrize(("text", "field"), [
-    ("post_capture: {deceleration_s: -1}\n", "post_capture.deceleration_s"),
-    ("post_capture: {profile: linear}\n", "post_capture.profile"),
-    ("post_capture: {stiffness: 0}\n", "post_capture.stiffness"),
-    ("post_capture: {drift: 3}\n", "post_capture.drift"),
-])
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("post_capture: {deceleration_s: -1}\n", "post_capture.deceleration_s"),
+        ("post_capture: {profile: linear}\n", "post_capture.profile"),
+        ("post_capture: {stiffness: 0}\n", "post_capture.stiffness"),
+        ("post_capture: {drift: 3}\n", "post_capture.drift"),
+    ],
+)
 def test_bad_post_capture_config_is_one_line(tmp_path, text, field):
     p = tmp_path / "bad.yaml"
     p.write_text(text)
@@ -297,7 +317,11 @@ def test_outputs_and_cli_flag(detumble, tmp_path):
     assert {"f_x", "n_z", "tau_3", "wcomb_y", "phase"} <= set(hist.columns)
     cli = str(Path(sys.executable).with_name("capdet-mc"))
     off = tmp_path / "off"
-    proc = subprocess.run([cli, "solve", "--out", str(off), "--rate-deg-s", "2", "--nodes", "41", "--no-verify",
-                           "--no-post-capture"], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [cli, "solve", "--out", str(off), "--rate-deg-s", "2", "--nodes", "41", "--no-verify", "--no-post-capture"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     assert read_summary(off).post_capture is None and not (off / POSTCAPTURE_FILE).exists()

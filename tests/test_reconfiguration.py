@@ -77,9 +77,12 @@ def test_forward_dynamics_derivatives_against_central_differences(chaser, trial)
     def acc(q=q0, th=theta, ub=ubar, ta=tau):
         return forward_batch(chaser, data, q, th, ub, ta, f0).a
 
-    fd = {"phi": central(lambda p: acc(q=cv.quat_mul(cv.quat_exp(0.5 * p), q0)), np.zeros((3, 3))),
-          "th": central(lambda x: acc(th=x), theta), "u": central(lambda x: acc(ub=x), ubar),
-          "tau": central(lambda x: acc(ta=x), tau)}
+    fd = {
+        "phi": central(lambda p: acc(q=cv.quat_mul(cv.quat_exp(0.5 * p), q0)), np.zeros((3, 3))),
+        "th": central(lambda x: acc(th=x), theta),
+        "u": central(lambda x: acc(ub=x), ubar),
+        "tau": central(lambda x: acc(ta=x), tau),
+    }
     for got, key in ((fw.da_dphi, "phi"), (fw.da_dth, "th"), (fw.da_du, "u"), (fw.da_dtau, "tau")):
         assert np.max(np.abs(got - fd[key])) <= 1e-7 * max(np.max(np.abs(fd[key])), 1e-2), key
 
@@ -126,16 +129,21 @@ def test_held_flow_is_the_true_flow_and_keeps_the_momentum_law(chaser):
     for k in range(len(q0)):
         x = state_vector(ChaserState(np.zeros(3), q0[k], theta[k], np.concatenate([np.zeros(3), ubar[k]])))
         for j in range(3):
-            sol = solve_ivp(lambda t, y, j=j, k=k: forward_rhs(chaser, data, y, f[k, j], tau[k, :3], tau[k, 3:]),
-                            (0.0, h[k, j]), x, method="DOP853", rtol=1e-12, atol=1e-14)
+            sol = solve_ivp(
+                lambda t, y, j=j, k=k: forward_rhs(chaser, data, y, f[k, j], tau[k, :3], tau[k, 3:]),
+                (0.0, h[k, j]),
+                x,
+                method="DOP853",
+                rtol=1e-12,
+                atol=1e-14,
+            )
             x = sol.y[:, -1]
         q = x[3:7] / np.linalg.norm(x[3:7])
         truth.append(np.concatenate([q, x[7 : 7 + chaser.n], cv.paper_velocity(cv.quat_to_matrix(q), x[7 + chaser.n :])[3:]]))
     truth = np.array(truth)
     errors = []
     for sub in (4, 8):
-        fl = held_flow(chaser, data, q0, theta, ubar, tau, np.repeat(h / sub, sub, axis=1), np.repeat(f, sub, axis=1),
-                       lever=True)
+        fl = held_flow(chaser, data, q0, theta, ubar, tau, np.repeat(h / sub, sub, axis=1), np.repeat(f, sub, axis=1), lever=True)
         qs = fl.q[:, -1] * np.sign(np.sum(fl.q[:, -1] * truth[:, :4], axis=1))[:, None]
         errors.append(np.abs(np.hstack([qs, fl.theta[:, -1], fl.ubar[:, -1]]) - truth).max())
         h0 = momentum_batch(chaser, data, q0, theta, ubar)
@@ -163,8 +171,15 @@ def test_held_flow_linearisation_against_central_differences(chaser):
             d = 2 * cv.quat_mul(r.q[:, -1], cv.quat_conj(ref))[:, :3]
             return np.hstack([d, r.theta[:, -1], r.ubar[:, -1]])
 
-        fd = np.concatenate([central(lambda p: end(dphi=p), np.zeros((K, 3))), central(lambda x: end(th=x), theta),
-                             central(lambda x: end(ub=x), ubar), central(lambda x: end(ta=x), tau)], axis=2)
+        fd = np.concatenate(
+            [
+                central(lambda p: end(dphi=p), np.zeros((K, 3))),
+                central(lambda x: end(th=x), theta),
+                central(lambda x: end(ub=x), ubar),
+                central(lambda x: end(ta=x), tau),
+            ],
+            axis=2,
+        )
         got = np.concatenate([fl.Phi, fl.Gamma], axis=2)
         errors.append(np.max(np.abs(got - fd)) / np.max(np.abs(fd)))
     assert errors[0] <= 2e-2 and errors[1] <= 1e-3, errors
@@ -175,10 +190,21 @@ def test_step_grid_puts_a_boundary_at_every_knot():
     t = np.linspace(0.0, 8.0, 11)
     knots = np.linspace(0.0, 9.0, 13)
     values = np.random.default_rng(0).normal(size=(12, 3))
-    prob = ReconfigurationProblem(t=t, q_init=np.array([0, 0, 0, 1.0]), theta_init=np.zeros(3), q_ps=np.array([0, 0, 0, 1.0]),
-                                  w_ps=np.zeros(3), theta_ps=np.zeros(3), joint_min=-np.ones(3), joint_max=np.ones(3),
-                                  continuous=np.zeros(3, bool), tau_max=np.ones(3), n0_max=1.0, f_knots=knots,
-                                  f_values=values)
+    prob = ReconfigurationProblem(
+        t=t,
+        q_init=np.array([0, 0, 0, 1.0]),
+        theta_init=np.zeros(3),
+        q_ps=np.array([0, 0, 0, 1.0]),
+        w_ps=np.zeros(3),
+        theta_ps=np.zeros(3),
+        joint_min=-np.ones(3),
+        joint_max=np.ones(3),
+        continuous=np.zeros(3, bool),
+        tau_max=np.ones(3),
+        n0_max=1.0,
+        f_knots=knots,
+        f_values=values,
+    )
     g = step_grid(prob, np.arange(10) % 4 + 1, max_step=0.3)
     np.testing.assert_allclose(g.h.sum(axis=1), np.diff(t), atol=1e-12)
     assert np.all(g.h <= 0.3 + 1e-12)
@@ -198,10 +224,20 @@ def synthetic_problem(chaser, rng, N=41, t_ps=80.0, moving=False, w_ps_deg=3.0, 
     theta_ps = np.array([np.pi - 0.3, 0.4, -1.2])
     kw = {"w_init": np.deg2rad(2.0) * rng.normal(size=3), "u_init": 0.01 * rng.normal(size=chaser.n)} if moving else {}
     return ReconfigurationProblem(
-        t=np.linspace(0.0, t_ps, N), q_init=random_quat(rng), theta_init=STOWED - np.array([0, 0.3, 0.3]),
-        q_ps=random_quat(rng), w_ps=np.deg2rad(w_ps_deg) * rng.normal(size=3), theta_ps=theta_ps,
-        joint_min=chaser.joint_min, joint_max=chaser.joint_max, continuous=chaser.continuous,
-        tau_max=chaser.joint_torque_max, n0_max=1.0, **kw, **extra)
+        t=np.linspace(0.0, t_ps, N),
+        q_init=random_quat(rng),
+        theta_init=STOWED - np.array([0, 0.3, 0.3]),
+        q_ps=random_quat(rng),
+        w_ps=np.deg2rad(w_ps_deg) * rng.normal(size=3),
+        theta_ps=theta_ps,
+        joint_min=chaser.joint_min,
+        joint_max=chaser.joint_max,
+        continuous=chaser.continuous,
+        tau_max=chaser.joint_torque_max,
+        n0_max=1.0,
+        **kw,
+        **extra,
+    )
 
 
 def same_attitude(qa, qb, atol):
@@ -268,8 +304,16 @@ def solve_capturing(sc):
 def solved():
     """solve_maneuver on the paper scenario (3 deg/s, seed 0, N1 = N2 = 41), capturing Step 2's own problem and
     result on the way (a wrapper around the solver entry point, nothing changed)."""
-    sc = with_overrides(load_scenario(), {"target.rate_deg_s": 3.0, "maneuver.seed": 0, "guidance.step1.nodes": 41,
-                                          "guidance.step2.nodes": 41, "verify.forward_simulation": False})
+    sc = with_overrides(
+        load_scenario(),
+        {
+            "target.rate_deg_s": 3.0,
+            "maneuver.seed": 0,
+            "guidance.step1.nodes": 41,
+            "guidance.step2.nodes": 41,
+            "verify.forward_simulation": False,
+        },
+    )
     result, seen = solve_capturing(sc)
     return sc, result, seen
 
@@ -302,8 +346,9 @@ def check_problem2(model, prob, cfg, res):
         assert np.all(np.linalg.norm(tr.w0, axis=1) <= prob.base_rate_max * (1 + 1e-7))
     # the nodes are the true flow under the held torques, within the tolerance
     fl, g = fine_flow(model, prob, tr)
-    miss = np.hstack([2 * cv.quat_mul(fl.q[:, -1], cv.quat_conj(tr.q0[1:]))[:, :3], fl.theta[:, -1] - tr.theta[1:],
-                      fl.ubar[:, -1] - tr.ubar[1:]])
+    miss = np.hstack(
+        [2 * cv.quat_mul(fl.q[:, -1], cv.quat_conj(tr.q0[1:]))[:, :3], fl.theta[:, -1] - tr.theta[1:], fl.ubar[:, -1] - tr.ubar[1:]]
+    )
     assert np.abs(miss).max() <= 1.05 * cfg.defect_tol
     assert res.dynamics_residual <= cfg.defect_tol
     # joint limits (eq. 76) at the nodes and along the true path between them (every step boundary of the fine grid)
@@ -352,8 +397,9 @@ def test_momentum_residual_is_the_rows_own_balance(solved):
         turn = (Rotation.from_quat(rows.q0[i + 1]) * r0.inv()).as_rotvec()  # inertial rotation vector over the row
         rv = hermite[1] * rows.ubar[i, :3] + hermite[2] * turn + hermite[3] * rows.ubar[i + 1, :3]
         qs = (Rotation.from_rotvec(rv) * r0).as_quat()
-        ths = (hermite[0] * rows.theta[i] + hermite[1] * rows.ubar[i, 3:] + hermite[2] * rows.theta[i + 1]
-               + hermite[3] * rows.ubar[i + 1, 3:])
+        ths = (
+            hermite[0] * rows.theta[i] + hermite[1] * rows.ubar[i, 3:] + hermite[2] * rows.theta[i + 1] + hermite[3] * rows.ubar[i + 1, 3:]
+        )
         lv = lever_batch(model, data, qs, ths)
         imp.append(rows.tau[i, :3] * dt + np.cross(dt / 48 * (simpson[:, None] * lv).sum(axis=0), f[i]))
     total = np.linalg.norm(np.diff(h, axis=0) - np.array(imp), axis=1).sum()
@@ -374,9 +420,22 @@ def test_replan_from_a_node_reproduces_the_remainder(solved):
     k = 12
     assert np.linalg.norm(tr.w0[k]) > 1e-3 and np.abs(tr.u_m[k]).max() > 1e-3  # a start under way
     tail = ReconfigurationProblem(
-        t=prob.t[k:], q_init=tr.q0[k], theta_init=tr.theta[k], q_ps=prob.q_ps, w_ps=prob.w_ps, theta_ps=prob.theta_ps,
-        joint_min=prob.joint_min, joint_max=prob.joint_max, continuous=prob.continuous, tau_max=prob.tau_max,
-        n0_max=prob.n0_max, f_knots=prob.f_knots, f_values=prob.f_values, w_init=tr.w0[k], u_init=tr.u_m[k])
+        t=prob.t[k:],
+        q_init=tr.q0[k],
+        theta_init=tr.theta[k],
+        q_ps=prob.q_ps,
+        w_ps=prob.w_ps,
+        theta_ps=prob.theta_ps,
+        joint_min=prob.joint_min,
+        joint_max=prob.joint_max,
+        continuous=prob.continuous,
+        tau_max=prob.tau_max,
+        n0_max=prob.n0_max,
+        f_knots=prob.f_knots,
+        f_values=prob.f_values,
+        w_init=tr.w0[k],
+        u_init=tr.u_m[k],
+    )
     out = solve_reconfiguration(model, tail, cfg, seen["backend"], spin_inertia=seen["spin_inertia"])
     assert out.status == "optimal", out.message
     check_problem2(model, tail, cfg, out)
@@ -389,9 +448,15 @@ def test_infeasible_first_subproblem_is_resolved_by_widening_and_returns_to_nomi
     motion, so with it fixed Step 2 is infeasible at iteration 1. Widened on infeasibility the same maneuver
     converges, its last subproblem back at the nominal ball, meeting every constraint; with too few iterations to
     shrink it back, the outcome is not_converged and says so."""
-    base = {"target.rate_deg_s": 6.0, "maneuver.sample": 6, "maneuver.t_f": 80.0, "guidance.step1.nodes": 41,
-            "guidance.step2.nodes": 41, "verify.forward_simulation": False,
-            "guidance.step1.keepout": "nodes"}  # the case was found with Step 1's keep-out at the nodes only
+    base = {
+        "target.rate_deg_s": 6.0,
+        "maneuver.sample": 6,
+        "maneuver.t_f": 80.0,
+        "guidance.step1.nodes": 41,
+        "guidance.step2.nodes": 41,
+        "verify.forward_simulation": False,
+        "guidance.step1.keepout": "nodes",
+    }  # the case was found with Step 1's keep-out at the nodes only
     fixed = solve_maneuver(with_overrides(load_scenario(), {**base, "guidance.step2.rho_omega_max_deg_s": 0.5}))
     assert fixed.summary.status == "infeasible" and fixed.summary.failed_step == "step2"
     assert "iteration 1" in fixed.summary.message
@@ -401,8 +466,7 @@ def test_infeasible_first_subproblem_is_resolved_by_widening_and_returns_to_nomi
     res = seen["res"]
     assert res.trust_region_widenings >= 1
     check_problem2(seen["model"], seen["prob"], seen["cfg"], res)
-    short = solve_maneuver(with_overrides(load_scenario(), {**base, "guidance.step2.max_iter": 2,
-                                                            "guidance.step2.rho_growth": 1.05}))
+    short = solve_maneuver(with_overrides(load_scenario(), {**base, "guidance.step2.max_iter": 2, "guidance.step2.rho_growth": 1.05}))
     assert short.summary.status == "not_converged" and short.summary.failed_step == "step2"
     assert "trust region is still widened" in short.summary.message
 
@@ -428,8 +492,16 @@ def test_base_rate_bound_holds_at_every_node(chaser):
 
 def test_base_rate_limit_below_the_preset_rate_is_infeasible():
     """The pre-set period's base rate is fixed by the physics (eq. 42): a limit below it is infeasible there, named."""
-    sc = with_overrides(load_scenario(), {"target.rate_deg_s": 3.0, "guidance.step1.nodes": 41, "guidance.step2.nodes": 41,
-                                          "verify.forward_simulation": False, "limits.base_rate_max_deg_s": 1.0})
+    sc = with_overrides(
+        load_scenario(),
+        {
+            "target.rate_deg_s": 3.0,
+            "guidance.step1.nodes": 41,
+            "guidance.step2.nodes": 41,
+            "verify.forward_simulation": False,
+            "limits.base_rate_max_deg_s": 1.0,
+        },
+    )
     s = solve_maneuver(sc).summary
     assert s.status == "infeasible" and s.failed_step == "preset"
     assert "pre-set" in s.message and "base_rate_max_deg_s" in s.message

@@ -48,11 +48,19 @@ def state_on_plan(res, t: float) -> ChaserState:
 
 def replan_scenario(sc, t: float, s: ChaserState, r_c: np.ndarray, v_c: np.ndarray):
     d = float(np.linalg.norm(r_c))
-    return with_overrides(sc, {
-        "maneuver.elapsed": t, "chaser.initial_distance": d, "chaser.initial_direction": (r_c / d).tolist(),
-        "chaser.initial_attitude": (s.q0 / np.linalg.norm(s.q0)).tolist(), "chaser.initial_joints": s.theta.tolist(),
-        "chaser.initial_com_velocity": v_c.tolist(), "chaser.initial_base_rate": s.u[3:6].tolist(),
-        "chaser.initial_joint_rates": s.u[6:].tolist()})
+    return with_overrides(
+        sc,
+        {
+            "maneuver.elapsed": t,
+            "chaser.initial_distance": d,
+            "chaser.initial_direction": (r_c / d).tolist(),
+            "chaser.initial_attitude": (s.q0 / np.linalg.norm(s.q0)).tolist(),
+            "chaser.initial_joints": s.theta.tolist(),
+            "chaser.initial_com_velocity": v_c.tolist(),
+            "chaser.initial_base_rate": s.u[3:6].tolist(),
+            "chaser.initial_joint_rates": s.u[6:].tolist(),
+        },
+    )
 
 
 def remaining_costs(res, t: float) -> tuple[float, float]:
@@ -102,8 +110,7 @@ def test_replan_from_a_perturbed_state_meets_every_constraint(original, tmp_path
     q = (Rotation.from_rotvec(np.deg2rad(1.0) * unit()) * Rotation.from_quat(s.q0)).as_quat()
     perturbed = ChaserState(s.r0, q, s.theta + np.deg2rad(1.0) * np.sign(rng.normal(size=chaser.n)), s.u)
     r_pert, v_pert = r_c + 0.05 * unit(), v_c + 0.01 * unit()
-    sc2 = replan_scenario(with_overrides(sc, {"verify.forward_simulation": True, "verify.open_loop": False}), t,
-                          perturbed, r_pert, v_pert)
+    sc2 = replan_scenario(with_overrides(sc, {"verify.forward_simulation": True, "verify.open_loop": False}), t, perturbed, r_pert, v_pert)
     re = solve_maneuver(sc2, warm_start=res.plan)
     assert re.summary.status == "feasible", re.summary.message
     f = SolveFolder.load(write_outputs(re, tmp_path / "replan"))

@@ -24,10 +24,7 @@ CLI = [sys.executable, "-c", "from capdet_mc.cli.main import main; main()"]
 DECIDED = {"feasible", "infeasible", "not_converged"}
 
 
-
-def run_cli(
-    *args: str | Path, timeout: float = 300, env: dict[str, str] | None = None
-) -> subprocess.CompletedProcess[str]:
+def run_cli(*args: str | Path, timeout: float = 300, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [*CLI, *map(str, args)],
         capture_output=True,

@@ -65,8 +65,17 @@ def raw(full: Path) -> pd.DataFrame:
 @pytest.mark.slow  # runs a real campaign with every simulation in a subprocess (`capdet-mc run`, ~20 s)
 def test_new_sections_have_figures_and_tables(full_report: Path, raw: pd.DataFrame) -> None:
     names = {p.stem for p in full_report.glob("figures/*.png")}
-    for name in ("fig7a_verified", "wait_feasibility", "wait_attempts", "wait_time_ratio", "wait_choice", "wait_candidates",
-                 "post_capture", "open_loop_ee_error", "verification"):
+    for name in (
+        "fig7a_verified",
+        "wait_feasibility",
+        "wait_attempts",
+        "wait_time_ratio",
+        "wait_choice",
+        "wait_candidates",
+        "post_capture",
+        "open_loop_ee_error",
+        "verification",
+    ):
         assert name in names, name
         _valid_png(full_report / "figures" / f"{name}.png")
     for name in ("verification_failures", "post_capture_limits"):
@@ -179,7 +188,9 @@ def test_disturbance_budget_equals_pandas(full_report: Path, raw: pd.DataFrame) 
     assert not (full_report / "tables" / "orbit_verified.csv").exists()  # no verify.orbit in this campaign
 
 
-ORBIT = FULL[: FULL.index("sweep:")] + """\
+ORBIT = (
+    FULL[: FULL.index("sweep:")]
+    + """\
 sweep:
   maneuver.t_f: [90]
   target.rate_deg_s: [1]
@@ -188,6 +199,7 @@ sweep:
     - {verify.orbit.altitude_km: 500}
 samples: 2
 """
+)
 
 
 @pytest.mark.slow  # runs a real campaign with the orbit in the verification simulations (`capdet-mc run`, ~15 s)

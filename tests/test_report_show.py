@@ -19,9 +19,7 @@ CANDIDATES = [("1", "80", "nowait"), ("0", "90", "nowait"), ("2", "100", "nowait
 
 
 def run_cli(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [*CLI, *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=timeout, check=False
-    )
+    return subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True, cwd=ROOT, timeout=timeout, check=False)
 
 
 @pytest.fixture(scope="session")

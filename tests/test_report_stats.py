@@ -23,18 +23,20 @@ def frame() -> pd.DataFrame:
     n = 240
     status = rng.choice(STATUSES, size=n)
     failed = np.where(status == "infeasible", rng.choice(["step1", "step2", "terminal"], size=n), None)
-    return pd.DataFrame({
-        "key": [f"k{i}" for i in range(n)],
-        "strategy": rng.choice(["nowait", "wait"], size=n),
-        "rate_deg_s": rng.choice([1.0, 4.0, 7.0], size=n),
-        "status": status,
-        "failed_step": failed,
-        "step1_status": None,
-        "step2_status": None,
-        "step1_cost": rng.lognormal(size=n),
-        "h_r_normalized": rng.uniform(0.0, 0.2, size=n),
-        "step1_cost_history": [list(np.cumprod(rng.uniform(0.2, 1.0, size=rng.integers(1, 6)))) for _ in range(n)],
-    })
+    return pd.DataFrame(
+        {
+            "key": [f"k{i}" for i in range(n)],
+            "strategy": rng.choice(["nowait", "wait"], size=n),
+            "rate_deg_s": rng.choice([1.0, 4.0, 7.0], size=n),
+            "status": status,
+            "failed_step": failed,
+            "step1_status": None,
+            "step2_status": None,
+            "step1_cost": rng.lognormal(size=n),
+            "h_r_normalized": rng.uniform(0.0, 0.2, size=n),
+            "step1_cost_history": [list(np.cumprod(rng.uniform(0.2, 1.0, size=rng.integers(1, 6)))) for _ in range(n)],
+        }
+    )
 
 
 def wilson_by_formula(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -63,8 +65,12 @@ def test_categories_follow_status_and_failed_step(frame: pd.DataFrame) -> None:
 
 
 def test_status_counts_and_missing_keys_recounted(frame: pd.DataFrame) -> None:
-    expected = pd.concat([frame[["key", "strategy", "rate_deg_s"]],
-                          pd.DataFrame({"key": ["m1", "m2", "m3"], "strategy": ["wait", "wait", "nowait"], "rate_deg_s": [1.0, 1.0, 9.0]})])
+    expected = pd.concat(
+        [
+            frame[["key", "strategy", "rate_deg_s"]],
+            pd.DataFrame({"key": ["m1", "m2", "m3"], "strategy": ["wait", "wait", "nowait"], "rate_deg_s": [1.0, 1.0, 9.0]}),
+        ]
+    )
     t = S.status_counts(frame, ["strategy", "rate_deg_s"], expected)
     recount = pd.crosstab([frame["strategy"], frame["rate_deg_s"]], S.categorize(frame))
     for _, r in t.iterrows():
@@ -130,8 +136,10 @@ def results(tmp_path: Path) -> Path:
     from capdet_mc.campaign import store
     from capdet_mc.campaign.spec import campaign_from_dict
 
-    camp = campaign_from_dict({"name": "syn", "sweep": {"maneuver.t_f": [80, 90], "maneuver.strategy": ["nowait", "wait"]},
-                               "samples": 2}, str(tmp_path / "syn.yaml"))
+    camp = campaign_from_dict(
+        {"name": "syn", "sweep": {"maneuver.t_f": [80, 90], "maneuver.strategy": ["nowait", "wait"]}, "samples": 2},
+        str(tmp_path / "syn.yaml"),
+    )
     out = tmp_path / "syn"
     store.init_output(out, camp)
     rows = _rows(camp, out)

@@ -33,30 +33,57 @@ def jobs() -> pd.DataFrame:
                     strategy, crit = ("nowait", None) if beh == "nowait" else ("wait", beh.split("/")[1])
                     feas = status == "feasible"
                     verified = rng.choice([True, False, None]) if feas else None
-                    row = {"key": f"{beh}|{tf}|{rate}|{sample}", "strategy": strategy, "wait_criterion": crit, "t_f": tf,
-                           "rate_deg_s": rate, "sample": sample, "seed": 7, "status": status,
-                           "failed_step": "step1" if status == "infeasible" else None, "step1_status": None, "step2_status": None,
-                           "verified": verified, "total_time": float(rng.lognormal()) if status != "timeout" else None,
-                           "verify_time": 0.3 if feas else None, "post_capture_time": 0.1 if feas else None,
-                           "h_r_norm": float(rng.uniform(0.5, 5.0)),
-                           "cl_ee_position_error": float(rng.choice([1e-4, 0.05])) if verified is not None else None,
-                           "cl_h_comb_error": float(rng.choice([1e-4, 0.5])) if verified is not None else None,
-                           "cl_saturated_fraction": float(rng.choice([0.0, 0.2])) if verified is not None else None,
-                           "sim_ee_position_error": float(rng.lognormal(-4, 2)) if feas else None,
-                           "pc_joint_torque_ratio": float(rng.lognormal(0, 1)) if feas else None,
-                           "pc_combined_rate_rel": float(rng.lognormal(-6, 2)) if feas else None,
-                           "wait_attempts": None, "wait_json": None}
+                    row = {
+                        "key": f"{beh}|{tf}|{rate}|{sample}",
+                        "strategy": strategy,
+                        "wait_criterion": crit,
+                        "t_f": tf,
+                        "rate_deg_s": rate,
+                        "sample": sample,
+                        "seed": 7,
+                        "status": status,
+                        "failed_step": "step1" if status == "infeasible" else None,
+                        "step1_status": None,
+                        "step2_status": None,
+                        "verified": verified,
+                        "total_time": float(rng.lognormal()) if status != "timeout" else None,
+                        "verify_time": 0.3 if feas else None,
+                        "post_capture_time": 0.1 if feas else None,
+                        "h_r_norm": float(rng.uniform(0.5, 5.0)),
+                        "cl_ee_position_error": float(rng.choice([1e-4, 0.05])) if verified is not None else None,
+                        "cl_h_comb_error": float(rng.choice([1e-4, 0.5])) if verified is not None else None,
+                        "cl_saturated_fraction": float(rng.choice([0.0, 0.2])) if verified is not None else None,
+                        "sim_ee_position_error": float(rng.lognormal(-4, 2)) if feas else None,
+                        "pc_joint_torque_ratio": float(rng.lognormal(0, 1)) if feas else None,
+                        "pc_combined_rate_rel": float(rng.lognormal(-6, 2)) if feas else None,
+                        "wait_attempts": None,
+                        "wait_json": None,
+                    }
                     if beh != "nowait":
                         n_try = 1 if crit == "u_m_f" else int(rng.integers(1, 5))
-                        cands = [{"t_start": 0.0 if i == 0 else float(10 * i + rng.integers(0, 5)),
-                                  "v_c_f_norm": float(rng.uniform(0, 0.2)), "status": "infeasible", "failed_step": "step1",
-                                  "step1_status": "infeasible", "step1_cost": None}
-                                 for i in range(n_try)]
+                        cands = [
+                            {
+                                "t_start": 0.0 if i == 0 else float(10 * i + rng.integers(0, 5)),
+                                "v_c_f_norm": float(rng.uniform(0, 0.2)),
+                                "status": "infeasible",
+                                "failed_step": "step1",
+                                "step1_status": "infeasible",
+                                "step1_cost": None,
+                            }
+                            for i in range(n_try)
+                        ]
                         if feas:
                             cands[-1].update(status="feasible", failed_step=None, step1_status="optimal", step1_cost=1.0)
                         row["wait_attempts"] = n_try
-                        row["wait_json"] = json.dumps({"criterion": crit, "select": "first", "window": 60.0, "candidates": cands,
-                                                       "t_start": cands[-1]["t_start"] if feas else None})
+                        row["wait_json"] = json.dumps(
+                            {
+                                "criterion": crit,
+                                "select": "first",
+                                "window": 60.0,
+                                "candidates": cands,
+                                "t_start": cands[-1]["t_start"] if feas else None,
+                            }
+                        )
                     rows.append(row)
     df = pd.DataFrame(rows)
     df["behaviour"] = behaviour_label(df["strategy"], df["wait_criterion"])
@@ -82,7 +109,8 @@ def test_verified_feasibility_recounted(jobs: pd.DataFrame) -> None:
         assert r["verified"] + r["not_verified"] + r["unchecked"] == r["feasible"]
         assert r["verified_pct"] == pytest.approx(100 * k / n)
         assert (r["verified_ci95_lo_pct"], r["verified_ci95_hi_pct"]) == pytest.approx(
-            tuple(100 * x for x in wilson_by_formula(k, n)), abs=1e-10)
+            tuple(100 * x for x in wilson_by_formula(k, n)), abs=1e-10
+        )
 
 
 def test_verdict_reasons_recounted(jobs: pd.DataFrame) -> None:
@@ -98,8 +126,11 @@ def test_verdict_reasons_recounted(jobs: pd.DataFrame) -> None:
         assert (r["position_miss"], r["momentum_miss"], r["saturated"]) == (pos.sum(), mom.sum(), sat.sum())
         # the synthetic verdicts are random: a verdict disagrees with the three tests when they say otherwise
         ok = checked[checked["verified"] == True]  # noqa: E712
-        any_ok = ((ok["cl_ee_position_error"] > 0.01) | (ok["cl_h_comb_error"] > 0.01 * ok["h_r_norm"] + 1e-3)
-                  | (ok["cl_saturated_fraction"] > 0.05))
+        any_ok = (
+            (ok["cl_ee_position_error"] > 0.01)
+            | (ok["cl_h_comb_error"] > 0.01 * ok["h_r_norm"] + 1e-3)
+            | (ok["cl_saturated_fraction"] > 0.05)
+        )
         assert r["recomputed_disagrees"] == int((~(pos | mom | sat)).sum() + any_ok.sum())
 
 
@@ -174,10 +205,21 @@ def case_folder(tmp_path: Path) -> Path:
     from capdet_mc.campaign import store
     from capdet_mc.campaign.spec import campaign_from_dict
 
-    camp = campaign_from_dict({"name": "cases", "samples": 2, "sweep": {
-        "target.rate_deg_s": [1, 6],
-        "behaviour": [{"maneuver.strategy": "nowait"}, {"maneuver.strategy": "wait", "maneuver.wait_criterion": "u_m_f"},
-                      {"maneuver.strategy": "wait", "maneuver.wait_criterion": "search"}]}}, str(tmp_path / "cases.yaml"))
+    camp = campaign_from_dict(
+        {
+            "name": "cases",
+            "samples": 2,
+            "sweep": {
+                "target.rate_deg_s": [1, 6],
+                "behaviour": [
+                    {"maneuver.strategy": "nowait"},
+                    {"maneuver.strategy": "wait", "maneuver.wait_criterion": "u_m_f"},
+                    {"maneuver.strategy": "wait", "maneuver.wait_criterion": "search"},
+                ],
+            },
+        },
+        str(tmp_path / "cases.yaml"),
+    )
     out = tmp_path / "cases"
     store.init_output(out, camp)
     rows = _rows(camp, out)
@@ -224,8 +266,10 @@ def test_orbit_case_axis_folder(tmp_path: Path) -> None:
     from capdet_mc.campaign.spec import campaign_from_dict
     from capdet_mc.report.data import load_campaign
 
-    camp = campaign_from_dict({"name": "orb", "samples": 2, "sweep": {
-        "orbit": [{"verify.orbit": None}, {"verify.orbit.altitude_km": 500}]}}, str(tmp_path / "orb.yaml"))
+    camp = campaign_from_dict(
+        {"name": "orb", "samples": 2, "sweep": {"orbit": [{"verify.orbit": None}, {"verify.orbit.altitude_km": 500}]}},
+        str(tmp_path / "orb.yaml"),
+    )
     out = tmp_path / "orb"
     store.init_output(out, camp)
     store.write_part(out, sch.rows_to_table(_rows(camp, out)), 1)

@@ -33,16 +33,30 @@ CLI = str(Path(sys.executable).with_name("capdet-mc"))
 def columns(n: int) -> list[str]:
     """The trajectory columns a user reads, in their documented order."""
     xyz, xyzw = "xyz", "xyzw"
-    return (["t"] + [f"r0_{a}" for a in xyz] + [f"q0_{a}" for a in xyzw] + [f"v0_{a}" for a in xyz]
-            + [f"w0_{a}" for a in xyz] + [f"theta_{j}" for j in range(1, n + 1)]
-            + [f"dtheta_{j}" for j in range(1, n + 1)] + [f"rc_{a}" for a in xyz] + [f"vc_{a}" for a in xyz]
-            + [f"f0_{a}" for a in xyz] + [f"n0_{a}" for a in xyz] + [f"tau_{j}" for j in range(1, n + 1)]
-            + [f"qr_{a}" for a in xyzw] + [f"wr_{a}" for a in xyz] + ["ko_radius"])
+    return (
+        ["t"]
+        + [f"r0_{a}" for a in xyz]
+        + [f"q0_{a}" for a in xyzw]
+        + [f"v0_{a}" for a in xyz]
+        + [f"w0_{a}" for a in xyz]
+        + [f"theta_{j}" for j in range(1, n + 1)]
+        + [f"dtheta_{j}" for j in range(1, n + 1)]
+        + [f"rc_{a}" for a in xyz]
+        + [f"vc_{a}" for a in xyz]
+        + [f"f0_{a}" for a in xyz]
+        + [f"n0_{a}" for a in xyz]
+        + [f"tau_{j}" for j in range(1, n + 1)]
+        + [f"qr_{a}" for a in xyzw]
+        + [f"wr_{a}" for a in xyz]
+        + ["ko_radius"]
+    )
 
 
 def scenario(**extra):
-    return with_overrides(load_scenario(), {"target.rate_deg_s": RATE, "maneuver.seed": 0,
-                                            "guidance.step1.nodes": N_NODES, "guidance.step2.nodes": N_NODES, **extra})
+    return with_overrides(
+        load_scenario(),
+        {"target.rate_deg_s": RATE, "maneuver.seed": 0, "guidance.step1.nodes": N_NODES, "guidance.step2.nodes": N_NODES, **extra},
+    )
 
 
 def run_cli(*args, cwd=None):
@@ -104,8 +118,7 @@ def test_trajectory_table(which, request):
     for q in ("q0", "qr"):
         np.testing.assert_allclose(np.linalg.norm(tr[[f"{q}_{a}" for a in "xyzw"]].to_numpy(), axis=1), 1.0, atol=1e-9)
     # the URDF written is the model used (the shipped SC_3DoF)
-    assert (out / "chaser.urdf").read_bytes() == Path(__file__).parents[1].joinpath(
-        "capdet_mc", "data", "sc_3dof.urdf").read_bytes()
+    assert (out / "chaser.urdf").read_bytes() == Path(__file__).parents[1].joinpath("capdet_mc", "data", "sc_3dof.urdf").read_bytes()
 
 
 def test_summary_fields(cli_run):
@@ -156,13 +169,13 @@ def target_motion(q0, w0, t_end, inertia):
         q, wb = x[:4], x[4:]
         x_, y_, z_, w_ = q
         p, qq, r = wb
-        dq = 0.5 * np.array([w_ * p + y_ * r - z_ * qq, w_ * qq + z_ * p - x_ * r, w_ * r + x_ * qq - y_ * p,
-                             -x_ * p - y_ * qq - z_ * r])
+        dq = 0.5 * np.array([w_ * p + y_ * r - z_ * qq, w_ * qq + z_ * p - x_ * r, w_ * r + x_ * qq - y_ * p, -x_ * p - y_ * qq - z_ * r])
         return np.concatenate([dq, Ib_inv @ (-np.cross(wb, Ib @ wb))])
 
     R = Rotation.from_quat(q0).as_matrix()
-    sol = solve_ivp(rhs, (0.0, t_end), np.concatenate([q0, R.T @ np.asarray(w0)]), method="DOP853", rtol=1e-12,
-                    atol=1e-14, dense_output=True)
+    sol = solve_ivp(
+        rhs, (0.0, t_end), np.concatenate([q0, R.T @ np.asarray(w0)]), method="DOP853", rtol=1e-12, atol=1e-14, dense_output=True
+    )
     return sol.sol
 
 
@@ -201,8 +214,9 @@ def test_capture_rederived_from_files(cli_run):
     # the target at capture: the qr/wr columns equal an independent torque-free propagation of the summary's
     # initial state over t_start + t_f
     tg = s["target"]
-    sol = target_motion(np.array(tg["initial_attitude"]), np.array(tg["initial_angular_velocity"]),
-                        s["t_start"] + s["t_f"], tg["inertia_body"])
+    sol = target_motion(
+        np.array(tg["initial_attitude"]), np.array(tg["initial_angular_velocity"]), s["t_start"] + s["t_f"], tg["inertia_body"]
+    )
     x = sol(s["t_start"] + s["t_f"])
     q_r = x[:4] / np.linalg.norm(x[:4])
     R_r = Rotation.from_quat(q_r).as_matrix()
@@ -278,8 +292,7 @@ def test_kinematics_consistent_between_rows(cli_run):
     f = tr[[f"f0_{a}" for a in "xyz"]].to_numpy()
     k = t[1:] <= s["t_ps"] + 1e-12
     np.testing.assert_allclose((vc[1:] - vc[:-1])[k], (f[:-1] / m_c * dt[:, None])[k], atol=1e-8)
-    np.testing.assert_allclose((rc[1:] - rc[:-1])[k], (vc[:-1] * dt[:, None] + 0.5 * f[:-1] / m_c * dt[:, None] ** 2)[k],
-                               atol=1e-7)
+    np.testing.assert_allclose((rc[1:] - rc[:-1])[k], (vc[:-1] * dt[:, None] + 0.5 * f[:-1] / m_c * dt[:, None] ** 2)[k], atol=1e-7)
     n = len(s["joint_names"])
     th = tr[[f"theta_{j}" for j in range(1, n + 1)]].to_numpy()
     dth = tr[[f"dtheta_{j}" for j in range(1, n + 1)]].to_numpy()

@@ -22,9 +22,7 @@ RATE = np.deg2rad(10.0)  # Table 1's largest tumbling rate
 def test_table1_target(target):
     assert target.mass == 130.0
     assert np.allclose(target.inertia_body, np.diag([98.54, 54.84, 72.55]))
-    assert np.allclose(target.grapple_point_body, [0, 0, 1.0]) and np.allclose(
-        target.grapple_axis_body, [0, 0, 1.0]
-    )
+    assert np.allclose(target.grapple_point_body, [0, 0, 1.0]) and np.allclose(target.grapple_axis_body, [0, 0, 1.0])
     assert len(target.boxes) == 3
 
 
@@ -50,9 +48,7 @@ def test_torque_free_conservation(target, tumbling):
     q, w = tumbling.state(t)
     h0 = target.angular_momentum(tumbling.q_init, tumbling.w_init)
     e0 = target.kinetic_energy(tumbling.q_init, tumbling.w_init)
-    assert np.allclose(q[0], tumbling.q_init / np.linalg.norm(tumbling.q_init)) and np.allclose(
-        w[0], tumbling.w_init
-    )
+    assert np.allclose(q[0], tumbling.q_init / np.linalg.norm(tumbling.q_init)) and np.allclose(w[0], tumbling.w_init)
     for qk, wk in zip(q, w, strict=True):
         assert np.linalg.norm(target.angular_momentum(qk, wk) - h0) < 1e-9 * np.linalg.norm(h0)
         assert abs(target.kinetic_energy(qk, wk) - e0) < 1e-9 * e0
@@ -101,9 +97,7 @@ def test_euler_equations(target, tumbling):
     for t0 in (3.0, 150.0):
         q, w = tumbling.state(t0)
         R = cv.quat_to_matrix(q)
-        wb_dot = central_diff(
-            lambda h, t0=t0: cv.quat_to_matrix(tumbling.state(t0 + h)[0]).T @ tumbling.state(t0 + h)[1], 1e-4
-        )
+        wb_dot = central_diff(lambda h, t0=t0: cv.quat_to_matrix(tumbling.state(t0 + h)[0]).T @ tumbling.state(t0 + h)[1], 1e-4)
         wb = R.T @ w
         assert np.allclose(Ib @ wb_dot, -np.cross(wb, Ib @ wb), atol=1e-9)
 

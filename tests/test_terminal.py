@@ -106,8 +106,9 @@ def test_capture_detumble_cancels_the_target_momentum(chaser, target, geom, form
     assert abs(k["vcom"] @ k["com"]) <= 1e-9 * np.linalg.norm(k["com"]) * max(np.linalg.norm(k["vcom"]), 1e-300)
 
 
-@pytest.mark.parametrize("kind,formulation", [("capture_detumble", "paper"), ("capture_detumble", "exact_linear"),
-                                              ("capture_only", "paper")])
+@pytest.mark.parametrize(
+    "kind,formulation", [("capture_detumble", "paper"), ("capture_detumble", "exact_linear"), ("capture_only", "paper")]
+)
 @pytest.mark.parametrize("i,rate_deg", list(enumerate(RATES_DEG))[::3])
 def test_end_effector_at_fixture_and_com_on_approach_axis(chaser, target, geom, kind, formulation, i, rate_deg):
     q_r, w_r = target_case(i, rate_deg)
@@ -204,8 +205,9 @@ def test_phi_minimises_joint_rate_over_the_grid(chaser, target, geom, formulatio
     data = chaser.new_data()
     ts = select_terminal(chaser, data, target, geom, q_r, w_r, "capture_detumble", formulation, samples, Q_INIT)
     grid = np.linspace(-np.pi, np.pi, samples, endpoint=False)
-    vals = np.array([np.linalg.norm(terminal_state(chaser, data, target, geom, q_r, w_r, "capture_detumble",
-                                                   formulation, p).u_m) for p in grid])
+    vals = np.array(
+        [np.linalg.norm(terminal_state(chaser, data, target, geom, q_r, w_r, "capture_detumble", formulation, p).u_m) for p in grid]
+    )
     best = np.linalg.norm(ts.u_m)
     assert best <= vals.min() * (1 + 1e-12)
     # a (refined) local minimum: no better value a little to either side
@@ -231,15 +233,15 @@ def test_phi_scan_by_equivariance_equals_one_solve_per_attitude(chaser, target, 
         q_r, w_r = target_case(i, rate_deg)
         phis = np.random.default_rng(i).uniform(-np.pi, np.pi, 9)
         fast = _joint_rate_scan(chaser, target, geom, q_r, w_r, formulation)(phis)
-        full = [np.linalg.norm(terminal_state(chaser, data, target, geom, q_r, w_r, "capture_detumble", formulation,
-                                              p).u_m) for p in phis]
+        full = [np.linalg.norm(terminal_state(chaser, data, target, geom, q_r, w_r, "capture_detumble", formulation, p).u_m) for p in phis]
         np.testing.assert_allclose(fast, full, rtol=1e-10)
         assert np.ptp(full) > 1e-3  # phi matters, so the check has teeth
 
 
 # --------------------------------------------------------------------------- rate 0
-@pytest.mark.parametrize("kind,formulation", [("capture_detumble", "paper"), ("capture_detumble", "exact_linear"),
-                                              ("capture_only", "paper")])
+@pytest.mark.parametrize(
+    "kind,formulation", [("capture_detumble", "paper"), ("capture_detumble", "exact_linear"), ("capture_only", "paper")]
+)
 def test_rate_zero_gives_a_chaser_at_rest(chaser, target, geom, kind, formulation):
     q_r, w_r = random_initial_state(2019, 42, 0.0)
     assert np.all(w_r == 0.0)
@@ -261,11 +263,12 @@ def test_aligned_phi_brings_the_base_axis_closest_to_the_direction(chaser, targe
     q_r, w_r = target_case(i, 4.0)
     b = np.array([1.0, 0.0, 0.0])
     n = Rotation.random(random_state=i).apply([0.0, 0.0, 1.0])
-    ts = select_terminal(chaser, chaser.new_data(), target, geom, q_r, w_r, "capture_detumble", "paper", PHI_SAMPLES,
-                         Q_INIT, align=(b, n))
+    ts = select_terminal(chaser, chaser.new_data(), target, geom, q_r, w_r, "capture_detumble", "paper", PHI_SAMPLES, Q_INIT, align=(b, n))
     best = Rotation.from_quat(ts.q0).apply(b) @ n
-    grid = [terminal_state(chaser, chaser.new_data(), target, geom, q_r, w_r, "capture_detumble", "paper", phi)
-            for phi in np.linspace(-np.pi, np.pi, 721)]
+    grid = [
+        terminal_state(chaser, chaser.new_data(), target, geom, q_r, w_r, "capture_detumble", "paper", phi)
+        for phi in np.linspace(-np.pi, np.pi, 721)
+    ]
     assert best >= max(Rotation.from_quat(g.q0).apply(b) @ n for g in grid) - 1e-9
     k = pin_kinematics(chaser, ts)
     np.testing.assert_allclose(k["r_e"], Rotation.from_quat(q_r).apply(target.grapple_point_body), atol=1e-9)

@@ -35,8 +35,16 @@ Array = NDArray[np.float64]
 def build_case(rate_deg: float, nodes: int, seed: int = 0, sample: int = 0, overrides: dict | None = None) -> dict:
     """Problem 1 as the pipeline builds it (pipeline.step1_problem), with what produced it: scenario, problem,
     chaser, terminal state, target motion, t_start, pre-set profile, R_KO."""
-    sc = with_overrides(load_scenario(), {"target.rate_deg_s": rate_deg, "guidance.step1.nodes": nodes,
-                                          "maneuver.seed": seed, "maneuver.sample": sample, **(overrides or {})})
+    sc = with_overrides(
+        load_scenario(),
+        {
+            "target.rate_deg_s": rate_deg,
+            "guidance.step1.nodes": nodes,
+            "maneuver.seed": seed,
+            "maneuver.sample": sample,
+            **(overrides or {}),
+        },
+    )
     chaser, r_ko = build_chaser(sc)
     target = TargetModel.from_config(sc.target)
     q_init, w_init = initial_state(sc.target, seed, sample)
@@ -82,8 +90,7 @@ def min_energy_forces(x0, xf, t, mass):
     dt = t[1] - t[0]
     T = t[-1]
     # x_N = x_0 + [v0 T; 0] + sum_k M_k f_k with M_k = [dt (T - t_{k+1}) + dt^2/2; dt] / m (per axis)
-    M = np.array([[(dt * (T - t[k + 1]) + 0.5 * dt * dt) / mass for k in range(N - 1)],
-                  [dt / mass for _ in range(N - 1)]])
+    M = np.array([[(dt * (T - t[k + 1]) + 0.5 * dt * dt) / mass for k in range(N - 1)], [dt / mass for _ in range(N - 1)]])
     rhs_r = xf[:3] - x0[:3] - x0[3:] * T
     rhs_v = xf[3:] - x0[3:]
     f = np.zeros((N - 1, 3))
@@ -139,8 +146,13 @@ def test_without_obstacle_the_solution_is_the_minimum_energy_transfer(paper41):
     """A target far away (a tiny box 1 km off): the seed clears the keep-out and must be the global
     least-energy transfer of the double integrator, which has a closed form."""
     sc, prob, chaser, term, _ = paper41
-    far = TargetModel(prob.target.mass, prob.target.inertia_body, prob.target.grapple_point_body,
-                      prob.target.grapple_axis_body, (Box(np.array([1000.0, 0, 0]), np.full(3, 0.1), np.eye(3)),))
+    far = TargetModel(
+        prob.target.mass,
+        prob.target.inertia_body,
+        prob.target.grapple_point_body,
+        prob.target.grapple_axis_body,
+        (Box(np.array([1000.0, 0, 0]), np.full(3, 0.1), np.eye(3)),),
+    )
     p = dataclasses.replace(prob, target=far)
     res = solve_translation(p, sc.guidance.step1, "clarabel")
     assert res.status == "optimal" and res.iterations == 1
@@ -284,8 +296,7 @@ def test_chord_bound_keeps_every_path_point_out():
     rng = np.random.default_rng(53)
     checked = tight = 0
     for _ in range(600):
-        boxes = tuple(Box(rng.uniform(-1, 1, 3), rng.uniform(0.1, 1.0, 3), Rotation.random(random_state=rng).as_matrix())
-                      for _ in range(3))
+        boxes = tuple(Box(rng.uniform(-1, 1, 3), rng.uniform(0.1, 1.0, 3), Rotation.random(random_state=rng).as_matrix()) for _ in range(3))
         tgt = TargetModel(1.0, np.eye(3), np.zeros(3), np.array([0.0, 0.0, 1.0]), boxes)
         a, b = rng.uniform(-4, 4, (2, 3))
         L = float(np.linalg.norm(b - a))
@@ -312,8 +323,9 @@ def test_chord_inflation_of_a_known_motion():
     deviates by |a| h^2 / 8 (at mid-time); delta = sqrt((R + e)^2 + L^2 / 4) - R, none on the capture interval."""
     t_n = np.linspace(0.0, 10.0, 11)
     R0 = 1.7
-    sched = KeepoutSchedule.build(t_n, 100.0, lambda t: np.full(len(t), R0),
-                                  lambda t: np.broadcast_to(np.eye(3), (len(t), 3, 3)).copy(), "continuous", 3)
+    sched = KeepoutSchedule.build(
+        t_n, 100.0, lambda t: np.full(len(t), R0), lambda t: np.broadcast_to(np.eye(3), (len(t), 3, 3)).copy(), "continuous", 3
+    )
     mass = 2.0
     f = np.tile([0.3, -0.2, 0.1], (10, 1))
     v0 = np.array([0.4, 0.1, -0.3])

@@ -24,8 +24,15 @@ from capdet_mc.maneuver.solve import solve_maneuver
 from capdet_mc.model.target import TargetModel, TargetMotion, initial_state
 
 CLI = str(Path(sys.executable).with_name("capdet-mc"))
-BASE = {"target.rate_deg_s": 7.0, "maneuver.seed": 2019, "maneuver.t_f": 90.0, "guidance.step1.nodes": 41,
-        "guidance.step2.nodes": 41, "guidance.wait.samples": 13, "verify.forward_simulation": False}
+BASE = {
+    "target.rate_deg_s": 7.0,
+    "maneuver.seed": 2019,
+    "maneuver.t_f": 90.0,
+    "guidance.step1.nodes": 41,
+    "guidance.step2.nodes": 41,
+    "guidance.wait.samples": 13,
+    "verify.forward_simulation": False,
+}
 
 
 @pytest.fixture(autouse=True)
@@ -108,8 +115,9 @@ def test_no_solving_start_time_is_infeasible_at_the_last_candidates_step():
 
 
 def test_min_cost_takes_the_cheapest_feasible_start_time():
-    s = solve_maneuver(scenario(1, **{"maneuver.strategy": "wait", "guidance.wait.select": "min_cost",
-                                      "guidance.wait.max_attempts": 3})).summary
+    s = solve_maneuver(
+        scenario(1, **{"maneuver.strategy": "wait", "guidance.wait.select": "min_cost", "guidance.wait.max_attempts": 3})
+    ).summary
     assert s.status == "feasible" and s.wait is not None and len(s.wait.candidates) == 3
     feasible = [c for c in s.wait.candidates if c.status == "feasible"]
     assert len(feasible) >= 2
@@ -156,8 +164,7 @@ def test_the_ranking_proxy_is_eq_23():
 
 @pytest.mark.parametrize(("option", "value"), [("--wait-criterion", "bogus"), ("--wait-attempts", "0")])
 def test_bad_wait_options_are_one_line_exit_2(option, value, tmp_path):
-    proc = subprocess.run([CLI, "solve", option, value, "--out", str(tmp_path / "o")], capture_output=True, text=True,
-                          timeout=120)
+    proc = subprocess.run([CLI, "solve", option, value, "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and option in lines[0] and "Traceback" not in proc.stderr

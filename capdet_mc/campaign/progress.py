@@ -58,8 +58,7 @@ class ProgressReporter:
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
         pct = 100.0 * self.done / self.total if self.total else 100.0
         return (
-            f"{self.title}: {self.done}/{self.total} ({pct:.1f}%) {rate:.2f} jobs/s "
-            f"elapsed {hms(el)} ETA {hms(eta)} {self._counts_text()}"
+            f"{self.title}: {self.done}/{self.total} ({pct:.1f}%) {rate:.2f} jobs/s elapsed {hms(el)} ETA {hms(eta)} {self._counts_text()}"
         ).rstrip()
 
     def start(self) -> None:

@@ -51,8 +51,14 @@ def run_job(jp: JobProcess, payload: dict[str, Any]) -> dict[str, Any]:
     except Exception as e:  # noqa: BLE001 - e.g. the solver process could not start
         kind, data = "error", f"{type(e).__name__}: {e}"
     if kind == "result":
-        row.update(solver_cpu_time=data["cpu_seconds"], solver_rss_mb=data["rss_mb"], solver_peak_rss_mb=data["peak_rss_mb"],
-                   solver_process_jobs=jp.jobs, solver_pid=jp.info["pid"], code_version=jp.info["code_version"])  # the code that solved
+        row.update(
+            solver_cpu_time=data["cpu_seconds"],
+            solver_rss_mb=data["rss_mb"],
+            solver_peak_rss_mb=data["peak_rss_mb"],
+            solver_process_jobs=jp.jobs,
+            solver_pid=jp.info["pid"],
+            code_version=jp.info["code_version"],
+        )  # the code that solved
         if data["ok"] and "row" in data:  # an experiment run: its columns come from the job itself
             row.update(data["row"])
         elif data["ok"]:
@@ -85,8 +91,13 @@ def run_on_dask_worker(payload: dict[str, Any]) -> list[dict[str, Any]]:
     return run_task(_DASK_THREAD.jp, payload)
 
 
-def in_flight(submit: Callable[[dict[str, Any]], Any], wait_first: Callable[[list[Any]], Any], payloads: Iterable[dict[str, Any]],
-              limit: int, lost: tuple[type[BaseException], ...] = ()) -> Iterator[dict[str, Any]]:
+def in_flight(
+    submit: Callable[[dict[str, Any]], Any],
+    wait_first: Callable[[list[Any]], Any],
+    payloads: Iterable[dict[str, Any]],
+    limit: int,
+    lost: tuple[type[BaseException], ...] = (),
+) -> Iterator[dict[str, Any]]:
     """Rows of ``payloads`` (tasks: see :func:`run_task`; a future's result is the list of its rows) in completion
     order, at most ``limit`` tasks submitted at a time. ``wait_first(futures)`` returns (done, not done); a future
     that raises one of ``lost`` gives a ``crashed`` row for each of its jobs."""
@@ -103,9 +114,14 @@ def in_flight(submit: Callable[[dict[str, Any]], Any], wait_first: Callable[[lis
             try:
                 rows = f.result()
             except lost as e:
-                rows = [sch.finish_row(sch.failure_row(dict(m["row"]), "crashed",
-                                                       f"the worker died while running this job ({type(e).__name__})"),
-                                       host=socket.gethostname(), wall_time=float("nan")) for m in _members(p)]
+                rows = [
+                    sch.finish_row(
+                        sch.failure_row(dict(m["row"]), "crashed", f"the worker died while running this job ({type(e).__name__})"),
+                        host=socket.gethostname(),
+                        wall_time=float("nan"),
+                    )
+                    for m in _members(p)
+                ]
             yield from rows
             nxt = next(todo, None)
             if nxt is not None:
@@ -210,8 +226,19 @@ class CampaignRunner:
             return {**p, "fault": fault_for(job.key, self.faults), "time_limit": self.time_limit, "max_jobs": self.max_jobs_per_process}
         sc = self.campaign.scenario(job)
         q, w = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
-        row = sch.base_row(key=job.key, campaign=self.campaign.name, cell=job.cell, axes=job.axes, scenario=sc, sample=job.sample,
-                           seed=sc.maneuver.seed, target_q=q, target_w=w, code_version=self._code_version, attempt=attempt)
+        row = sch.base_row(
+            key=job.key,
+            campaign=self.campaign.name,
+            cell=job.cell,
+            axes=job.axes,
+            scenario=sc,
+            sample=job.sample,
+            seed=sc.maneuver.seed,
+            target_q=q,
+            target_w=w,
+            code_version=self._code_version,
+            attempt=attempt,
+        )
         return {
             "key": job.key,
             "row": row,

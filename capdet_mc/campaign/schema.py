@@ -102,6 +102,7 @@ _S = pa.string()
 _I = pa.int32()
 _L = pa.int64()
 
+
 def _fields(kind: pa.DataType, *names: str) -> list[pa.Field]:
     return [pa.field(n, kind) for n in names]
 
@@ -109,53 +110,136 @@ def _fields(kind: pa.DataType, *names: str) -> list[pa.Field]:
 SCHEMA = pa.schema(
     [
         # identity and cell axes
-        pa.field("key", _S, nullable=False), *_fields(_S, "campaign", "cell"), *_fields(_F, "t_f", "rate_deg_s"),
-        *_fields(_S, "strategy", "wait_criterion", "maneuver", "backend", "terminal_velocity"), *_fields(_L, "sample", "seed"),
+        pa.field("key", _S, nullable=False),
+        *_fields(_S, "campaign", "cell"),
+        *_fields(_F, "t_f", "rate_deg_s"),
+        *_fields(_S, "strategy", "wait_criterion", "maneuver", "backend", "terminal_velocity"),
+        *_fields(_L, "sample", "seed"),
         pa.field("axes_json", _S),
         # target initial state (t = 0, start of the capture window)
         *_fields(_F, "target_q_x", "target_q_y", "target_q_z", "target_q_w", "target_w_x", "target_w_y", "target_w_z"),
         # outcome
-        pa.field("status", _S, nullable=False), pa.field("failed_step", _S), *_fields(_F, "t_start", "t_ps", "phi"),
-        pa.field("wait_attempts", _I), pa.field("wait_window", _F), pa.field("wait_json", _S),
-        *_fields(_S, "step1_status", "step2_status"), *_fields(_F, "step1_cost", "step2_cost"),
-        *_fields(_I, "step1_iterations", "step2_iterations"), *_fields(pa.list_(_F), "step1_cost_history", "step2_cost_history"),
+        pa.field("status", _S, nullable=False),
+        pa.field("failed_step", _S),
+        *_fields(_F, "t_start", "t_ps", "phi"),
+        pa.field("wait_attempts", _I),
+        pa.field("wait_window", _F),
+        pa.field("wait_json", _S),
+        *_fields(_S, "step1_status", "step2_status"),
+        *_fields(_F, "step1_cost", "step2_cost"),
+        *_fields(_I, "step1_iterations", "step2_iterations"),
+        *_fields(pa.list_(_F), "step1_cost_history", "step2_cost_history"),
         # capture quantities
-        *_fields(_F, "u_m_f_norm", "contact_linear_mismatch", "contact_angular_mismatch", "h_r_norm", "h_r_normalized", "h_comb_norm",
-                 "v_c_f_norm"),
+        *_fields(
+            _F,
+            "u_m_f_norm",
+            "contact_linear_mismatch",
+            "contact_angular_mismatch",
+            "h_r_norm",
+            "h_r_normalized",
+            "h_comb_norm",
+            "v_c_f_norm",
+        ),
         # forward-simulation verification
-        *_fields(_F, "sim_ee_position_error", "sim_ee_velocity_error", "sim_ee_angular_velocity_error", "sim_h_comb_norm",
-            "sim_com_position_error", "sim_com_velocity_error", "sim_base_attitude_error", "sim_joint_error"),
+        *_fields(
+            _F,
+            "sim_ee_position_error",
+            "sim_ee_velocity_error",
+            "sim_ee_angular_velocity_error",
+            "sim_h_comb_norm",
+            "sim_com_position_error",
+            "sim_com_velocity_error",
+            "sim_base_attitude_error",
+            "sim_joint_error",
+        ),
         # closed-loop (computed-torque tracking) verification, when the solver ran it
-        *_fields(_F, "cl_ee_position_error", "cl_ee_velocity_error", "cl_ee_angular_velocity_error", "cl_h_comb_norm",
-            "cl_com_position_error", "cl_peak_control_fraction", "cl_saturated_fraction", "cl_h_comb_error"),
-        pa.field("verified", pa.bool_()), pa.field("step2_trust_region_widenings", _I),
+        *_fields(
+            _F,
+            "cl_ee_position_error",
+            "cl_ee_velocity_error",
+            "cl_ee_angular_velocity_error",
+            "cl_h_comb_norm",
+            "cl_com_position_error",
+            "cl_peak_control_fraction",
+            "cl_saturated_fraction",
+            "cl_h_comb_error",
+        ),
+        pa.field("verified", pa.bool_()),
+        pa.field("step2_trust_region_widenings", _I),
         *_fields(_F, "step2_dynamics_residual", "step2_momentum_residual", "step2_momentum_residual_rel"),
         # post-capture simulation (grasp, deceleration, drift), when the solver ran it
         pa.field("pc_start", _S),
-        *_fields(_F, "pc_grasp_force_peak", "pc_grasp_torque_peak", "pc_grasp_force_decel", "pc_grasp_torque_decel",
-                 "pc_joint_torque_ratio", "pc_joint_torque_decel_ratio"),
+        *_fields(
+            _F,
+            "pc_grasp_force_peak",
+            "pc_grasp_torque_peak",
+            "pc_grasp_force_decel",
+            "pc_grasp_torque_decel",
+            "pc_joint_torque_ratio",
+            "pc_joint_torque_decel_ratio",
+        ),
         pa.field("pc_joint_torque_peak", pa.list_(_F)),
-        *_fields(_F, "pc_combined_rate_deg_s", "pc_combined_rate_rel", "pc_relative_rate", "pc_joint_angle_margin",
-                 "pc_momentum_error", "pc_contact_linear_mismatch", "pc_contact_angular_mismatch"),
+        *_fields(
+            _F,
+            "pc_combined_rate_deg_s",
+            "pc_combined_rate_rel",
+            "pc_relative_rate",
+            "pc_joint_angle_margin",
+            "pc_momentum_error",
+            "pc_contact_linear_mismatch",
+            "pc_contact_angular_mismatch",
+        ),
         pa.field("pc_json", _S),
         # keep-out between the nodes (Step 1) and the disturbance budget (assumption A.2)
         *_fields(_F, "step1_keepout_intrusion", "budget_cw_500km", "budget_cw_geo", "budget_tidal_500km", "budget_drag"),
         # the solver's capture and verification blocks verbatim (JSON), for anything not a column
         *_fields(_S, "capture_json", "verification_json"),
         # closed-loop experiment runs (kind: experiment), null for maneuver jobs
-        *_fields(_S, "testbed", "exp_status"), pa.field("captured", pa.bool_()),
-        *_fields(_F, "trigger_time", "capture_time", "ee_error_at_capture", "grasp_force_peak", "grasp_torque_peak",
-                 "target_initial_rate_deg_s", "combined_rate_deg_s", "combined_rate_rel", "replan_time_median", "replan_time_max",
-                 "keepout_min", "keepout_preset_min", "joint_limit_min"),
-        *_fields(_I, "replans", "replans_used"), pa.field("exp_json", _S),
+        *_fields(_S, "testbed", "exp_status"),
+        pa.field("captured", pa.bool_()),
+        *_fields(
+            _F,
+            "trigger_time",
+            "capture_time",
+            "ee_error_at_capture",
+            "grasp_force_peak",
+            "grasp_torque_peak",
+            "target_initial_rate_deg_s",
+            "combined_rate_deg_s",
+            "combined_rate_rel",
+            "replan_time_median",
+            "replan_time_max",
+            "keepout_min",
+            "keepout_preset_min",
+            "joint_limit_min",
+        ),
+        *_fields(_I, "replans", "replans_used"),
+        pa.field("exp_json", _S),
         # timings, s
-        *_fields(_F, "step1_solve_time", "step2_solve_time", "step1_solver_time", "step2_solver_time", "terminal_time", "preset_time",
-            "verify_time", "post_capture_time", "total_time", "wall_time", "solver_cpu_time"),
+        *_fields(
+            _F,
+            "step1_solve_time",
+            "step2_solve_time",
+            "step1_solver_time",
+            "step2_solver_time",
+            "terminal_time",
+            "preset_time",
+            "verify_time",
+            "post_capture_time",
+            "total_time",
+            "wall_time",
+            "solver_cpu_time",
+        ),
         # resources of the solver process that ran the job (benchmarks: memory must stay flat)
-        *_fields(_F, "solver_rss_mb", "solver_peak_rss_mb"), pa.field("solver_process_jobs", _I), pa.field("solver_pid", _L),
+        *_fields(_F, "solver_rss_mb", "solver_peak_rss_mb"),
+        pa.field("solver_process_jobs", _I),
+        pa.field("solver_pid", _L),
         # provenance
-        *_fields(_S, "message", "host", "code_version"), pa.field("attempt", _I), pa.field("finished_at", pa.timestamp("ms", tz="UTC")),
-        pa.field("summary_schema_version", _I), pa.field("schema_version", _I, nullable=False),
+        *_fields(_S, "message", "host", "code_version"),
+        pa.field("attempt", _I),
+        pa.field("finished_at", pa.timestamp("ms", tz="UTC")),
+        pa.field("summary_schema_version", _I),
+        pa.field("schema_version", _I, nullable=False),
     ],
     metadata={"capdet_mc.schema_version": str(SCHEMA_VERSION)},
 )
@@ -242,9 +326,18 @@ def base_row(
     return row
 
 
-_VERIFICATION_COLUMNS = ("ee_position_error", "ee_velocity_error", "ee_angular_velocity_error", "com_position_error",
-                         "com_velocity_error", "base_attitude_error", "joint_error", "h_comb_error",
-                         "peak_control_fraction", "saturated_fraction")
+_VERIFICATION_COLUMNS = (
+    "ee_position_error",
+    "ee_velocity_error",
+    "ee_angular_velocity_error",
+    "com_position_error",
+    "com_velocity_error",
+    "base_attitude_error",
+    "joint_error",
+    "h_comb_error",
+    "peak_control_fraction",
+    "saturated_fraction",
+)
 
 
 def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
@@ -270,8 +363,15 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
     row["step2_momentum_residual_rel"] = s2.momentum_residual_rel
     cap = summary.capture
     if cap is not None:
-        for col in ("u_m_f_norm", "contact_linear_mismatch", "contact_angular_mismatch", "h_r_norm", "h_r_normalized",
-                    "h_comb_norm", "phi"):
+        for col in (
+            "u_m_f_norm",
+            "contact_linear_mismatch",
+            "contact_angular_mismatch",
+            "h_r_norm",
+            "h_r_normalized",
+            "h_comb_norm",
+            "phi",
+        ):
             row[col] = getattr(cap, col)
         row["v_c_f_norm"] = float(np.linalg.norm(cap.v_c_f))
         row["capture_json"] = cap.model_dump_json()
@@ -297,9 +397,18 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
     pc = summary.post_capture
     if pc is not None:
         row["pc_start"] = pc.start
-        for col in ("grasp_force_peak", "grasp_torque_peak", "grasp_force_decel", "grasp_torque_decel", "combined_rate_deg_s",
-                    "relative_rate", "joint_angle_margin", "momentum_error", "contact_linear_mismatch",
-                    "contact_angular_mismatch"):
+        for col in (
+            "grasp_force_peak",
+            "grasp_torque_peak",
+            "grasp_force_decel",
+            "grasp_torque_decel",
+            "combined_rate_deg_s",
+            "relative_rate",
+            "joint_angle_margin",
+            "momentum_error",
+            "contact_linear_mismatch",
+            "contact_angular_mismatch",
+        ):
             row[f"pc_{col}"] = getattr(pc, col)
         row["pc_joint_torque_ratio"] = pc.joint_torque_limit_ratio
         row["pc_joint_torque_decel_ratio"] = pc.joint_torque_decel_ratio

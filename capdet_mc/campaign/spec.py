@@ -109,8 +109,10 @@ class CampaignFile(_Strict):
     name: str
     description: str = ""
     kind: Literal["maneuver", "experiment"] = Field(
-        "maneuver", description="jobs are maneuvers (a scenario each) or closed-loop experiment runs "
-        "(capdet_mc.experiment.campaign: base_experiment, axes over its fields, a run per sample)")
+        "maneuver",
+        description="jobs are maneuvers (a scenario each) or closed-loop experiment runs "
+        "(capdet_mc.experiment.campaign: base_experiment, axes over its fields, a run per sample)",
+    )
     base_scenario: str | None = None
     base_experiment: str | None = Field(None, description="kind experiment: the experiment YAML (default: the POSEIDYN testbed)")
     overrides: dict[str, Any] = Field(default_factory=dict)
@@ -225,8 +227,9 @@ class Axis:
 class Campaign:
     """A validated campaign: base scenario, axes, samples; expands to jobs (lazily)."""
 
-    def __init__(self, cfg: CampaignFile, source: str, base: Scenario, axes: list[Axis], raw: dict[str, Any] | None = None,
-                 base_raw: Any = None) -> None:
+    def __init__(
+        self, cfg: CampaignFile, source: str, base: Scenario, axes: list[Axis], raw: dict[str, Any] | None = None, base_raw: Any = None
+    ) -> None:
         self.cfg = cfg
         self.source = source
         self.base = base

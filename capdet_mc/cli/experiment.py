@@ -31,8 +31,9 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path, typer.Option("--out", help="output folder")] = Path("results/experiment"),
         maneuver: Annotated[str, typer.Option("--maneuver", help="capture_detumble | capture_only")] = "capture_detumble",
         figures: Annotated[bool, typer.Option("--figures/--no-figures", help="draw Figs. 13-18 and experiment.md")] = True,
-        comparison: Annotated[bool, typer.Option("--comparison/--no-comparison",
-                                                 help="also fly run 0 with the other maneuver kind (Fig. 16)")] = True,
+        comparison: Annotated[
+            bool, typer.Option("--comparison/--no-comparison", help="also fly run 0 with the other maneuver kind (Fig. 16)")
+        ] = True,
     ) -> None:
         """Closed-loop runs of the air-bearing experiment: navigation, re-planning every 10 s, tracking, capture."""
         from ..experiment.run import prepare, run_experiment
@@ -40,11 +41,12 @@ def register(app: typer.Typer) -> None:
         tic = time.perf_counter()
         cfg = prepare(config, runs, seed, maneuver)
         typer.echo(f"experiment {cfg.name} ({cfg.testbed}): {runs} run(s) of {maneuver}, seed {seed} -> {out}")
-        doc = run_experiment(cfg, runs, seed, out, maneuver, figures=figures, comparison=comparison,
-                             progress=lambda line: typer.echo(line))
+        doc = run_experiment(cfg, runs, seed, out, maneuver, figures=figures, comparison=comparison, progress=lambda line: typer.echo(line))
         n = len(doc["runs"])
         det = sum(1 for r in doc["runs"] if r.get("captured") and (r.get("combined_rate_rel") or 1.0) < 0.1)
-        typer.echo(f"{doc['name']}: captured {doc['captured']} of {n}; combined rate below 10 % of the target's in {det} of {n}; "
-                   f"{time.perf_counter() - tic:.0f} s; files in {out}")
+        typer.echo(
+            f"{doc['name']}: captured {doc['captured']} of {n}; combined rate below 10 % of the target's in {det} of {n}; "
+            f"{time.perf_counter() - tic:.0f} s; files in {out}"
+        )
         if any(r["status"] == "error" for r in doc["runs"]):
             raise typer.Exit(1)

@@ -49,9 +49,7 @@ def register(app: typer.Typer) -> None:
     def show_cmd(
         solve_dir: Path = typer.Argument(..., help="folder written by 'capdet-mc solve --out'"),
         out: Path | None = typer.Option(None, "--out", help="output folder (default: SOLVE_DIR/show)"),
-        animation: bool = typer.Option(
-            True, "--animation/--no-animation", help="also write the GIF (or MP4) animation"
-        ),
+        animation: bool = typer.Option(True, "--animation/--no-animation", help="also write the GIF (or MP4) animation"),
         seconds: float = typer.Option(10.0, "--seconds", min=1.0, max=120.0, help="animation length, s"),
     ) -> None:
         """Pictures of one maneuver: 3-D path around the tumbling target, time histories, momenta, animation."""

@@ -16,11 +16,19 @@ if TYPE_CHECKING:
 
 
 #: option -> the scenario field it overrides
-OPTIONS = {"--rate-deg-s": "target.rate_deg_s", "--t-f": "maneuver.t_f", "--seed": "maneuver.seed",
-           "--sample": "maneuver.sample", "--strategy": "maneuver.strategy",
-           "--wait-criterion": "maneuver.wait_criterion", "--wait-attempts": "guidance.wait.max_attempts",
-           "--maneuver": "maneuver.kind", "--terminal-velocity": "maneuver.terminal_velocity",
-           "--backend": "guidance.backend", "--nodes": "guidance.step1.nodes"}
+OPTIONS = {
+    "--rate-deg-s": "target.rate_deg_s",
+    "--t-f": "maneuver.t_f",
+    "--seed": "maneuver.seed",
+    "--sample": "maneuver.sample",
+    "--strategy": "maneuver.strategy",
+    "--wait-criterion": "maneuver.wait_criterion",
+    "--wait-attempts": "guidance.wait.max_attempts",
+    "--maneuver": "maneuver.kind",
+    "--terminal-velocity": "maneuver.terminal_velocity",
+    "--backend": "guidance.backend",
+    "--nodes": "guidance.step1.nodes",
+}
 
 
 def apply_options(sc: Scenario, values: dict[str, Any], no_verify: bool, no_post_capture: bool = False) -> Scenario:
@@ -46,7 +54,6 @@ def apply_options(sc: Scenario, values: dict[str, Any], no_verify: bool, no_post
 
 def register(app: typer.Typer) -> None:
 
-
     @app.command("solve")
     @guarded
     def solve_cmd(
@@ -64,18 +71,33 @@ def register(app: typer.Typer) -> None:
         backend: str | None = typer.Option(None, "--backend", help="clarabel | osqp | ipopt"),
         nodes: int | None = typer.Option(None, "--nodes", help="N1 = N2 (default 101)"),
         no_verify: bool = typer.Option(False, "--no-verify", help="skip the forward simulation"),
-        no_post_capture: bool = typer.Option(False, "--no-post-capture",
-                                             help="skip the simulation of the grasp, the deceleration and the drift"),
+        no_post_capture: bool = typer.Option(
+            False, "--no-post-capture", help="skip the simulation of the grasp, the deceleration and the drift"
+        ),
     ) -> None:
         """Solve one capture-and-detumble maneuver and write files from which it can be re-derived."""
         from ..config import load_scenario
         from ..maneuver.outputs import write_outputs
         from ..maneuver.solve import solve_maneuver
 
-        sc = apply_options(load_scenario(scenario), {
-            "--rate-deg-s": rate_deg_s, "--t-f": t_f, "--seed": seed, "--sample": sample, "--strategy": strategy,
-            "--wait-criterion": wait_criterion, "--wait-attempts": wait_attempts, "--maneuver": maneuver,
-            "--terminal-velocity": terminal_velocity, "--backend": backend, "--nodes": nodes}, no_verify, no_post_capture)
+        sc = apply_options(
+            load_scenario(scenario),
+            {
+                "--rate-deg-s": rate_deg_s,
+                "--t-f": t_f,
+                "--seed": seed,
+                "--sample": sample,
+                "--strategy": strategy,
+                "--wait-criterion": wait_criterion,
+                "--wait-attempts": wait_attempts,
+                "--maneuver": maneuver,
+                "--terminal-velocity": terminal_velocity,
+                "--backend": backend,
+                "--nodes": nodes,
+            },
+            no_verify,
+            no_post_capture,
+        )
         from ..guidance.pipeline import build_chaser
 
         build_chaser(sc)  # bad URDF / limits -> ConfigError before any work
@@ -92,8 +114,7 @@ def _print_summary(s: Summary, out: Path) -> None:
 
     con = Console()
     color = {"feasible": "green", "infeasible": "yellow", "not_converged": "yellow"}.get(s.status, "red")
-    con.print(f"[bold {color}]{s.status}[/]" + (f" at {s.failed_step}" if s.failed_step else "")
-              + (f": {s.message}" if s.message else ""))
+    con.print(f"[bold {color}]{s.status}[/]" + (f" at {s.failed_step}" if s.failed_step else "") + (f": {s.message}" if s.message else ""))
     tab = Table(show_header=False, box=None)
     tab.add_row("maneuver", f"{s.maneuver} / {s.strategy} / {s.terminal_velocity} / {s.backend}")
     tab.add_row("rate, t_f", f"{s.rate_deg_s:g} deg/s, {s.t_f:g} s (start after {s.t_start or 0:.1f} s)")
@@ -101,8 +122,9 @@ def _print_summary(s: Summary, out: Path) -> None:
     if cap is not None:
         tab.add_row("|u_m^f|", f"{cap.u_m_f_norm:.4f} rad/s")
         tab.add_row("|h_r| -> |h_comb|", f"{cap.h_r_norm:.3f} -> {cap.h_comb_norm:.2e} N m s")
-        tab.add_row("contact mismatch", f"{cap.contact_linear_mismatch * 1e3:.1f} mm/s, "
-                    f"{np.rad2deg(cap.contact_angular_mismatch):.2f} deg/s")
+        tab.add_row(
+            "contact mismatch", f"{cap.contact_linear_mismatch * 1e3:.1f} mm/s, {np.rad2deg(cap.contact_angular_mismatch):.2f} deg/s"
+        )
     for name in ("step1", "step2"):
         st = getattr(s.steps, name)
         if st.status:
@@ -112,8 +134,10 @@ def _print_summary(s: Summary, out: Path) -> None:
     for label, e in (("sim, open loop", v.open_loop if v else None), ("sim, tracking", v.closed_loop if v else None)):
         if e is None:
             continue
-        text = (f"EE {e.ee_position_error * 1e3:.1f} mm, {e.ee_velocity_error * 1e3:.1f} mm/s off the fixture; "
-                f"|h_comb| {e.h_comb_norm_sim:.3f} N m s")
+        text = (
+            f"EE {e.ee_position_error * 1e3:.1f} mm, {e.ee_velocity_error * 1e3:.1f} mm/s off the fixture; "
+            f"|h_comb| {e.h_comb_norm_sim:.3f} N m s"
+        )
         if e.peak_control_fraction is not None:
             text += f"; peak control {e.peak_control_fraction * 100:.0f} % of limits"
         tab.add_row(label, text)
@@ -121,8 +145,11 @@ def _print_summary(s: Summary, out: Path) -> None:
         tab.add_row("verified", "yes" if s.verified else "no (the tracking check misses the fixture, h_comb or saturates)")
     pc = s.post_capture
     if pc is not None:
-        tab.add_row("post-capture", f"grasp peak {pc.grasp_force_peak:.1f} N, {pc.grasp_torque_peak:.2f} N m; joint torques "
-                    f"{pc.joint_torque_limit_ratio:.2f} x limit ({pc.joint_torque_decel_ratio:.2f} x once settled); combined "
-                    f"rate {pc.combined_rate_deg_s:.4f} deg/s after {pc.deceleration_s:g} s (start: {pc.start})")
+        tab.add_row(
+            "post-capture",
+            f"grasp peak {pc.grasp_force_peak:.1f} N, {pc.grasp_torque_peak:.2f} N m; joint torques "
+            f"{pc.joint_torque_limit_ratio:.2f} x limit ({pc.joint_torque_decel_ratio:.2f} x once settled); combined "
+            f"rate {pc.combined_rate_deg_s:.4f} deg/s after {pc.deceleration_s:g} s (start: {pc.start})",
+        )
     con.print(tab)
     con.print(f"written to {out}/")

@@ -42,9 +42,7 @@ def _convert_deg(data: Any, source: str = "<scenario>", prefix: str = "") -> Any
                 try:
                     out[base] = np.deg2rad(np.asarray(v, dtype=float)).tolist() if v is not None else None
                 except (TypeError, ValueError):
-                    raise ConfigError(
-                        f"{source}: field '{prefix}{k}': expected a number or a list of numbers (degrees)"
-                    ) from None
+                    raise ConfigError(f"{source}: field '{prefix}{k}': expected a number or a list of numbers (degrees)") from None
             else:
                 out[k] = _convert_deg(v, source, f"{prefix}{k}.")
         return out

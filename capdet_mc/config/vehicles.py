@@ -18,13 +18,12 @@ class ChaserConfig(_Strict):
     initial_joints: list[float] = [math.pi, math.pi / 2, math.pi / 2]
     grasp_joints: list[float] = [-math.pi, math.pi / 4, -math.pi / 4]
     initial_attitude: tuple[float, float, float, float] | None = Field(
-        None, description="base attitude at the start (x, y, z, w); None = manipulator side facing the target (Table 1)")
+        None, description="base attitude at the start (x, y, z, w); None = manipulator side facing the target (Table 1)"
+    )
     initial_com_velocity: Vec3 = Field((0.0, 0.0, 0.0), description="CoM velocity at the start, inertial, m/s")
     initial_base_rate: Vec3 = Field((0.0, 0.0, 0.0), description="base angular velocity at the start, inertial, rad/s")
     initial_joint_rates: list[float] | None = Field(None, description="joint rates at the start, rad/s; None = at rest")
-    keep_out_radius: float | None = Field(
-        None, gt=0, description="R_KO, m; None = largest reach over the joint ranges"
-    )
+    keep_out_radius: float | None = Field(None, gt=0, description="R_KO, m; None = largest reach over the joint ranges")
 
     @field_validator("initial_attitude")
     @classmethod
@@ -102,14 +101,14 @@ class TargetConfig(_Strict):
 class LimitsConfig(_Strict):
     force_max: float = Field(6.25, gt=0, description="|f0| bound, N (eq. 50)")
     base_torque_max: float = Field(1.0, gt=0, description="|n0| bound, N m (eq. 78)")
-    joint_torque_max: list[float] | float | None = Field(
-        None, description="N m per joint; None = the URDF efforts"
-    )
+    joint_torque_max: list[float] | float | None = Field(None, description="N m per joint; None = the URDF efforts")
     joint_min: list[float] | None = Field(None, description="rad; None = the URDF limits")
     joint_max: list[float] | None = Field(None, description="rad; None = the URDF limits")
     base_rate_max_deg_s: float | None = Field(
-        None, gt=0, description="|w0| bound, deg/s: enforced at Step 2's nodes, checked over the pre-set period; "
-        "None = no bound (Table 1 has none)")
+        None,
+        gt=0,
+        description="|w0| bound, deg/s: enforced at Step 2's nodes, checked over the pre-set period; None = no bound (Table 1 has none)",
+    )
 
     # Field validators (not a model validator) so that errors are located at the field itself,
     # e.g. 'limits.joint_max', as ConfigError promises.

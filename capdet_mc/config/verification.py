@@ -26,8 +26,9 @@ class OrbitConfig(_Strict):
 
     altitude_km: float = Field(gt=0, description="circular orbit altitude above the Earth's equatorial radius, km")
     normal: UnitVec3 = Field((0.0, 0.0, 1.0), description="orbit normal in the plan's inertial axes")
-    radial: Vec3 = Field((1.0, 0.0, 0.0), description="radial (zenith) direction at maneuver start, plan axes; "
-                         "its component along the normal is removed")
+    radial: Vec3 = Field(
+        (1.0, 0.0, 0.0), description="radial (zenith) direction at maneuver start, plan axes; its component along the normal is removed"
+    )
     drag: DragConfig | None = Field(None, description="differential drag; None = none")
 
     @field_validator("radial")
@@ -49,21 +50,28 @@ class VerifyConfig(_Strict):
     closed_loop: bool = Field(True, description="simulate tracking of the plan with a computed-torque law (saturated)")
     tracking_bandwidth: float = Field(1.0, gt=0, description="closed loop: natural frequency of the tracking law, rad/s")
     control_rate_hz: float = Field(10.0, gt=0, description="closed loop: sample rate of the tracking law, Hz")
-    rtol: float = Field(1e-7, gt=0, description="relative tolerance of the verification integrators (open loop; closed loop "
-                        "with tracking_integrator rk45)")
+    rtol: float = Field(
+        1e-7, gt=0, description="relative tolerance of the verification integrators (open loop; closed loop with tracking_integrator rk45)"
+    )
     tracking_integrator: Literal["rk4", "rk45"] = Field(
-        "rk4", description="closed loop: fixed-step classical RK4 between control samples (and Step 1 knots), or scipy's "
-        "RK45 under error control at rtol")
+        "rk4",
+        description="closed loop: fixed-step classical RK4 between control samples (and Step 1 knots), or scipy's "
+        "RK45 under error control at rtol",
+    )
     tracking_rk4_steps: int = Field(1, ge=1, description="closed loop, rk4: equal RK4 steps per control interval (0.1 s at 10 Hz)")
     ee_tolerance: float = Field(0.01, gt=0, description="verified: tracking ends within this of the fixture, m")
     momentum_tolerance_rel: float = Field(
-        0.01, gt=0, description="verified: simulated h_comb within this fraction of |h_r| of the planned h_comb")
+        0.01, gt=0, description="verified: simulated h_comb within this fraction of |h_r| of the planned h_comb"
+    )
     momentum_tolerance_abs: float = Field(
-        1e-3, ge=0, description="verified: plus this absolute allowance, N m s (a target that does not tumble)")
+        1e-3, ge=0, description="verified: plus this absolute allowance, N m s (a target that does not tumble)"
+    )
     max_saturated_fraction: float = Field(
-        0.05, ge=0, le=1, description="verified: largest share of tracking control samples with a saturated command")
+        0.05, ge=0, le=1, description="verified: largest share of tracking control samples with a saturated command"
+    )
     orbit: OrbitConfig | None = Field(
-        None, description="relative orbital dynamics (and drag) in both simulations; None = none (assumption A.2)")
+        None, description="relative orbital dynamics (and drag) in both simulations; None = none (assumption A.2)"
+    )
 
 
 class PostCaptureConfig(_Strict):
@@ -79,14 +87,17 @@ class PostCaptureConfig(_Strict):
     enabled: bool = Field(True, description="simulate the grasp, the deceleration and the drift for a feasible solve")
     deceleration_s: float = Field(5.0, gt=0, description="joints from u_m(t_f) to rest in this time, s (Table 3)")
     profile: Literal["constant", "smooth"] = Field(
-        "constant", description="deceleration profile: constant (Sec. 3.3) or smooth (half cosine: zero acceleration at both ends)")
+        "constant", description="deceleration profile: constant (Sec. 3.3) or smooth (half cosine: zero acceleration at both ends)"
+    )
     drift_s: float = Field(5.0, ge=0, description="free drift of the combined body after the deceleration, s")
     stiffness: float = Field(1.0e4, gt=0, description="grasp contact, translational stiffness, N/m")
     damping: float = Field(600.0, ge=0, description="grasp contact, translational damping, N s/m")
     rotational_stiffness: float = Field(1.0e3, gt=0, description="grasp contact, rotational stiffness, N m/rad")
     rotational_damping: float = Field(200.0, ge=0, description="grasp contact, rotational damping, N m s/rad")
     sample_hz: float = Field(
-        100.0, gt=0, description="sampling of loads and histories, Hz (raised to 20 samples per period of the fastest contact mode)")
+        100.0, gt=0, description="sampling of loads and histories, Hz (raised to 20 samples per period of the fastest contact mode)"
+    )
     coarse_sample_hz: float = Field(
-        10.0, gt=0, description="sampling outside the closing and stopping transients (5 contact decay times each), Hz")
+        10.0, gt=0, description="sampling outside the closing and stopping transients (5 contact decay times each), Hz"
+    )
     rtol: float = Field(1e-7, gt=0, le=1e-4, description="relative tolerance of the integrator (RK45; atol = 0.1 rtol, SI)")

@@ -65,8 +65,9 @@ class ExperimentCampaign(Campaign):
 
     kind = "experiment"
 
-    def __init__(self, cfg: CampaignFile, source: str, base: ExperimentConfig, axes: list, raw: dict[str, Any],
-                 base_raw: Any, base_maneuver: str) -> None:
+    def __init__(
+        self, cfg: CampaignFile, source: str, base: ExperimentConfig, axes: list, raw: dict[str, Any], base_raw: Any, base_maneuver: str
+    ) -> None:
         super().__init__(cfg, source, base, axes, raw=raw, base_raw=base_raw)  # type: ignore[arg-type]
         self.base_maneuver = base_maneuver
         self._configs: dict[int, tuple[ExperimentConfig, str]] = {}
@@ -93,9 +94,20 @@ class ExperimentCampaign(Campaign):
         """The job's row so far and its request (everything the solver process needs)."""
         cfg, kind = self.cell_config(job.cell_index)
         row = sch.empty_row()
-        row.update(key=job.key, campaign=self.name, cell=job.cell, sample=int(job.sample), seed=int(self.cfg.root_seed),
-                   axes_json=json.dumps(job.axes, sort_keys=True, separators=(",", ":")), maneuver=kind, testbed=cfg.testbed,
-                   strategy="nowait", code_version=code_version, attempt=int(attempt), **_nominal(cfg))
+        row.update(
+            key=job.key,
+            campaign=self.name,
+            cell=job.cell,
+            sample=int(job.sample),
+            seed=int(self.cfg.root_seed),
+            axes_json=json.dumps(job.axes, sort_keys=True, separators=(",", ":")),
+            maneuver=kind,
+            testbed=cfg.testbed,
+            strategy="nowait",
+            code_version=code_version,
+            attempt=int(attempt),
+            **_nominal(cfg),
+        )
         request = {"config": cfg.model_dump(mode="json"), "maneuver": kind, "run": int(job.sample), "seed": int(self.cfg.root_seed)}
         return {"key": job.key, "row": row, "scenario": request, "kind": "experiment"}
 
@@ -113,8 +125,12 @@ def _nominal(cfg: ExperimentConfig) -> dict[str, Any]:
         from .spatial import spatial_scenario
 
         sc = spatial_scenario(cfg, "capture_detumble", 0, 0)
-        return {"t_f": float(sc.maneuver.t_f), "rate_deg_s": float(sc.target.rate_deg_s),
-                "terminal_velocity": sc.maneuver.terminal_velocity, "backend": sc.guidance.backend}
+        return {
+            "t_f": float(sc.maneuver.t_f),
+            "rate_deg_s": float(sc.target.rate_deg_s),
+            "terminal_velocity": sc.maneuver.terminal_velocity,
+            "backend": sc.guidance.backend,
+        }
     g = cfg.guidance
     return {"t_f": float(g.t_f), "rate_deg_s": float(cfg.target.rate_deg_s), "terminal_velocity": g.terminal_velocity, "backend": g.backend}
 
@@ -122,8 +138,10 @@ def _nominal(cfg: ExperimentConfig) -> dict[str, Any]:
 def experiment_campaign(cfg: CampaignFile, data: dict[str, Any], source: str, base_dir: Path | None) -> ExperimentCampaign:
     """The campaign of a ``kind: experiment`` file (validated: every cell a valid experiment config)."""
     if cfg.base_scenario is not None:
-        raise ConfigError(f"{source}: field 'base_scenario': a kind: experiment campaign takes base_experiment (its scenario "
-                          "is the experiment's own, e.g. spatial.scenario)")
+        raise ConfigError(
+            f"{source}: field 'base_scenario': a kind: experiment campaign takes base_experiment (its scenario "
+            "is the experiment's own, e.g. spatial.scenario)"
+        )
     if cfg.base_experiment is None:
         base, base_raw = ExperimentConfig(), {}
     else:
@@ -154,8 +172,15 @@ def run_request(req: dict[str, Any]) -> dict[str, Any]:
     return summary_row(r.summary)
 
 
-_STATUS = {"captured": "captured", "missed": "missed", "guidance_infeasible": "infeasible", "guidance_not_converged": "not_converged",
-           "guidance_not_planar": "infeasible", "guidance_error": "error", "error": "error"}
+_STATUS = {
+    "captured": "captured",
+    "missed": "missed",
+    "guidance_infeasible": "infeasible",
+    "guidance_not_converged": "not_converged",
+    "guidance_not_planar": "infeasible",
+    "guidance_error": "error",
+    "error": "error",
+}
 
 
 def summary_row(s: dict[str, Any]) -> dict[str, Any]:
@@ -168,12 +193,32 @@ def summary_row(s: dict[str, Any]) -> dict[str, Any]:
     failed = g.get("failed_step") if status in ("infeasible", "not_converged") else None
     if s.get("status") == "guidance_not_planar":
         failed = "planar"
-    row = {"status": status, "failed_step": failed, "exp_status": s.get("status"), "message": (s.get("message") or "")[:2000] or None,
-           "captured": bool(s.get("captured")), "t_ps": s.get("t_ps"), "replans": s.get("replans"), "replans_used": s.get("replans_used"),
-           "keepout_min": m.get("keepout_min"), "keepout_preset_min": m.get("keepout_preset_min"),
-           "joint_limit_min": m.get("joint_limit_min"), "exp_json": json.dumps(_clean(s), separators=(",", ":"))}
-    for k in ("trigger_time", "capture_time", "ee_error_at_capture", "grasp_force_peak", "grasp_torque_peak",
-              "target_initial_rate_deg_s", "combined_rate_deg_s", "combined_rate_rel", "replan_time_median", "replan_time_max"):
+    row = {
+        "status": status,
+        "failed_step": failed,
+        "exp_status": s.get("status"),
+        "message": (s.get("message") or "")[:2000] or None,
+        "captured": bool(s.get("captured")),
+        "t_ps": s.get("t_ps"),
+        "replans": s.get("replans"),
+        "replans_used": s.get("replans_used"),
+        "keepout_min": m.get("keepout_min"),
+        "keepout_preset_min": m.get("keepout_preset_min"),
+        "joint_limit_min": m.get("joint_limit_min"),
+        "exp_json": json.dumps(_clean(s), separators=(",", ":")),
+    }
+    for k in (
+        "trigger_time",
+        "capture_time",
+        "ee_error_at_capture",
+        "grasp_force_peak",
+        "grasp_torque_peak",
+        "target_initial_rate_deg_s",
+        "combined_rate_deg_s",
+        "combined_rate_rel",
+        "replan_time_median",
+        "replan_time_max",
+    ):
         row[k] = s.get(k)
     pc = s.get("post_capture") or {}
     if pc:

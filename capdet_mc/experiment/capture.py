@@ -52,8 +52,9 @@ def target_frame_w(x: Array, g_body: Array) -> tuple[Array, Array, Array, Array]
     return g, vg, R, np.array([x[5], 0.0, 0.0])
 
 
-def planar_momenta(chaser: PlanarChaser, data: pin.Data, q: Array, v: Array, target: PlanarBody, x: Array,
-                   rotor_inertia: float) -> dict[str, float | Array]:
+def planar_momenta(
+    chaser: PlanarChaser, data: pin.Data, q: Array, v: Array, target: PlanarBody, x: Array, rotor_inertia: float
+) -> dict[str, float | Array]:
     """Momenta of the two vehicles about their combined CoM (table, normal components): ``P`` [2] (N s), ``H`` (N m s,
     the rotor's relative spin included), ``rotor`` (I_w Omega, its relative spin), ``I_locked`` (kg m^2: every body,
     rotor included, rigidly locked, about the combined CoM), ``rate_rigid`` = (H - rotor) / I_locked (rad/s: the rate
@@ -125,8 +126,9 @@ class CaptureResult:
         return out
 
 
-def deceleration_within_range(T: float, theta: Array, u: Array, joint_min: Array, joint_max: Array, margin: float,
-                              limited: NDArray[np.bool_] | None = None) -> float:
+def deceleration_within_range(
+    T: float, theta: Array, u: Array, joint_min: Array, joint_max: Array, margin: float, limited: NDArray[np.bool_] | None = None
+) -> float:
     """The post-capture deceleration time (s): ``T``, shortened so that every limited joint stops at least ``margin``
     (rad) inside its range. Both profiles of :class:`JointDeceleration` travel ``u T / 2`` from closure, so a joint at
     ``theta`` [n] moving at ``u`` [n] (rad, rad/s) with ``room`` to its limit ahead stops inside it for
@@ -147,8 +149,16 @@ class PlanarGrasp:
     planar configuration and velocity with the wheel (:class:`.planar.PlanarChaser`), the target's [X, Y, psi, X_dot,
     Y_dot, psi_dot]. ``tau`` is time since closure."""
 
-    def __init__(self, chaser: PlanarChaser, target: PlanarBody, g_body: Array, cfg: PostCaptureConfig, y0: Array,
-                 chaser_torque: float = 0.0, target_torque: float = 0.0) -> None:
+    def __init__(
+        self,
+        chaser: PlanarChaser,
+        target: PlanarBody,
+        g_body: Array,
+        cfg: PostCaptureConfig,
+        y0: Array,
+        chaser_torque: float = 0.0,
+        target_torque: float = 0.0,
+    ) -> None:
         if not chaser.wheel:
             raise ValueError("the truth chaser carries the wheel rotor")
         self.ch, self.tg, self.cfg = chaser, target, cfg
@@ -203,9 +213,23 @@ class PlanarGrasp:
         return f
 
 
-def simulate_capture(chaser: PlanarChaser, target: PlanarBody, g_body: Array, cfg: PostCaptureConfig, q: Array, v: Array,
-                     x: Array, t_close: float, dt: float, rotor_inertia: float, wheel_torque_max: float,
-                     chaser_torque: float = 0.0, target_torque: float = 0.0, run: int = 0, plan_id: int = -1) -> CaptureResult:
+def simulate_capture(
+    chaser: PlanarChaser,
+    target: PlanarBody,
+    g_body: Array,
+    cfg: PostCaptureConfig,
+    q: Array,
+    v: Array,
+    x: Array,
+    t_close: float,
+    dt: float,
+    rotor_inertia: float,
+    wheel_torque_max: float,
+    chaser_torque: float = 0.0,
+    target_torque: float = 0.0,
+    run: int = 0,
+    plan_id: int = -1,
+) -> CaptureResult:
     """Grasp at ``t_close`` from the true states (chaser q, v with the wheel; target x), deceleration over
     ``cfg.deceleration_s``, drift over ``cfg.drift_s``; samples every ``dt`` s (the telemetry rate).
 
@@ -251,14 +275,34 @@ def simulate_capture(chaser: PlanarChaser, target: PlanarBody, g_body: Array, cf
             row.update({"x": qq[0], "y": qq[1], "psi": qq[2], "vx": vv[0], "vy": vv[1], "psi_dot": vv[2]})
             for j in range(n):
                 row[f"theta_{j + 1}"], row[f"dtheta_{j + 1}"], row[f"app_tau_{j + 1}"] = qq[3 + j], vv[3 + j], ex["tau"][j]
-            row.update({"com_x": com[0], "com_y": com[1], "vcom_x": vcom[0], "vcom_y": vcom[1], "ee_x": ee[0], "ee_y": ee[1],
-                        "wheel_speed": vv[3 + n], "app_wheel_torque": ex["tau"][n],
-                        "tgt_x": xx[0], "tgt_y": xx[1], "tgt_psi": xx[2], "tgt_vx": xx[3], "tgt_vy": xx[4], "tgt_psi_dot": xx[5],
-                        "fix_x": g[0], "fix_y": g[1], "contact_fx": ex["F"][1], "contact_fy": ex["F"][2],
-                        "contact_n": ex["T"][0], "contact_deflection": float(np.linalg.norm(ex["defl"])),
-                        "combined_rate": float(mom["rate_rigid"]),
-                        "ee_fixture_distance": float(np.linalg.norm(ee - g)),
-                        "_F": float(np.linalg.norm(ex["F"])), "_T": float(np.linalg.norm(ex["T"]))})
+            row.update(
+                {
+                    "com_x": com[0],
+                    "com_y": com[1],
+                    "vcom_x": vcom[0],
+                    "vcom_y": vcom[1],
+                    "ee_x": ee[0],
+                    "ee_y": ee[1],
+                    "wheel_speed": vv[3 + n],
+                    "app_wheel_torque": ex["tau"][n],
+                    "tgt_x": xx[0],
+                    "tgt_y": xx[1],
+                    "tgt_psi": xx[2],
+                    "tgt_vx": xx[3],
+                    "tgt_vy": xx[4],
+                    "tgt_psi_dot": xx[5],
+                    "fix_x": g[0],
+                    "fix_y": g[1],
+                    "contact_fx": ex["F"][1],
+                    "contact_fy": ex["F"][2],
+                    "contact_n": ex["T"][0],
+                    "contact_deflection": float(np.linalg.norm(ex["defl"])),
+                    "combined_rate": float(mom["rate_rigid"]),
+                    "ee_fixture_distance": float(np.linalg.norm(ee - g)),
+                    "_F": float(np.linalg.norm(ex["F"])),
+                    "_T": float(np.linalg.norm(ex["T"])),
+                }
+            )
             rows.append(row)
             t_rel_all.append(float(tr))
         y = sol.y[:, -1].copy()
@@ -287,14 +331,27 @@ def simulate_capture(chaser: PlanarChaser, target: PlanarBody, g_body: Array, cf
     t_rel = np.asarray(t_rel_all)
     t_last = float(df["combined_rate"].iloc[-1])
     return CaptureResult(
-        telemetry=df, model=model_description(cfg) + "; arm joints decelerated, reaction wheel at constant speed; planar truth",
-        t_close=t_close, deceleration_s=float(T), grasp_force_peak=float(F.max()), grasp_force_peak_time=float(t_rel[i_f]),
-        grasp_torque_peak=float(Tn.max()), grasp_torque_peak_time=float(t_rel[i_t]),
-        joint_torque_peak=np.abs(tau).max(axis=0), joint_torque_limit_ratio=float((np.abs(tau) / chaser.torque_max).max()),
+        telemetry=df,
+        model=model_description(cfg) + "; arm joints decelerated, reaction wheel at constant speed; planar truth",
+        t_close=t_close,
+        deceleration_s=float(T),
+        grasp_force_peak=float(F.max()),
+        grasp_force_peak_time=float(t_rel[i_f]),
+        grasp_torque_peak=float(Tn.max()),
+        grasp_torque_peak_time=float(t_rel[i_t]),
+        joint_torque_peak=np.abs(tau).max(axis=0),
+        joint_torque_limit_ratio=float((np.abs(tau) / chaser.torque_max).max()),
         wheel_torque_peak=float(df["app_wheel_torque"].abs().max()),
-        wheel_torque_ratio=float(df["app_wheel_torque"].abs().max()) / wheel_torque_max, joint_angle_margin=margin,
-        contact_linear_mismatch=float(np.linalg.norm(dv)), contact_angular_mismatch=float(abs(tw[3] - w_g[0])),
-        combined_rate_deg_s=float(np.rad2deg(abs(rate_end_decel))), combined_rate_end_deg_s=float(np.rad2deg(abs(t_last))),
-        base_rate_deg_s=float(np.rad2deg(base_rate)), target_rate_deg_s=float(np.rad2deg(target_rate)),
-        relative_rate_deg_s=float(np.rad2deg(rel_rate)), momentum_error=max(err_p, err_h),
-        deflection_peak=float(df["contact_deflection"].max()), rhs_evaluations=sys_.nfev)
+        wheel_torque_ratio=float(df["app_wheel_torque"].abs().max()) / wheel_torque_max,
+        joint_angle_margin=margin,
+        contact_linear_mismatch=float(np.linalg.norm(dv)),
+        contact_angular_mismatch=float(abs(tw[3] - w_g[0])),
+        combined_rate_deg_s=float(np.rad2deg(abs(rate_end_decel))),
+        combined_rate_end_deg_s=float(np.rad2deg(abs(t_last))),
+        base_rate_deg_s=float(np.rad2deg(base_rate)),
+        target_rate_deg_s=float(np.rad2deg(target_rate)),
+        relative_rate_deg_s=float(np.rad2deg(rel_rate)),
+        momentum_error=max(err_p, err_h),
+        deflection_peak=float(df["contact_deflection"].max()),
+        rhs_evaluations=sys_.nfev,
+    )

@@ -95,7 +95,8 @@ class TargetFSSConfig(_Strict):
     mass: float = Field(13.6, gt=0, description="13 kg FSS + two 0.3 kg panels, kg")
     inertia: list[list[float]] = Field(
         [[0.594, 0.0, 0.0], [0.0, 0.25, 0.0], [0.0, 0.0, 0.624]],
-        description="body inertia, kg m^2; z = table normal (0.28 FSS + 0.344 panels); x, y out of plane (guidance only)")
+        description="body inertia, kg m^2; z = table normal (0.28 FSS + 0.344 panels); x, y out of plane (guidance only)",
+    )
     body_size: Vec2 = Field((0.4, 0.4), description="main body footprint, m (Table 3)")
     body_height: float = Field(0.5, gt=0, description="vertical extent of the body box, m (keep-out geometry only)")
     panel_size: Vec2 = Field((1.0, 0.1), description="each mock panel's length x width, m (Table 3), along body +-y")
@@ -132,7 +133,8 @@ class NavigationConfig(_Strict):
     encoder_resolution_arcsec: list[float] = Field([150.0, 150.0, 317.0], description="joint encoder resolution, arcsec (Table 2)")
     accel_sigma: float = Field(0.01, gt=0, description="filter process noise: white linear acceleration, m/s^2 per sqrt(Hz)")
     angular_accel_sigma_deg_s2: float = Field(
-        0.5, gt=0, description="filter process noise: white angular acceleration, deg/s^2 per sqrt(Hz)")
+        0.5, gt=0, description="filter process noise: white angular acceleration, deg/s^2 per sqrt(Hz)"
+    )
     joint_accel_sigma_deg_s2: float = Field(2.0, gt=0, description="encoder filter process noise, deg/s^2 per sqrt(Hz)")
 
     @field_validator("encoder_resolution_arcsec")
@@ -163,22 +165,31 @@ class GuidanceTestbedConfig(_Strict):
 
     t_f: float = Field(70.0, gt=0, description="maneuver time, s")
     max_preset: float = Field(
-        7.0, gt=0, description="t_f - t_ps at most, s. Table 3 has 10 s (t_ps = 60 s); on this arm the 10 s pre-set "
+        7.0,
+        gt=0,
+        description="t_f - t_ps at most, s. Table 3 has 10 s (t_ps = 60 s); on this arm the 10 s pre-set "
         "would carry joint 2 past +90 deg, so the guidance shortens it until joint 2 reaches its limit exactly at t_ps, "
-        "which Step 2's between-node joint-limit margin cannot meet (infeasible at iteration 1); 7 s leaves 4.8 deg")
+        "which Step 2's between-node joint-limit margin cannot meet (infeasible at iteration 1); 7 s leaves 4.8 deg",
+    )
     replan_period: float = Field(10.0, gt=0, description="guidance re-computed every this many s until t_ps")
     replan: bool = Field(True, description="re-plan every replan_period from the estimate (False: fly the plan of t = 0)")
     target_fit_s: float = Field(
-        10.0, gt=0, description="a plan predicts the target's yaw from a least-squares line through its estimated yaw "
-        "over the last this many s (its spin rate and phase; the estimate's own rate at t = 0)")
+        10.0,
+        gt=0,
+        description="a plan predicts the target's yaw from a least-squares line through its estimated yaw "
+        "over the last this many s (its spin rate and phase; the estimate's own rate at t = 0)",
+    )
     nodes_step1: int = Field(26, ge=5, description="N1")
     nodes_step2: int = Field(20, ge=5, description="N2")
     eps_step1: float = Field(0.1, gt=0, description="convergence threshold of Step 1, relative (Table 3: 10 %)")
     eps_step2: float = Field(0.1, gt=0, description="convergence threshold of Step 2, relative (Table 3: 10 %)")
     keepout_margin: float = Field(
-        0.02, ge=0, description="the guidance's keep-out sphere is R_KO + this before t_ps (chaser.keep_out_radius), m: "
+        0.02,
+        ge=0,
+        description="the guidance's keep-out sphere is R_KO + this before t_ps (chaser.keep_out_radius), m: "
         "the plan rides its keep-out boundary where it is active, so the closed loop's tracking error needs an allowance "
-        "to hold R_KO itself in the truth")
+        "to hold R_KO itself in the truth",
+    )
     force_max: float = Field(0.25, gt=0, description="|f0| bound given to the guidance, N")
     base_torque_max: float = Field(0.05, gt=0, description="|n0| bound given to the guidance, N m")
     terminal_velocity: Literal["paper", "exact_linear"] = "paper"
@@ -208,8 +219,10 @@ class CaptureConfig(_Strict):
     closing_time_s: float = Field(0.5, ge=0, description="engage = closing_time: trigger to contact, s")
     deceleration_s: float = Field(5.0, gt=0, description="post-capture manipulator deceleration, s (Table 3)")
     within_joint_range: bool = Field(
-        True, description="shorten the deceleration so that every limited joint stops joint_range_margin_deg inside its "
-        "range (its travel is u_f T / 2); false: always deceleration_s")
+        True,
+        description="shorten the deceleration so that every limited joint stops joint_range_margin_deg inside its "
+        "range (its travel is u_f T / 2); false: always deceleration_s",
+    )
     joint_range_margin_deg: float = Field(1.0, ge=0, description="see within_joint_range, deg")
     profile: Literal["constant", "smooth"] = Field("constant", description="deceleration profile (as post_capture.profile)")
     drift_s: float = Field(10.0, ge=0, description="free drift after the deceleration, s")
@@ -223,9 +236,16 @@ class CaptureConfig(_Strict):
         """The same grasp as the 3-D post-capture simulation's configuration (the contact law is shared);
         ``deceleration_s``: the run's (default ``self.deceleration_s``)."""
         T = self.deceleration_s if deceleration_s is None else float(deceleration_s)
-        return PostCaptureConfig(deceleration_s=T, profile=self.profile, drift_s=self.drift_s,
-                                 stiffness=self.stiffness, damping=self.damping, rotational_stiffness=self.rotational_stiffness,
-                                 rotational_damping=self.rotational_damping, rtol=self.rtol)
+        return PostCaptureConfig(
+            deceleration_s=T,
+            profile=self.profile,
+            drift_s=self.drift_s,
+            stiffness=self.stiffness,
+            damping=self.damping,
+            rotational_stiffness=self.rotational_stiffness,
+            rotational_damping=self.rotational_damping,
+            rtol=self.rtol,
+        )
 
 
 class DispersionConfig(_Strict):
@@ -235,8 +255,12 @@ class DispersionConfig(_Strict):
     target_attitude_deg: float = Field(5.0, ge=0, description="target yaw at the start, deg")
     inertia: float = Field(0.05, ge=0, lt=1, description="relative error of every chaser body's rotational inertia")
     target_inertia: float = Field(
-        0.05, ge=0, lt=1, description="relative error of the target's rotational inertia (3-D: of each principal moment, "
-        "so the true tumble departs from the guidance's model)")
+        0.05,
+        ge=0,
+        lt=1,
+        description="relative error of the target's rotational inertia (3-D: of each principal moment, "
+        "so the true tumble departs from the guidance's model)",
+    )
     mass: float = Field(0.02, ge=0, lt=1, description="relative error of every body's mass")
     chaser_position: float = Field(0.01, ge=0, description="chaser pre-positioning error per axis, m")
     chaser_yaw_deg: float = Field(1.0, ge=0, description="chaser pre-positioning yaw error, deg")
@@ -259,17 +283,27 @@ class SpatialConfig(_Strict):
     nodes: int | None = Field(None, ge=5, description="N1 = N2; None = the scenario's")
     overrides: dict[str, Any] = Field(default_factory=dict, description="more dotted scenario fields")
     actuator_margin: float = Field(
-        1.25, ge=1, description="thrusters and base torque actuator sized this much above the guidance's force_max / "
-        "base_torque_max (headroom for the feedback); joint motors at the URDF's limits")
+        1.25,
+        ge=1,
+        description="thrusters and base torque actuator sized this much above the guidance's force_max / "
+        "base_torque_max (headroom for the feedback); joint motors at the URDF's limits",
+    )
     attitude_bandwidth: float = Field(1.0, gt=0, description="computed-torque tracking of attitude and joints, rad/s (zeta = 1)")
     position_bandwidth: float = Field(
-        0.3, gt=0, description="CoM feedback (PID, a triple pole at this, rad/s) on top of Step 1's force; the integral "
-        "takes out the thrusters' force errors")
+        0.3,
+        gt=0,
+        description="CoM feedback (PID, a triple pole at this, rad/s) on top of Step 1's force; the integral "
+        "takes out the thrusters' force errors",
+    )
     target_attitude_sigma_deg: float = Field(0.2, gt=0, description="target pose sensor: attitude noise (1 sigma per axis), deg")
     target_rate_walk_deg_s2: float = Field(0.05, gt=0, description="target filter process noise: angular rate walk, deg/s^2 per sqrt(Hz)")
     target_inertia_sigma: float = Field(
-        0.03, ge=0, lt=1, description="target filter: prior relative uncertainty (1 sigma) of each principal moment, which it "
-        "estimates from the tumble and gives the guidance; 0 = the guidance keeps the scenario's inertia")
+        0.03,
+        ge=0,
+        lt=1,
+        description="target filter: prior relative uncertainty (1 sigma) of each principal moment, which it "
+        "estimates from the tumble and gives the guidance; 0 = the guidance keeps the scenario's inertia",
+    )
 
 
 class ExperimentConfig(_Strict):

@@ -55,8 +55,11 @@ def _draw_vehicles(ax: plt.Axes, row: pd.Series, model: PlanarChaser, data: pin.
     c, psi = np.array([row["tgt_x"], row["tgt_y"]]), float(row["tgt_psi"])
     bx, by = t.body_size
     L, w = t.panel_size
-    for off, half in ((None, (bx / 2, by / 2)), (np.array([0.0, by / 2 + L / 2]), (w / 2, L / 2)),
-                      (np.array([0.0, -(by / 2 + L / 2)]), (w / 2, L / 2))):
+    for off, half in (
+        (None, (bx / 2, by / 2)),
+        (np.array([0.0, by / 2 + L / 2]), (w / 2, L / 2)),
+        (np.array([0.0, -(by / 2 + L / 2)]), (w / 2, L / 2)),
+    ):
         poly = _square(c, half, psi, off)
         ax.plot(poly[:, 0], poly[:, 1], color=TARGET, lw=1.0)
     ax.plot(row["fix_x"], row["fix_y"], marker="x", color=TARGET, ms=4)
@@ -111,8 +114,10 @@ def _rates(d: pd.DataFrame) -> tuple[Array, Array]:
     """(chaser base, target) angular rate histories, deg/s: the yaw rate (planar) or |w| (3-D)."""
     if "psi_dot" in d:
         return np.rad2deg(d["psi_dot"].to_numpy()), np.rad2deg(d["tgt_psi_dot"].to_numpy())
-    return (np.rad2deg(np.linalg.norm(d[["w0_x", "w0_y", "w0_z"]].to_numpy(), axis=1)),
-            np.rad2deg(np.linalg.norm(d[["wr_x", "wr_y", "wr_z"]].to_numpy(), axis=1)))
+    return (
+        np.rad2deg(np.linalg.norm(d[["w0_x", "w0_y", "w0_z"]].to_numpy(), axis=1)),
+        np.rad2deg(np.linalg.norm(d[["wr_x", "wr_y", "wr_z"]].to_numpy(), axis=1)),
+    )
 
 
 def fig14(tel: pd.DataFrame, doc: dict, path: Path) -> Path:
@@ -183,8 +188,10 @@ def fig16(tel: pd.DataFrame, comp: pd.DataFrame, doc: dict, path: Path) -> Path:
         if s.get("capture_time") is not None:
             ax.axvline(s["capture_time"], color="0.4", ls=":", lw=1)
         rate = s.get("combined_rate_deg_s")
-        ax.set_title(f"{kind.replace('_', ' ')}: combined rate after the deceleration "
-                     + (f"{rate:.3g} deg/s" if rate is not None else f"(no capture: {s['status']})"))
+        ax.set_title(
+            f"{kind.replace('_', ' ')}: combined rate after the deceleration "
+            + (f"{rate:.3g} deg/s" if rate is not None else f"(no capture: {s['status']})")
+        )
         ax.set_ylabel("deg/s")
         ax.legend(loc="best")
     axes[1].set_xlabel("t (s)")

@@ -124,8 +124,15 @@ class Dispersion:
     chaser_joints: Array
 
     @classmethod
-    def draw(cls, cfg: ExperimentConfig, n_bodies: int, n_joints: int, rng: np.random.Generator,
-             chaser_yaw_inertia: float, target_yaw_inertia: float) -> Dispersion:
+    def draw(
+        cls,
+        cfg: ExperimentConfig,
+        n_bodies: int,
+        n_joints: int,
+        rng: np.random.Generator,
+        chaser_yaw_inertia: float,
+        target_yaw_inertia: float,
+    ) -> Dispersion:
         d = cfg.dispersions
 
         def u(half: float, size: int | None = None) -> Any:
@@ -169,23 +176,44 @@ class RunResult:
     capture: CaptureResult | None = None
 
 
-def _guidance_row(run: int, plan_id: int, t: float, kind: str, result: ManeuverResult, compute_time: tuple[float, float],
-                  planar_msg: str | None, used: bool) -> dict[str, Any]:
+def _guidance_row(
+    run: int,
+    plan_id: int,
+    t: float,
+    kind: str,
+    result: ManeuverResult,
+    compute_time: tuple[float, float],
+    planar_msg: str | None,
+    used: bool,
+) -> dict[str, Any]:
     """One row of replans.parquet; compute_time = (CPU seconds of this process, wall seconds) of the guidance call: the
     CPU time is the one core's time the update took (BLAS single-threaded), the wall time also counts a shared
     machine's other load."""
     sm = result.summary
     s1, s2 = sm.steps.step1, sm.steps.step2
     return {
-        "run": run, "plan_id": plan_id, "t": t, "kind": kind, "status": sm.status, "failed_step": sm.failed_step,
-        "message": (sm.message or "")[:300], "planar": (planar_msg is None) if sm.status == "feasible" else None,
-        "planarity": planar_msg or "", "used": used,
-        "iterations_step1": int(s1.iterations), "iterations_step2": int(s2.iterations),
-        "compute_time": compute_time[0], "compute_wall_time": compute_time[1], "time_step1": float(sm.timing.get("step1", np.nan)),
-        "time_step2": float(sm.timing.get("step2", np.nan)), "time_terminal": float(sm.timing.get("terminal", np.nan)),
-        "cost_step1": s1.cost if s1.cost is not None else np.nan, "cost_step2": s2.cost if s2.cost is not None else np.nan,
+        "run": run,
+        "plan_id": plan_id,
+        "t": t,
+        "kind": kind,
+        "status": sm.status,
+        "failed_step": sm.failed_step,
+        "message": (sm.message or "")[:300],
+        "planar": (planar_msg is None) if sm.status == "feasible" else None,
+        "planarity": planar_msg or "",
+        "used": used,
+        "iterations_step1": int(s1.iterations),
+        "iterations_step2": int(s2.iterations),
+        "compute_time": compute_time[0],
+        "compute_wall_time": compute_time[1],
+        "time_step1": float(sm.timing.get("step1", np.nan)),
+        "time_step2": float(sm.timing.get("step2", np.nan)),
+        "time_terminal": float(sm.timing.get("terminal", np.nan)),
+        "cost_step1": s1.cost if s1.cost is not None else np.nan,
+        "cost_step2": s2.cost if s2.cost is not None else np.nan,
         "t_ps": sm.t_ps if sm.t_ps is not None else np.nan,
-        "widenings_step2": int(s2.trust_region_widenings), "cold_fallback": "warm_attempt" in sm.timing,
+        "widenings_step2": int(s2.trust_region_widenings),
+        "cold_fallback": "warm_attempt" in sm.timing,
     }
 
 
@@ -200,16 +228,32 @@ def telemetry_columns(n: int) -> list[str]:
     pose = ["x", "y", "psi"]
     rate = ["vx", "vy", "psi_dot"]
     ctrl = ["fx", "fy", "n"] + [f"tau_{i}" for i in j]
-    return (["t"] + pose + [f"theta_{i}" for i in j] + rate + [f"dtheta_{i}" for i in j]
-            + ["com_x", "com_y", "vcom_x", "vcom_y", "ee_x", "ee_y", "wheel_speed"]
-            + [f"est_{c}" for c in pose + rate] + [f"est_theta_{i}" for i in j] + [f"est_dtheta_{i}" for i in j] + ["est_gyro_bias"]
-            + ["plan_t"] + [f"ref_{c}" for c in pose] + [f"ref_theta_{i}" for i in j] + [f"ref_{c}" for c in rate]
-            + [f"ref_dtheta_{i}" for i in j] + [f"ff_{c}" for c in ctrl] + [f"cmd_{c}" for c in ctrl]
-            + ["app_fx", "app_fy", "app_thruster_torque", "app_n", "app_wheel_torque"] + [f"app_tau_{i}" for i in j]
-            + ["thrusters_on", "alloc_scale"]
-            + [f"tgt_{c}" for c in pose + rate] + [f"tgt_est_{c}" for c in pose + rate]
-            + ["tgt_app_fx", "tgt_app_fy", "tgt_app_n", "tgt_thrusters_on", "fix_x", "fix_y"]
-            + ["contact_fx", "contact_fy", "contact_n", "ee_fixture_distance", "ee_fixture_distance_est"])
+    return (
+        ["t"]
+        + pose
+        + [f"theta_{i}" for i in j]
+        + rate
+        + [f"dtheta_{i}" for i in j]
+        + ["com_x", "com_y", "vcom_x", "vcom_y", "ee_x", "ee_y", "wheel_speed"]
+        + [f"est_{c}" for c in pose + rate]
+        + [f"est_theta_{i}" for i in j]
+        + [f"est_dtheta_{i}" for i in j]
+        + ["est_gyro_bias"]
+        + ["plan_t"]
+        + [f"ref_{c}" for c in pose]
+        + [f"ref_theta_{i}" for i in j]
+        + [f"ref_{c}" for c in rate]
+        + [f"ref_dtheta_{i}" for i in j]
+        + [f"ff_{c}" for c in ctrl]
+        + [f"cmd_{c}" for c in ctrl]
+        + ["app_fx", "app_fy", "app_thruster_torque", "app_n", "app_wheel_torque"]
+        + [f"app_tau_{i}" for i in j]
+        + ["thrusters_on", "alloc_scale"]
+        + [f"tgt_{c}" for c in pose + rate]
+        + [f"tgt_est_{c}" for c in pose + rate]
+        + ["tgt_app_fx", "tgt_app_fy", "tgt_app_n", "tgt_thrusters_on", "fix_x", "fix_y"]
+        + ["contact_fx", "contact_fy", "contact_n", "ee_fixture_distance", "ee_fixture_distance_est"]
+    )
 
 
 class _Telemetry:
@@ -277,17 +321,34 @@ def check_against_urdf(cfg: ExperimentConfig) -> PlanarChaser:
     return nominal
 
 
-def run_once(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, planner: Planner = default_planner,
-             t_end: float | None = None, continue_to_tf: bool = False) -> RunResult:
+def run_once(
+    cfg: ExperimentConfig,
+    maneuver: str,
+    run: int,
+    seed: int,
+    *,
+    planner: Planner = default_planner,
+    t_end: float | None = None,
+    continue_to_tf: bool = False,
+) -> RunResult:
     """One closed-loop testbed run; never raises for an ordinary outcome (``summary['status']``: ``captured``,
     ``missed``, ``guidance_<status>`` when the plan at t = 0 failed, ``error`` with the exception text).
 
     t_end: stop the run early (a shortened run, status ``stopped``); continue_to_tf: a diagnostic that records the
     trigger but keeps tracking the plan to t_f without a grasp (its end-effector error at t_f).
     """
-    summary: dict[str, Any] = {"run": run, "seed": seed, "maneuver": maneuver, "captured": False, "capture_time": None,
-                               "ee_error_at_capture": None, "grasp_force_peak": None, "combined_rate_deg_s": None,
-                               "target_initial_rate_deg_s": None, "status": "error"}
+    summary: dict[str, Any] = {
+        "run": run,
+        "seed": seed,
+        "maneuver": maneuver,
+        "captured": False,
+        "capture_time": None,
+        "ee_error_at_capture": None,
+        "grasp_force_peak": None,
+        "combined_rate_deg_s": None,
+        "target_initial_rate_deg_s": None,
+        "status": "error",
+    }
     guid_rows: list[dict[str, Any]] = []
     tel = _Telemetry()
     updates: list[GuidanceUpdate] = []
@@ -310,9 +371,20 @@ def run_once(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, plann
     return RunResult(summary, telemetry, pd.DataFrame(guid_rows), updates, cap[0] if cap else None)
 
 
-def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Planner, t_end: float | None, continue_to_tf: bool,
-         summary: dict[str, Any], guid_rows: list[dict[str, Any]], tel: _Telemetry, updates: list[GuidanceUpdate],
-         cap: list[CaptureResult]) -> None:
+def _run(
+    cfg: ExperimentConfig,
+    maneuver: str,
+    run: int,
+    seed: int,
+    planner: Planner,
+    t_end: float | None,
+    continue_to_tf: bool,
+    summary: dict[str, Any],
+    guid_rows: list[dict[str, Any]],
+    tel: _Telemetry,
+    updates: list[GuidanceUpdate],
+    cap: list[CaptureResult],
+) -> None:
     dt = 1.0 / cfg.tracking.rate_hz
     ss = np.random.SeedSequence(int(seed), spawn_key=(int(run),))
     rng_disp, rng_nav_c, rng_nav_t = (np.random.default_rng(s) for s in ss.spawn(3))
@@ -386,8 +458,13 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     nav_c_v = np.concatenate([nav_c.pose()[1], nav_c.joints()[1]])
     plan = solve_at(0.0, nav_c_q, nav_c_v, pose_t, vel_t, None)
     sm0 = plan.result.summary
-    summary["guidance"] = {"status": sm0.status, "failed_step": sm0.failed_step, "message": sm0.message, "t_ps": sm0.t_ps,
-                           "capture": sm0.capture.model_dump() if sm0.capture is not None else None}
+    summary["guidance"] = {
+        "status": sm0.status,
+        "failed_step": sm0.failed_step,
+        "message": sm0.message,
+        "t_ps": sm0.t_ps,
+        "capture": sm0.capture.model_dump() if sm0.capture is not None else None,
+    }
     if plan.reference is None:
         if sm0.status != "feasible":
             summary["status"] = f"guidance_{sm0.status}"
@@ -419,9 +496,19 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     tau_lim = nominal.torque_max
     wheel_i = 3 + n
 
-    stats = {"joint_margin_min": np.inf, "alloc_scaled": 0, "joint_clipped": 0, "wheel_saturated": 0, "force_peak_fraction": 0.0,
-             "joint_torque_peak_fraction": 0.0, "wheel_torque_peak_fraction": 0.0, "target_alloc_scaled": 0, "samples": 0,
-             "wheel_speed_peak": 0.0, "thrust_applied_peak": 0.0}
+    stats = {
+        "joint_margin_min": np.inf,
+        "alloc_scaled": 0,
+        "joint_clipped": 0,
+        "wheel_saturated": 0,
+        "force_peak_fraction": 0.0,
+        "joint_torque_peak_fraction": 0.0,
+        "wheel_torque_peak_fraction": 0.0,
+        "target_alloc_scaled": 0,
+        "samples": 0,
+        "wheel_speed_peak": 0.0,
+        "thrust_applied_peak": 0.0,
+    }
     next_replan = g.replan_period
     t_trigger: float | None = None
     t_engage: float | None = None
@@ -497,29 +584,82 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
             stats["samples"] += 1
             f_app = rot2(float(qc[2])) @ w_c[:2]
             ft_app = rot2(float(xt[2])) @ w_t[:2]
-            tel.add(run, plan.plan_id, np.concatenate([
-                [t], qc[: 3 + n], vc[: 3 + n], com_t, vcom_t, ee_t, [vc[wheel_i]],
-                pc, pvc, th_e, thd_e, [nav_c.gyro_bias], [plan.t_computed], q_ref, v_ref, u_ff, u, f_app,
-                [w_c[2], -tau_m, tau_m], tau_j,
-                [float(np.dot(on_c.astype(int), 1 << np.arange(8))), scale],
-                xt, pt_e, vt_e, ft_app, [w_t[2], float(np.dot(on_t.astype(int), 1 << np.arange(8)))], fix_t,
-                [0.0, 0.0, 0.0, d_true, d_est]]))
+            tel.add(
+                run,
+                plan.plan_id,
+                np.concatenate(
+                    [
+                        [t],
+                        qc[: 3 + n],
+                        vc[: 3 + n],
+                        com_t,
+                        vcom_t,
+                        ee_t,
+                        [vc[wheel_i]],
+                        pc,
+                        pvc,
+                        th_e,
+                        thd_e,
+                        [nav_c.gyro_bias],
+                        [plan.t_computed],
+                        q_ref,
+                        v_ref,
+                        u_ff,
+                        u,
+                        f_app,
+                        [w_c[2], -tau_m, tau_m],
+                        tau_j,
+                        [float(np.dot(on_c.astype(int), 1 << np.arange(8))), scale],
+                        xt,
+                        pt_e,
+                        vt_e,
+                        ft_app,
+                        [w_t[2], float(np.dot(on_t.astype(int), 1 << np.arange(8)))],
+                        fix_t,
+                        [0.0, 0.0, 0.0, d_true, d_est],
+                    ]
+                ),
+            )
 
         if engage:
-            summary.update(captured=True, capture_time=t, ee_error_at_capture=d_true, ee_error_at_capture_est=d_est,
-                           **_momenta(truth, tdata, qc, vc, target, xt, cfg.chaser.wheel.inertia))
+            summary.update(
+                captured=True,
+                capture_time=t,
+                ee_error_at_capture=d_true,
+                ee_error_at_capture_est=d_est,
+                **_momenta(truth, tdata, qc, vc, target, xt, cfg.chaser.wheel.inertia),
+            )
             t_dec = cc.deceleration_s
             if cc.within_joint_range:
-                t_dec = deceleration_within_range(t_dec, qc[3 : 3 + n], vc[3 : 3 + n], truth.joint_min, truth.joint_max,
-                                                  float(np.deg2rad(cc.joint_range_margin_deg)))
-            res = simulate_capture(truth, target, g_body, cc.post_capture(t_dec), qc, vc, xt, t, dt, cfg.chaser.wheel.inertia,
-                                   cfg.chaser.wheel.torque_max, disp.chaser_torque, disp.target_torque, run, plan.plan_id)
+                t_dec = deceleration_within_range(
+                    t_dec, qc[3 : 3 + n], vc[3 : 3 + n], truth.joint_min, truth.joint_max, float(np.deg2rad(cc.joint_range_margin_deg))
+                )
+            res = simulate_capture(
+                truth,
+                target,
+                g_body,
+                cc.post_capture(t_dec),
+                qc,
+                vc,
+                xt,
+                t,
+                dt,
+                cfg.chaser.wheel.inertia,
+                cfg.chaser.wheel.torque_max,
+                disp.chaser_torque,
+                disp.target_torque,
+                run,
+                plan.plan_id,
+            )
             cap.append(res)
             rate0 = abs(float(summary["target_initial_rate_deg_s"]))
-            summary.update(grasp_force_peak=res.grasp_force_peak, grasp_torque_peak=res.grasp_torque_peak,
-                           combined_rate_deg_s=res.combined_rate_deg_s,
-                           combined_rate_rel=res.combined_rate_deg_s / rate0 if rate0 > 0 else None,
-                           post_capture=res.summary())
+            summary.update(
+                grasp_force_peak=res.grasp_force_peak,
+                grasp_torque_peak=res.grasp_torque_peak,
+                combined_rate_deg_s=res.combined_rate_deg_s,
+                combined_rate_rel=res.combined_rate_deg_s / rate0 if rate0 > 0 else None,
+                post_capture=res.summary(),
+            )
             break
         if k == k_max:
             break
@@ -528,8 +668,16 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         f_t_body, tq_t = w_t[:2], float(w_t[2]) + disp.target_torque
         nq = truth.model.nq
 
-        def rhs(s: Array, nq: int = nq, f_c: Array = f_c_body, tq_c: float = tq_c, tau_j: Array = tau_j, tau_m: float = tau_m,
-                f_t: Array = f_t_body, tq_t: float = tq_t) -> Array:
+        def rhs(
+            s: Array,
+            nq: int = nq,
+            f_c: Array = f_c_body,
+            tq_c: float = tq_c,
+            tau_j: Array = tau_j,
+            tau_m: float = tau_m,
+            f_t: Array = f_t_body,
+            tq_t: float = tq_t,
+        ) -> Array:
             q, v, x = s[:nq], s[nq : 2 * nq], s[2 * nq :]
             tau = np.concatenate([rot2(float(q[2])) @ f_c, [tq_c], tau_j, [tau_m]])
             a = pin.aba(truth.model, tdata, q, v, tau)
@@ -558,8 +706,10 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         summary["status"] = "stopped"
     else:
         summary["status"] = "missed"
-        summary["message"] = (f"the end-effector did not come within {cc.gripper_threshold:g} m of the fixture by t_f "
-                              f"(closest {min(r[tel.names.index('ee_fixture_distance')] for r in tel.rows):.3g} m, truth)")
+        summary["message"] = (
+            f"the end-effector did not come within {cc.gripper_threshold:g} m of the fixture by t_f "
+            f"(closest {min(r[tel.names.index('ee_fixture_distance')] for r in tel.rows):.3g} m, truth)"
+        )
 
 
 def keepout_split(t: Array, margin: Array, t_ps: float, t_last_knot: float) -> dict[str, Any]:
@@ -569,8 +719,11 @@ def keepout_split(t: Array, margin: Array, t_ps: float, t_last_knot: float) -> d
     [last knot, t_f], where the sphere R_KO^PS(t_f) touches the fixture's face by design (the end-effector meets the
     fixture), so the margin there is the grasp's own geometry (~0), not a keep-out. None where there is no sample."""
     out: dict[str, Any] = {}
-    for name, sel in (("keepout_min", t < t_ps - 1e-9), ("keepout_preset_min", (t >= t_ps - 1e-9) & (t < t_last_knot - 1e-9)),
-                      ("keepout_capture_min", t >= t_last_knot - 1e-9)):
+    for name, sel in (
+        ("keepout_min", t < t_ps - 1e-9),
+        ("keepout_preset_min", (t >= t_ps - 1e-9) & (t < t_last_knot - 1e-9)),
+        ("keepout_capture_min", t >= t_last_knot - 1e-9),
+    ):
         if np.any(sel):
             i = int(np.flatnonzero(sel)[np.argmin(margin[sel])])
             out[name], out[f"{name}_t"] = float(margin[i]), float(t[i])
@@ -582,11 +735,22 @@ def keepout_split(t: Array, margin: Array, t_ps: float, t_last_knot: float) -> d
 def _margins(stats: dict[str, Any], cfg: ExperimentConfig) -> dict[str, Any]:
     n = max(stats["samples"], 1)
     return {
-        **{k: stats[k] for k in ("keepout_min", "keepout_min_t", "keepout_preset_min", "keepout_preset_min_t", "keepout_capture_min",
-                                 "keepout_capture_min_t")},
+        **{
+            k: stats[k]
+            for k in (
+                "keepout_min",
+                "keepout_min_t",
+                "keepout_preset_min",
+                "keepout_preset_min_t",
+                "keepout_capture_min",
+                "keepout_capture_min_t",
+            )
+        },
         "joint_limit_min": float(stats["joint_margin_min"]),
-        "thruster_saturated_fraction": stats["alloc_scaled"] / n, "target_thruster_saturated_fraction": stats["target_alloc_scaled"] / n,
-        "joint_torque_clipped_fraction": stats["joint_clipped"] / n, "wheel_torque_saturated_fraction": stats["wheel_saturated"] / n,
+        "thruster_saturated_fraction": stats["alloc_scaled"] / n,
+        "target_thruster_saturated_fraction": stats["target_alloc_scaled"] / n,
+        "joint_torque_clipped_fraction": stats["joint_clipped"] / n,
+        "wheel_torque_saturated_fraction": stats["wheel_saturated"] / n,
         "thruster_command_peak_fraction": float(stats["force_peak_fraction"]),
         "thrust_applied_peak": float(stats["thrust_applied_peak"]),
         "joint_torque_command_peak_fraction": float(stats["joint_torque_peak_fraction"]),
@@ -618,8 +782,16 @@ def _keepout_margins(tel: _Telemetry, updates: list[GuidanceUpdate], tmodel: Tar
     return d - radius
 
 
-def _momenta(truth: PlanarChaser, data: pin.Data, q: Array, v: Array, target: PlanarBody, xt: Array,
-             wheel_inertia: float, suffix: str = "_at_capture") -> dict[str, float]:
+def _momenta(
+    truth: PlanarChaser,
+    data: pin.Data,
+    q: Array,
+    v: Array,
+    target: PlanarBody,
+    xt: Array,
+    wheel_inertia: float,
+    suffix: str = "_at_capture",
+) -> dict[str, float]:
     """Angular momenta about the table normal and the two vehicles' combined CoM, N m s: ``combined_angular_momentum``
     with the wheel's rotor counted as locked to the base (the guidance's h_comb of eq. 14, which treats the base torque
     as external: zero at t_f by design), the rotor's spin relative to the base I_w Omega (the total is their sum), and
@@ -627,11 +799,22 @@ def _momenta(truth: PlanarChaser, data: pin.Data, q: Array, v: Array, target: Pl
     the rotor at its speed. A momentum-conserving grasp and an internal deceleration, thrusters off and the rotor's
     relative speed held, keep the first."""
     m = planar_momenta(truth, data, q, v, target, xt, wheel_inertia)
-    return {f"combined_angular_momentum{suffix}": float(m["H"]) - float(m["rotor"]),
-            f"wheel_relative_momentum{suffix}": float(m["rotor"]),
-            f"target_spin_angular_momentum{suffix}": target.inertia * float(xt[5]),
-            f"combined_rate_rigid_deg_s{suffix}": float(np.rad2deg(m["rate_rigid"]))}
+    return {
+        f"combined_angular_momentum{suffix}": float(m["H"]) - float(m["rotor"]),
+        f"wheel_relative_momentum{suffix}": float(m["rotor"]),
+        f"target_spin_angular_momentum{suffix}": target.inertia * float(xt[5]),
+        f"combined_rate_rigid_deg_s{suffix}": float(np.rad2deg(m["rate_rigid"])),
+    }
 
 
-__all__ = ["Dispersion", "Planner", "RunResult", "chaser_state_3d", "default_planner", "fit_target_yaw", "keepout_split", "run_once",
-           "wrap"]
+__all__ = [
+    "Dispersion",
+    "Planner",
+    "RunResult",
+    "chaser_state_3d",
+    "default_planner",
+    "fit_target_yaw",
+    "keepout_split",
+    "run_once",
+    "wrap",
+]

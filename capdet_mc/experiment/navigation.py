@@ -79,8 +79,14 @@ def pose_model(dt: float, nav: NavigationConfig) -> LinearModel:
     H = np.zeros((4, 7))
     H[0, 0] = H[1, 1] = H[2, 2] = 1.0
     H[3, 5] = H[3, 6] = 1.0
-    R = np.diag([nav.mocap_position_sigma**2, nav.mocap_position_sigma**2, np.deg2rad(nav.mocap_yaw_sigma_deg) ** 2,
-                 np.deg2rad(nav.gyro_noise_deg_s) ** 2])
+    R = np.diag(
+        [
+            nav.mocap_position_sigma**2,
+            nav.mocap_position_sigma**2,
+            np.deg2rad(nav.mocap_yaw_sigma_deg) ** 2,
+            np.deg2rad(nav.gyro_noise_deg_s) ** 2,
+        ]
+    )
     return LinearModel(F, Q, H, R, angle_rows=(2,), angle_states=(2,))
 
 
@@ -145,8 +151,9 @@ class PoseSensors:
 
     def __init__(self, nav: NavigationConfig, dt: float, rng: np.random.Generator) -> None:
         self.rng = rng
-        self.sig = np.array([nav.mocap_position_sigma, nav.mocap_position_sigma, np.deg2rad(nav.mocap_yaw_sigma_deg),
-                             np.deg2rad(nav.gyro_noise_deg_s)])
+        self.sig = np.array(
+            [nav.mocap_position_sigma, nav.mocap_position_sigma, np.deg2rad(nav.mocap_yaw_sigma_deg), np.deg2rad(nav.gyro_noise_deg_s)]
+        )
         self.bias = float(rng.normal(0.0, np.deg2rad(nav.gyro_bias_deg_s))) if nav.gyro_bias_deg_s > 0 else 0.0
         self.walk = np.deg2rad(nav.gyro_bias_walk_deg_s) * np.sqrt(dt)
 
@@ -174,8 +181,16 @@ class VehicleNavigation:
     ``joints()`` -> (theta_est [n], rate_est [n]).
     """
 
-    def __init__(self, nav: NavigationConfig, dt: float, rng: np.random.Generator, truth_pose: Array, truth_rate: Array,
-                 theta: Array | None = None, theta_dot: Array | None = None) -> None:
+    def __init__(
+        self,
+        nav: NavigationConfig,
+        dt: float,
+        rng: np.random.Generator,
+        truth_pose: Array,
+        truth_rate: Array,
+        theta: Array | None = None,
+        theta_dot: Array | None = None,
+    ) -> None:
         self.sensors = PoseSensors(nav, dt, rng)
         self.pose_filter = start_filter(pose_model(dt, nav), np.concatenate([truth_pose, truth_rate, [self.sensors.bias]]), rng)
         self.joint_filters: list[KalmanFilter] = []
@@ -187,8 +202,9 @@ class VehicleNavigation:
             self.encoders = Encoders(res)
             acc = np.deg2rad(nav.joint_accel_sigma_deg_s2)
             dots = np.zeros(len(theta)) if theta_dot is None else np.asarray(theta_dot, float)
-            self.joint_filters = [start_filter(encoder_model(dt, r, acc), np.array([th, td]), rng)
-                                  for r, th, td in zip(res, theta, dots, strict=True)]
+            self.joint_filters = [
+                start_filter(encoder_model(dt, r, acc), np.array([th, td]), rng) for r, th, td in zip(res, theta, dots, strict=True)
+            ]
 
     def step(self, X: float, Y: float, psi: float, psi_dot: float, theta: Array | None = None) -> None:
         f = self.pose_filter

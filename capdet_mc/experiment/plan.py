@@ -105,8 +105,14 @@ class PlanReference:
         u_m = _cols(traj, "dtheta_", [str(j + 1) for j in range(n)])
         self.ref = Reference(self.t, q0, w0, theta, u_m)
         self._last = (q0[-1], w0[-1], theta[-1], u_m[-1])
-        self.ctrl = Controls(plan.step1.t, plan.step1.f0, self.t, _cols(traj, "n0_", "xyz"),
-                             _cols(traj, "tau_", [str(j + 1) for j in range(n)]), t_hold_end=self.t_ps)
+        self.ctrl = Controls(
+            plan.step1.t,
+            plan.step1.f0,
+            self.t,
+            _cols(traj, "n0_", "xyz"),
+            _cols(traj, "tau_", [str(j + 1) for j in range(n)]),
+            t_hold_end=self.t_ps,
+        )
 
     def com(self, t: float) -> tuple[Array, Array]:
         """Planned CoM position and velocity in G [3] each at maneuver time t (exact under the held force)."""

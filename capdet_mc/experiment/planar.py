@@ -83,8 +83,9 @@ class PlanarChaser:
         object.__setattr__(self, "mass", float(sum(self.model.inertias[i].mass for i in range(1, self.model.njoints))))
 
     @classmethod
-    def from_urdf(cls, urdf: str | Path, ee_link: str, wheel_inertia: float | None = None,
-                  scales: BodyScales | None = None, tilt: Array | None = None) -> PlanarChaser:
+    def from_urdf(
+        cls, urdf: str | Path, ee_link: str, wheel_inertia: float | None = None, scales: BodyScales | None = None, tilt: Array | None = None
+    ) -> PlanarChaser:
         """Build from the URDF. wheel_inertia: rotor axial inertia (None = no wheel joint, the controllers' model);
         scales: dispersed masses and inertias (the truth); tilt: table-frame residual acceleration [2] (m/s^2)."""
         path = Path(urdf)
@@ -105,8 +106,9 @@ class PlanarChaser:
         if scales is not None:
             for i in range(1, model.njoints):
                 I = model.inertias[i]
-                model.inertias[i] = pin.Inertia(I.mass * float(scales.mass[i - 1]), I.lever.copy(),
-                                                I.inertia * float(scales.inertia[i - 1]))
+                model.inertias[i] = pin.Inertia(
+                    I.mass * float(scales.mass[i - 1]), I.lever.copy(), I.inertia * float(scales.inertia[i - 1])
+                )
         lo = np.array(model.lowerPositionLimit[3:], float)
         hi = np.array(model.upperPositionLimit[3:], float)
         tau = np.array(model.effortLimit[3:], float)

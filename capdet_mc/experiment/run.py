@@ -43,8 +43,21 @@ from .loop import Planner, RunResult, check_against_urdf, default_planner, run_o
 SCHEMA_VERSION = 2
 MANEUVERS = ("capture_detumble", "capture_only")
 #: the per-run fields of experiment.json that every run has
-RUN_FIELDS = ("run", "seed", "maneuver", "captured", "capture_time", "ee_error_at_capture", "grasp_force_peak",
-              "target_initial_rate_deg_s", "combined_rate_deg_s", "replans", "replan_time_median", "replan_time_max", "status")
+RUN_FIELDS = (
+    "run",
+    "seed",
+    "maneuver",
+    "captured",
+    "capture_time",
+    "ee_error_at_capture",
+    "grasp_force_peak",
+    "target_initial_rate_deg_s",
+    "combined_rate_deg_s",
+    "replans",
+    "replan_time_median",
+    "replan_time_max",
+    "status",
+)
 
 
 def write_parquet(path: Path, df: pd.DataFrame) -> None:
@@ -81,8 +94,9 @@ def _concat(frames: list[pd.DataFrame]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def run_one(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Planner = default_planner,
-            t_end: float | None = None) -> RunResult:
+def run_one(
+    cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Planner = default_planner, t_end: float | None = None
+) -> RunResult:
     """One run of either testbed (the planar POSEIDYN one, or the 3-D scenario's, ``cfg.testbed``)."""
     if cfg.testbed == "spatial":
         from .spatial import run_spatial
@@ -114,10 +128,19 @@ def prepare(config: ExperimentConfig | str | Path | None, runs: int, seed: int, 
     return cfg
 
 
-def run_experiment(config: ExperimentConfig | str | Path | None, runs: int, seed: int, out_dir: str | Path,
-                   maneuver: str = "capture_detumble", *, planner: Planner = default_planner, figures: bool = True,
-                   comparison: bool = True, t_end: float | None = None,
-                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_experiment(
+    config: ExperimentConfig | str | Path | None,
+    runs: int,
+    seed: int,
+    out_dir: str | Path,
+    maneuver: str = "capture_detumble",
+    *,
+    planner: Planner = default_planner,
+    figures: bool = True,
+    comparison: bool = True,
+    t_end: float | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Run ``runs`` closed-loop runs and write the files listed in the module docstring; returns the experiment.json
     mapping. config: a config, a YAML path, or None (the defaults = campaigns/poseidyn.yaml).
 
@@ -148,19 +171,21 @@ def run_experiment(config: ExperimentConfig | str | Path | None, runs: int, seed
         comp_summary = c.summary
         if progress is not None:
             progress(f"comparison ({other}): " + run_line(c.summary, 0, 1))
-    doc = _clean({
-        "schema_version": SCHEMA_VERSION,
-        "name": cfg.name,
-        "testbed": cfg.testbed,
-        "maneuver": maneuver,
-        "seed": seed,
-        "runs": [r.summary for r in results],
-        "captured": int(sum(bool(r.summary.get("captured")) for r in results)),
-        "comparison": comp_summary,
-        "config": cfg.model_dump(mode="json"),
-        "host": platform.node(),
-        "code_version": __version__,
-    })
+    doc = _clean(
+        {
+            "schema_version": SCHEMA_VERSION,
+            "name": cfg.name,
+            "testbed": cfg.testbed,
+            "maneuver": maneuver,
+            "seed": seed,
+            "runs": [r.summary for r in results],
+            "captured": int(sum(bool(r.summary.get("captured")) for r in results)),
+            "comparison": comp_summary,
+            "config": cfg.model_dump(mode="json"),
+            "host": platform.node(),
+            "code_version": __version__,
+        }
+    )
     atomic_write_bytes(out / "experiment.json", (json.dumps(doc, indent=2, default=_json_default) + "\n").encode())
     if figures:
         from .figures import write_figures

@@ -82,10 +82,19 @@ def spatial_scenario(cfg: ExperimentConfig, maneuver: str, seed: int, run: int) 
         over["maneuver.t_f"] = sp.t_f
     if sp.nodes is not None:
         over["guidance.step1.nodes"] = over["guidance.step2.nodes"] = sp.nodes
-    over.update({"maneuver.kind": maneuver, "maneuver.strategy": "nowait", "maneuver.seed": int(seed), "maneuver.sample": int(run),
-                 "verify.forward_simulation": False, "post_capture.enabled": False,
-                 "post_capture.deceleration_s": cfg.capture.deceleration_s, "post_capture.drift_s": cfg.capture.drift_s,
-                 "post_capture.profile": cfg.capture.profile})
+    over.update(
+        {
+            "maneuver.kind": maneuver,
+            "maneuver.strategy": "nowait",
+            "maneuver.seed": int(seed),
+            "maneuver.sample": int(run),
+            "verify.forward_simulation": False,
+            "post_capture.enabled": False,
+            "post_capture.deceleration_s": cfg.capture.deceleration_s,
+            "post_capture.drift_s": cfg.capture.drift_s,
+            "post_capture.profile": cfg.capture.profile,
+        }
+    )
     sc = with_overrides(sc, over, f"{src}: field 'spatial'")
     sc = with_overrides(sc, {"chaser.keep_out_radius": build_chaser(sc)[1] + cfg.guidance.keepout_margin}, f"{src}: field 'spatial'")
     if len(cfg.navigation.encoder_resolution_arcsec) != build_chaser(sc)[0].n:
@@ -173,8 +182,9 @@ class TumblingBodyFilter:
     along the ratios). The nominal state propagates by Euler's equations (RK4 over dt), the error by their
     finite-difference Jacobian; a random walk of the rate takes up what model error remains."""
 
-    def __init__(self, inertia_body: Array, q: Array, w: Array, P: Array, att_sigma: float, rate_walk: float, dt: float,
-                 inertia_sigma: float = 0.0) -> None:
+    def __init__(
+        self, inertia_body: Array, q: Array, w: Array, P: Array, att_sigma: float, rate_walk: float, dt: float, inertia_sigma: float = 0.0
+    ) -> None:
         self.I0 = np.asarray(inertia_body, float)
         self.ev, self.V = np.linalg.eigh(self.I0)
         self.n_p = 3 if inertia_sigma > 0 else 0
@@ -279,12 +289,22 @@ class PositionFilter:
 
 
 # --------------------------------------------------------------------------- the run
-def run_spatial(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, planner: Planner = default_planner,
-                t_end: float | None = None) -> RunResult:
+def run_spatial(
+    cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, planner: Planner = default_planner, t_end: float | None = None
+) -> RunResult:
     """One closed-loop run on the 3-D scenario (module docstring); never raises for an ordinary outcome."""
-    summary: dict[str, Any] = {"run": run, "seed": seed, "maneuver": maneuver, "captured": False, "capture_time": None,
-                               "ee_error_at_capture": None, "grasp_force_peak": None, "combined_rate_deg_s": None,
-                               "target_initial_rate_deg_s": None, "status": "error"}
+    summary: dict[str, Any] = {
+        "run": run,
+        "seed": seed,
+        "maneuver": maneuver,
+        "captured": False,
+        "capture_time": None,
+        "ee_error_at_capture": None,
+        "grasp_force_peak": None,
+        "combined_rate_deg_s": None,
+        "target_initial_rate_deg_s": None,
+        "status": "error",
+    }
     rows: list[dict[str, Any]] = []
     tel: list[dict[str, float]] = []
     post: list[pd.DataFrame] = []
@@ -306,8 +326,18 @@ def run_spatial(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, pl
     return RunResult(summary, df, pd.DataFrame(rows))
 
 
-def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Planner, t_end: float | None,
-         summary: dict[str, Any], rows: list[dict[str, Any]], tel: list[dict[str, float]], post: list[pd.DataFrame]) -> None:
+def _run(
+    cfg: ExperimentConfig,
+    maneuver: str,
+    run: int,
+    seed: int,
+    planner: Planner,
+    t_end: float | None,
+    summary: dict[str, Any],
+    rows: list[dict[str, Any]],
+    tel: list[dict[str, float]],
+    post: list[pd.DataFrame],
+) -> None:
     sp, nav, d = cfg.spatial, cfg.navigation, cfg.dispersions
     dt = 1.0 / cfg.tracking.rate_hz
     sc0 = spatial_scenario(cfg, maneuver, seed, run)
@@ -344,10 +374,14 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     x = state_vector(ChaserState(r0_true, q0_true, th_true, np.zeros(6 + n)))
     xr = np.concatenate([q_r, w_r])  # target: attitude, inertial rate
     summary["target_initial_rate_deg_s"] = float(np.rad2deg(np.linalg.norm(w_r)))
-    summary["dispersions"] = {"chaser_mass_scales": m_sc.tolist(), "chaser_inertia_scales": i_sc.tolist(),
-                              "target_principal_moments": ev_true.tolist(), "thruster_scales": thr_scale.tolist(),
-                              "target_attitude_error_deg": float(np.rad2deg(np.linalg.norm(
-                                  _rotvec(cv.quat_mul(q_r, cv.quat_conj(q_draw)))))), "sample": run}
+    summary["dispersions"] = {
+        "chaser_mass_scales": m_sc.tolist(),
+        "chaser_inertia_scales": i_sc.tolist(),
+        "target_principal_moments": ev_true.tolist(),
+        "thruster_scales": thr_scale.tolist(),
+        "target_attitude_error_deg": float(np.rad2deg(np.linalg.norm(_rotvec(cv.quat_mul(q_r, cv.quat_conj(q_draw)))))),
+        "sample": run,
+    }
 
     def target_rhs(y: Array) -> Array:
         q, w = y[:4] / np.linalg.norm(y[:4]), y[4:]
@@ -369,16 +403,26 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     Pa = np.diag([att_s**2] * 3 + [b_s**2] * 3)
     af = AttitudeGyroFilter(_qmul_rotvec(rng_c.normal(0, att_s, 3), s0.q0), np.zeros(3), Pa, g_s, b_walk, att_s, dt)
     res = np.asarray(nav.encoder_resolution_arcsec, float) * ARCSEC
-    jf: list[KalmanFilter] = [start_filter(encoder_model(dt, r, np.deg2rad(nav.joint_accel_sigma_deg_s2)), np.array([th, 0.0]), rng_c)
-                              for r, th in zip(res, s0.theta, strict=True)]
+    jf: list[KalmanFilter] = [
+        start_filter(encoder_model(dt, r, np.deg2rad(nav.joint_accel_sigma_deg_s2)), np.array([th, 0.0]), rng_c)
+        for r, th in zip(res, s0.theta, strict=True)
+    ]
     ta_s = np.deg2rad(sp.target_attitude_sigma_deg)
     rw = np.deg2rad(sp.target_rate_walk_deg_s2)
     w_s0 = np.deg2rad(0.5)  # the target's rate known to 0.5 deg/s per axis before the filter runs
     k_pre = int(round(PRE_S / dt))
     back = TargetMotion.propagate(t_true, q_r, -w_r, PRE_S)
     qb, wb = back.state(PRE_S)
-    tf_ = TumblingBodyFilter(tmodel.inertia_body, _qmul_rotvec(rng_t.normal(0, ta_s, 3), qb), -wb + rng_t.normal(0, w_s0, 3),
-                             np.diag([ta_s**2] * 3 + [w_s0**2] * 3), ta_s, rw, dt, sp.target_inertia_sigma)
+    tf_ = TumblingBodyFilter(
+        tmodel.inertia_body,
+        _qmul_rotvec(rng_t.normal(0, ta_s, 3), qb),
+        -wb + rng_t.normal(0, w_s0, 3),
+        np.diag([ta_s**2] * 3 + [w_s0**2] * 3),
+        ta_s,
+        rw,
+        dt,
+        sp.target_inertia_sigma,
+    )
     for k in range(k_pre):
         af.predict(s0.R0.T @ np.zeros(3) + bias + rng_c.normal(0, g_s, 3))
         bias = bias + rng_c.normal(0, b_walk * np.sqrt(dt), 3)
@@ -416,14 +460,24 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         r_c, v_c = model.com_motion(data, s_est)
         dist = float(np.linalg.norm(r_c))
         rate = float(np.linalg.norm(w_start))
-        sc = with_overrides(sc0, {
-            "maneuver.elapsed": float(t), "chaser.initial_distance": dist, "chaser.initial_direction": (r_c / dist).tolist(),
-            "chaser.initial_attitude": (s_est.q0 / np.linalg.norm(s_est.q0)).tolist(), "chaser.initial_joints": s_est.theta.tolist(),
-            "chaser.initial_com_velocity": v_c.tolist(), "chaser.initial_base_rate": u_est[3:6].tolist(),
-            "chaser.initial_joint_rates": u_est[6:].tolist(), "target.attitude": np.asarray(q_start).tolist(),
-            "target.rate_deg_s": float(np.rad2deg(rate)), "target.spin_axis": (w_start / max(rate, 1e-12)).tolist(),
-            "target.inertia": t_est.inertia_body.tolist()},
-            f"<{sc0.name} re-plan at {t:g} s>")
+        sc = with_overrides(
+            sc0,
+            {
+                "maneuver.elapsed": float(t),
+                "chaser.initial_distance": dist,
+                "chaser.initial_direction": (r_c / dist).tolist(),
+                "chaser.initial_attitude": (s_est.q0 / np.linalg.norm(s_est.q0)).tolist(),
+                "chaser.initial_joints": s_est.theta.tolist(),
+                "chaser.initial_com_velocity": v_c.tolist(),
+                "chaser.initial_base_rate": u_est[3:6].tolist(),
+                "chaser.initial_joint_rates": u_est[6:].tolist(),
+                "target.attitude": np.asarray(q_start).tolist(),
+                "target.rate_deg_s": float(np.rad2deg(rate)),
+                "target.spin_axis": (w_start / max(rate, 1e-12)).tolist(),
+                "target.inertia": t_est.inertia_body.tolist(),
+            },
+            f"<{sc0.name} re-plan at {t:g} s>",
+        )
         tic, cpu = time.perf_counter(), time.process_time()
         r = planner(sc, previous.plan if previous is not None else None)
         ct = (time.process_time() - cpu, time.perf_counter() - tic)
@@ -433,8 +487,13 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
 
     plan = solve_at(0.0, estimate(), None)
     sm0 = plan.summary
-    summary["guidance"] = {"status": sm0.status, "failed_step": sm0.failed_step, "message": sm0.message, "t_ps": sm0.t_ps,
-                           "capture": sm0.capture.model_dump() if sm0.capture is not None else None}
+    summary["guidance"] = {
+        "status": sm0.status,
+        "failed_step": sm0.failed_step,
+        "message": sm0.message,
+        "t_ps": sm0.t_ps,
+        "capture": sm0.capture.model_dump() if sm0.capture is not None else None,
+    }
     if not rows[-1]["used"]:
         summary["status"] = f"guidance_{sm0.status}"
         summary["message"] = sm0.message
@@ -450,16 +509,29 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
             self.plan, self.t_ps = p, float(p.t_ps)
             self.t_f = float(r.summary.t_f)
             st = rw_.states
-            self.ref = Reference(rw_.t, np.array([s.q0 for s in st]), np.array([s.u[3:6] for s in st]),  # type: ignore[index]
-                                 np.array([s.theta for s in st]), np.array([s.u[6:] for s in st]))  # type: ignore[index]
+            self.ref = Reference(
+                rw_.t,
+                np.array([s.q0 for s in st]),
+                np.array([s.u[3:6] for s in st]),  # type: ignore[index]
+                np.array([s.theta for s in st]),
+                np.array([s.u[6:] for s in st]),  # type: ignore[index]
+            )
             self.ctrl = Controls(p.step1.t, p.step1.f0, rw_.t, rw_.n0, rw_.tau_m, t_hold_end=p.t_ps)
             self.rows = rw_
 
         def at(self, t: float) -> tuple[Array, Array, Array, Array, Array, Array, Array]:
             tt = min(max(t, float(self.rows.t[0])), self.t_f)
-            q, w, th, um, a = self.ref.at(tt) if tt < self.t_f else (self.rows.states[-1].q0, self.rows.states[-1].u[3:6],  # type: ignore[index]
-                                                                       self.rows.states[-1].theta, self.rows.states[-1].u[6:],  # type: ignore[index]
-                                                                       np.zeros(3 + n))
+            q, w, th, um, a = (
+                self.ref.at(tt)
+                if tt < self.t_f
+                else (
+                    self.rows.states[-1].q0,
+                    self.rows.states[-1].u[3:6],  # type: ignore[index]
+                    self.rows.states[-1].theta,
+                    self.rows.states[-1].u[6:],  # type: ignore[index]
+                    np.zeros(3 + n),
+                )
+            )
             rc, vc = com_at(self.plan.step1, model.mass, np.array([tt]))  # type: ignore[arg-type]
             return q, w, th, um, a, rc[0], vc[0]
 
@@ -485,8 +557,16 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     kp_p, kd_p, ki_p = 3.0 * wp**2, 3.0 * wp, wp**3  # CoM PID: a triple pole at wp
     e_int = np.zeros(3)
     limited = ~model.continuous
-    stats = {"joint_margin": np.inf, "force_sat": 0, "n0_sat": 0, "tau_sat": 0, "samples": 0, "force_peak": 0.0, "n0_peak": 0.0,
-             "tau_peak": 0.0}
+    stats = {
+        "joint_margin": np.inf,
+        "force_sat": 0,
+        "n0_sat": 0,
+        "tau_sat": 0,
+        "samples": 0,
+        "force_peak": 0.0,
+        "n0_peak": 0.0,
+        "tau_peak": 0.0,
+    }
     next_replan = g.replan_period
     t_trigger = t_engage = None
     k_max = int(round(t_stop / dt))
@@ -528,16 +608,29 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
             summary.update(captured=True, capture_time=t, ee_error_at_capture=d_true, ee_error_at_capture_est=d_est)
             pcc = sc0.post_capture
             if cc.within_joint_range:
-                t_dec = deceleration_within_range(pcc.deceleration_s, s.theta, s.u[6:], truth.joint_min, truth.joint_max,
-                                                  float(np.deg2rad(cc.joint_range_margin_deg)), ~truth.continuous)
+                t_dec = deceleration_within_range(
+                    pcc.deceleration_s,
+                    s.theta,
+                    s.u[6:],
+                    truth.joint_min,
+                    truth.joint_max,
+                    float(np.deg2rad(cc.joint_range_margin_deg)),
+                    ~truth.continuous,
+                )
                 pcc = pcc.model_copy(update={"deceleration_s": t_dec})
             pc = simulate_post_capture(truth, t_true, pcc, s, xr[:4], xr[4:], t, "tracking")
             rate0 = float(summary["target_initial_rate_deg_s"])
-            summary.update(grasp_force_peak=pc.grasp_force_peak, grasp_torque_peak=pc.grasp_torque_peak,
-                           combined_rate_deg_s=pc.combined_rate_deg_s,
-                           combined_rate_rel=pc.combined_rate_deg_s / rate0 if rate0 > 0 else None,
-                           post_capture={k_: (v.tolist() if isinstance(v, np.ndarray) else v) for k_, v in dataclasses.asdict(pc).items()
-                                         if k_ not in ("history", "contact_modes")})
+            summary.update(
+                grasp_force_peak=pc.grasp_force_peak,
+                grasp_torque_peak=pc.grasp_torque_peak,
+                combined_rate_deg_s=pc.combined_rate_deg_s,
+                combined_rate_rel=pc.combined_rate_deg_s / rate0 if rate0 > 0 else None,
+                post_capture={
+                    k_: (v.tolist() if isinstance(v, np.ndarray) else v)
+                    for k_, v in dataclasses.asdict(pc).items()
+                    if k_ not in ("history", "contact_modes")
+                },
+            )
             h = pc.history.to_frame()
             h.insert(0, "phase", np.where(h.pop("phase").to_numpy() == 0, "deceleration", "drift"))
             h.insert(0, "plan_id", plan_id)
@@ -575,30 +668,56 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
         # bookkeeping on the truth
         if np.any(limited):
             thl = s.theta[limited]
-            stats["joint_margin"] = min(stats["joint_margin"], float(np.min(np.minimum(thl - model.joint_min[limited],
-                                                                                       model.joint_max[limited] - thl))))
+            stats["joint_margin"] = min(
+                stats["joint_margin"], float(np.min(np.minimum(thl - model.joint_min[limited], model.joint_max[limited] - thl)))
+            )
         ko = float(union_signed_distance(tmodel, Dt.r_c[None, :], R_t[None])[0]) - ref.ko(t)
         stats["samples"] += 1
         _, vc_t = truth.com_motion(tdata, s)
         row: dict[str, Any] = {"run": run, "plan_id": plan_id, "phase": "approach", "t": t, "plan_t": plan_t}
-        for pre, arr, ax in (("r0", s.r0, "xyz"), ("q0", s.q0, "xyzw"), ("w0", s.u[3:6], "xyz"), ("rc", Dt.r_c, "xyz"),
-                             ("vc", vc_t, "xyz"), ("ee", Dt.r_e, "xyz"), ("fix", fix, "xyz"), ("qr", xr[:4], "xyzw"),
-                             ("wr", xr[4:], "xyz"), ("vr", np.zeros(3), "xyz"), ("est_rc", r_c_e, "xyz"), ("est_vc", v_c_e, "xyz"),
-                             ("est_q0", se.q0, "xyzw"), ("est_w0", se.u[3:6], "xyz"), ("est_qr", tf_.q, "xyzw"),  # type: ignore[index]
-                             ("est_wr", tf_.w, "xyz"), ("ref_rc", rc_ref, "xyz"), ("ref_q0", q_ref, "xyzw"), ("ref_w0", w_ref, "xyz"),
-                             ("ff_f0", ref.ctrl.force(t), "xyz"), ("cmd_f0", f_cmd, "xyz"), ("app_f0", f_app, "xyz"),
-                             ("app_n0", n0, "xyz"), ("f", np.zeros(3), "xyz"), ("n", np.zeros(3), "xyz")):
+        for pre, arr, ax in (
+            ("r0", s.r0, "xyz"),
+            ("q0", s.q0, "xyzw"),
+            ("w0", s.u[3:6], "xyz"),
+            ("rc", Dt.r_c, "xyz"),
+            ("vc", vc_t, "xyz"),
+            ("ee", Dt.r_e, "xyz"),
+            ("fix", fix, "xyz"),
+            ("qr", xr[:4], "xyzw"),
+            ("wr", xr[4:], "xyz"),
+            ("vr", np.zeros(3), "xyz"),
+            ("est_rc", r_c_e, "xyz"),
+            ("est_vc", v_c_e, "xyz"),
+            ("est_q0", se.q0, "xyzw"),
+            ("est_w0", se.u[3:6], "xyz"),  # type: ignore[index]
+            ("est_qr", tf_.q, "xyzw"),
+            ("est_wr", tf_.w, "xyz"),
+            ("ref_rc", rc_ref, "xyz"),
+            ("ref_q0", q_ref, "xyzw"),
+            ("ref_w0", w_ref, "xyz"),
+            ("ff_f0", ref.ctrl.force(t), "xyz"),
+            ("cmd_f0", f_cmd, "xyz"),
+            ("app_f0", f_app, "xyz"),
+            ("app_n0", n0, "xyz"),
+            ("f", np.zeros(3), "xyz"),
+            ("n", np.zeros(3), "xyz"),
+        ):
             for i, a_ in enumerate(ax):
                 row[f"{pre}_{a_}"] = float(arr[i])
         for j in range(n):
             row[f"theta_{j + 1}"], row[f"dtheta_{j + 1}"] = float(s.theta[j]), float(s.u[6 + j])
             row[f"est_theta_{j + 1}"], row[f"ref_theta_{j + 1}"] = float(se.theta[j]), float(th_ref[j])
             row[f"tau_{j + 1}"] = float(tm[j])
-        row.update(thrusters_on=float(np.dot(on.astype(int), 1 << np.arange(6))), ee_fixture_distance=d_true,
-                   ee_fixture_distance_est=d_est, keepout_margin=ko)
+        row.update(
+            thrusters_on=float(np.dot(on.astype(int), 1 << np.arange(6))),
+            ee_fixture_distance=d_true,
+            ee_fixture_distance_est=d_est,
+            keepout_margin=ko,
+        )
         tel.append(row)
         if k == k_max:
             break
+
         # 5. truth over [t, t + dt] (RK4, two sub-steps; the body-fixed thrust turns with the base)
         def rhs(y: Array, fb: Array = f_body, n0: Array = n0, tm: Array = tm) -> Array:
             R0 = cv.quat_to_matrix(y[3:7] / np.linalg.norm(y[3:7]))
@@ -615,14 +734,17 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     summary["t_end"] = tel[-1]["t"] if tel else None
     summary["ee_error_at_end"] = tel[-1]["ee_fixture_distance"] if tel else None
     ns = max(stats["samples"], 1)
-    kos = keepout_split(np.array([r["t"] for r in tel]), np.array([r["keepout_margin"] for r in tel]), t_ps,
-                        float(ref.plan.step1.t[-2]))  # type: ignore[union-attr,index]
+    kos = keepout_split(np.array([r["t"] for r in tel]), np.array([r["keepout_margin"] for r in tel]), t_ps, float(ref.plan.step1.t[-2]))  # type: ignore[union-attr,index]
     summary["margins"] = {
         **kos,
         "joint_limit_min": stats["joint_margin"] if np.isfinite(stats["joint_margin"]) else None,
-        "thruster_saturated_fraction": stats["force_sat"] / ns, "base_torque_saturated_fraction": stats["n0_sat"] / ns,
-        "joint_torque_clipped_fraction": stats["tau_sat"] / ns, "force_command_peak_fraction": stats["force_peak"],
-        "base_torque_command_peak_fraction": stats["n0_peak"], "joint_torque_command_peak_fraction": stats["tau_peak"]}
+        "thruster_saturated_fraction": stats["force_sat"] / ns,
+        "base_torque_saturated_fraction": stats["n0_sat"] / ns,
+        "joint_torque_clipped_fraction": stats["tau_sat"] / ns,
+        "force_command_peak_fraction": stats["force_peak"],
+        "base_torque_command_peak_fraction": stats["n0_peak"],
+        "joint_torque_command_peak_fraction": stats["tau_peak"],
+    }
     if summary["captured"]:
         summary["status"] = "captured"
     elif t_end is not None and t_end < t_f:
@@ -630,8 +752,10 @@ def _run(cfg: ExperimentConfig, maneuver: str, run: int, seed: int, planner: Pla
     else:
         summary["status"] = "missed"
         closest = min(r["ee_fixture_distance"] for r in tel)
-        summary["message"] = (f"the end-effector did not come within {cc.gripper_threshold:g} m of the fixture by t_f "
-                              f"(estimate; closest {closest:.3g} m, truth)")
+        summary["message"] = (
+            f"the end-effector did not come within {cc.gripper_threshold:g} m of the fixture by t_f "
+            f"(estimate; closest {closest:.3g} m, truth)"
+        )
 
 
 __all__ = ["AttitudeGyroFilter", "PositionFilter", "TumblingBodyFilter", "dispersed_chaser", "run_spatial", "spatial_scenario"]

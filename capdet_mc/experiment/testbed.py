@@ -170,8 +170,9 @@ def start_frame(chaser: ChaserModel, theta0: Array, base: Array, target: Array, 
     return GuidanceFrame(np.asarray(target, float).copy(), alpha), float(np.linalg.norm(com - np.asarray(target, float)))
 
 
-def build_scenario(cfg: ExperimentConfig, maneuver: str, base: Array, target: Array, target_yaw: float,
-                   target_rate: float) -> tuple[Scenario, GuidanceFrame]:
+def build_scenario(
+    cfg: ExperimentConfig, maneuver: str, base: Array, target: Array, target_yaw: float, target_rate: float
+) -> tuple[Scenario, GuidanceFrame]:
     """The guidance's Scenario at the maneuver start for a chaser at rest with its base CoM at table point ``base`` [2]
     and the target's CoM at ``target`` [2], yaw ``target_yaw`` (rad) and spin ``target_rate`` (rad/s, + =
     counter-clockwise).
@@ -185,11 +186,13 @@ def build_scenario(cfg: ExperimentConfig, maneuver: str, base: Array, target: Ar
     frame, dist = start_frame(chaser, theta0, base, target)
     g = cfg.guidance
     tgt = target_shape(cfg)
-    tgt.update({
-        "rate_deg_s": float(np.rad2deg(abs(target_rate))),
-        "attitude": frame.target_quat(target_yaw).tolist(),
-        "spin_axis": [0.0, 0.0, 1.0 if target_rate >= 0 else -1.0],
-    })
+    tgt.update(
+        {
+            "rate_deg_s": float(np.rad2deg(abs(target_rate))),
+            "attitude": frame.target_quat(target_yaw).tolist(),
+            "spin_axis": [0.0, 0.0, 1.0 if target_rate >= 0 else -1.0],
+        }
+    )
     data = {
         "name": cfg.name,
         "chaser": {
@@ -203,19 +206,28 @@ def build_scenario(cfg: ExperimentConfig, maneuver: str, base: Array, target: Ar
         },
         "target": tgt,
         "limits": {"force_max": g.force_max, "base_torque_max": g.base_torque_max},
-        "maneuver": {"t_f": g.t_f, "kind": maneuver, "strategy": "nowait", "terminal_velocity": g.terminal_velocity,
-                     "max_preset": g.max_preset},
-        "guidance": {"backend": g.backend, "step1": {"nodes": g.nodes_step1, "eps_rel": g.eps_step1},
-                     "step2": {"nodes": g.nodes_step2, "eps_rel": g.eps_step2},
-                     "phi_align": {"base_axis": [1.0, 0.0, 0.0], "inertial_axis": [0.0, 0.0, 1.0]}},
+        "maneuver": {
+            "t_f": g.t_f,
+            "kind": maneuver,
+            "strategy": "nowait",
+            "terminal_velocity": g.terminal_velocity,
+            "max_preset": g.max_preset,
+        },
+        "guidance": {
+            "backend": g.backend,
+            "step1": {"nodes": g.nodes_step1, "eps_rel": g.eps_step1},
+            "step2": {"nodes": g.nodes_step2, "eps_rel": g.eps_step2},
+            "phi_align": {"base_axis": [1.0, 0.0, 0.0], "inertial_axis": [0.0, 0.0, 1.0]},
+        },
         "verify": {"forward_simulation": False},
         "post_capture": {"enabled": False},
     }
     return scenario_from_dict(data, f"<{cfg.name} testbed>"), frame
 
 
-def replan_scenario(sc: Scenario, chaser: ChaserModel, t: float, state: ChaserState, target_quat_start: Array,
-                    target_rate: float) -> Scenario:
+def replan_scenario(
+    sc: Scenario, chaser: ChaserModel, t: float, state: ChaserState, target_quat_start: Array, target_rate: float
+) -> Scenario:
     """The scenario of a re-plan at maneuver time t (hook (a), Sec. 6.2): ``sc`` (the run's scenario) with
     ``maneuver.elapsed = t``, the chaser's state at t (``state``, paper convention, in the re-plan's frame G) as its
     ``chaser.initial_*`` (CoM distance and direction, attitude, joints, CoM velocity, base and joint rates), and the
@@ -225,10 +237,20 @@ def replan_scenario(sc: Scenario, chaser: ChaserModel, t: float, state: ChaserSt
     r_c, v_c = chaser.com_motion(chaser.new_data(), state)
     d = float(np.linalg.norm(r_c))
     q0 = np.asarray(state.q0, float) / np.linalg.norm(state.q0)
-    return with_overrides(sc, {
-        "maneuver.elapsed": float(t), "chaser.initial_distance": d, "chaser.initial_direction": (r_c / d).tolist(),
-        "chaser.initial_attitude": q0.tolist(), "chaser.initial_joints": np.asarray(state.theta, float).tolist(),
-        "chaser.initial_com_velocity": np.asarray(v_c, float).tolist(), "chaser.initial_base_rate": state.u[3:6].tolist(),
-        "chaser.initial_joint_rates": state.u[6:].tolist(),
-        "target.attitude": np.asarray(target_quat_start, float).tolist(), "target.rate_deg_s": float(np.rad2deg(abs(target_rate))),
-        "target.spin_axis": [0.0, 0.0, 1.0 if target_rate >= 0 else -1.0]}, f"<{sc.name} re-plan at {t:g} s>")
+    return with_overrides(
+        sc,
+        {
+            "maneuver.elapsed": float(t),
+            "chaser.initial_distance": d,
+            "chaser.initial_direction": (r_c / d).tolist(),
+            "chaser.initial_attitude": q0.tolist(),
+            "chaser.initial_joints": np.asarray(state.theta, float).tolist(),
+            "chaser.initial_com_velocity": np.asarray(v_c, float).tolist(),
+            "chaser.initial_base_rate": state.u[3:6].tolist(),
+            "chaser.initial_joint_rates": state.u[6:].tolist(),
+            "target.attitude": np.asarray(target_quat_start, float).tolist(),
+            "target.rate_deg_s": float(np.rad2deg(abs(target_rate))),
+            "target.spin_axis": [0.0, 0.0, 1.0 if target_rate >= 0 else -1.0],
+        },
+        f"<{sc.name} re-plan at {t:g} s>",
+    )

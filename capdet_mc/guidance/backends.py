@@ -244,8 +244,20 @@ class OsqpSubproblem(_Numbers):
         t0 = time.perf_counter()
         if self._solver is None:
             solver = osqp.OSQP()
-            solver.setup(P=self._P, q=q, A=SA, l=l_, u=u_, verbose=False, eps_abs=1e-4, eps_rel=1e-4,
-                         max_iter=50000, polishing=True, warm_starting=True, adaptive_rho=True)
+            solver.setup(
+                P=self._P,
+                q=q,
+                A=SA,
+                l=l_,
+                u=u_,
+                verbose=False,
+                eps_abs=1e-4,
+                eps_rel=1e-4,
+                max_iter=50000,
+                polishing=True,
+                warm_starting=True,
+                adaptive_rho=True,
+            )
             self._solver = solver
         elif self._P_new:
             self._solver.update(Px=self._P.data, q=q, l=l_, u=u_, Ax=SA.data)
@@ -295,8 +307,7 @@ class IpoptSubproblem(_Numbers):
             ubg += [np.inf, np.inf]
             off += k
         nlp = {"x": z, "p": ca.vertcat(pa, pb, pq, pP), "f": f, "g": ca.vertcat(*g)}
-        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-9,
-                "ipopt.max_iter": 3000, "ipopt.sb": "yes"}
+        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-9, "ipopt.max_iter": 3000, "ipopt.sb": "yes"}
         self._solver = ca.nlpsol("subproblem", "ipopt", nlp, opts)
         self._lbg, self._ubg = np.asarray(lbg), np.asarray(ubg)
 

@@ -92,8 +92,15 @@ class KeepoutSchedule:
     check_radius: Array
 
     @classmethod
-    def build(cls, t_nodes: Array, t_ps: float, radius_at: Callable[[Array], Array], attitude_at: Callable[[Array], Array],
-              mode: str = "continuous", substeps: int = 3) -> KeepoutSchedule:
+    def build(
+        cls,
+        t_nodes: Array,
+        t_ps: float,
+        radius_at: Callable[[Array], Array],
+        attitude_at: Callable[[Array], Array],
+        mode: str = "continuous",
+        substeps: int = 3,
+    ) -> KeepoutSchedule:
         """The schedule of ``mode`` ('continuous' or 'nodes', see the module docstring) on nodes t_nodes [N].
 
         radius_at(t [k]) -> radius in force (eq. 51) [k], m, with R_KO^PS from t_ps on; attitude_at(t [k]) ->
@@ -114,8 +121,7 @@ class KeepoutSchedule:
         ends = np.concatenate([[t_nodes[0]], pts, [t_f]])
         sub_t = ends[:-1, None] + np.diff(ends)[:, None] * np.linspace(0.0, 1.0, SUB_SAMPLES + 2)  # [K+1 x S]
         rad_t = ends[:-1, None] + np.diff(ends)[:, None] * np.linspace(0.0, 1.0, RADIUS_SAMPLES)
-        check_t = np.concatenate([(t_nodes[:-1, None] + dt[:, None] * np.arange(CHECK_PER_INTERVAL) / CHECK_PER_INTERVAL).ravel(),
-                                  [t_f]])
+        check_t = np.concatenate([(t_nodes[:-1, None] + dt[:, None] * np.arange(CHECK_PER_INTERVAL) / CHECK_PER_INTERVAL).ravel(), [t_f]])
         every_t, inverse = np.unique(np.concatenate([rad_t.ravel(), pts, check_t]), return_inverse=True)
         every_radius = radius_at(every_t)[inverse]  # one evaluation per distinct time
         rad_samples = every_radius[: rad_t.size].reshape(rad_t.shape)
@@ -132,8 +138,21 @@ class KeepoutSchedule:
             radius = np.maximum(sub_radius[:-1], np.append(sub_radius[1:-1], own[-1]))
             inflate = np.append(np.ones(len(ends) - 2, bool), False)  # the capture interval is not inflated
         coarse = (tau < tol) | (np.abs(pts - t_ps) < tol)
-        return cls(pts, interval, tau, attitude_at(pts), radius, sub_t, sub_R, sub_radius, inflate, coarse, check_t,
-                   attitude_at(check_t), check_radius)
+        return cls(
+            pts,
+            interval,
+            tau,
+            attitude_at(pts),
+            radius,
+            sub_t,
+            sub_R,
+            sub_radius,
+            inflate,
+            coarse,
+            check_t,
+            attitude_at(check_t),
+            check_radius,
+        )
 
     def radius_in_force(self, delta: Array) -> Array:
         """Radius each constraint time must clear, [K]: the base radius, or, with the chord inflation delta [K+1]

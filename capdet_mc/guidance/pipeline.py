@@ -89,8 +89,16 @@ def capture_window(sc: Scenario, rate: float) -> float:
     return min(2 * np.pi / rate, sc.maneuver.capture_window_max) if rate > 0 else 0.0
 
 
-def choose_start(sc: Scenario, chaser: ChaserModel, data: pin.Data, target: TargetModel, geom: TerminalGeometry,
-                 q_init: Array, w_init: Array, q0_chaser: Array) -> tuple[float, TargetMotion, TerminalState]:
+def choose_start(
+    sc: Scenario,
+    chaser: ChaserModel,
+    data: pin.Data,
+    target: TargetModel,
+    geom: TerminalGeometry,
+    q_init: Array,
+    w_init: Array,
+    q0_chaser: Array,
+) -> tuple[float, TargetMotion, TerminalState]:
     """Sec. 4.4: nowait starts at once; wait by ``u_m_f`` (the paper's rule) scans the capture window (one tumbling
     period, capped) for the smallest |u_m^f| on the phi grid. (Wait by ``search``: :mod:`capdet_mc.guidance.wait`.)
 
@@ -105,18 +113,26 @@ def choose_start(sc: Scenario, chaser: ChaserModel, data: pin.Data, target: Targ
         best = np.inf
         for ts in np.linspace(0.0, window, sc.guidance.wait.samples):
             q_r, w_r = motion.state(ts + m.t_f)
-            score = grid_joint_rate(chaser, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
-                                    sc.guidance.phi_samples, q0_chaser, align)
+            score = grid_joint_rate(chaser, target, geom, q_r, w_r, m.kind, m.terminal_velocity, sc.guidance.phi_samples, q0_chaser, align)
             if score < best - 1e-12:
                 best, t_start = score, float(ts)
     q_r, w_r = motion.state(t_start + m.t_f)
-    term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity,
-                           sc.guidance.phi_samples, q0_chaser, align)
+    term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity, sc.guidance.phi_samples, q0_chaser, align)
     return t_start, motion, term
 
 
-def step1_problem(sc: Scenario, chaser: ChaserModel, data: pin.Data, r_ko: float, target: TargetModel, motion: TargetMotion,
-                  t_start: float, s_init: ChaserState, term: TerminalState, profile: PresetProfile) -> TranslationProblem:
+def step1_problem(
+    sc: Scenario,
+    chaser: ChaserModel,
+    data: pin.Data,
+    r_ko: float,
+    target: TargetModel,
+    motion: TargetMotion,
+    t_start: float,
+    s_init: ChaserState,
+    term: TerminalState,
+    profile: PresetProfile,
+) -> TranslationProblem:
     """Problem 1's data: the nodes (:func:`node_grid`: N1 uniform over [0, t_f], those after ``maneuver.elapsed``
     for a maneuver under way), keep-out radius R_KO before t_ps and the reach of the pre-set configuration from
     t_ps on (eq. 51), the target's attitude at each node, the keep-out schedule (``guidance.step1.keepout``), the
@@ -132,8 +148,17 @@ def step1_problem(sc: Scenario, chaser: ChaserModel, data: pin.Data, r_ko: float
 
     s1 = sc.guidance.step1
     schedule = KeepoutSchedule.build(t1, profile.t_ps, radius_at, attitude_at, s1.keepout, s1.keepout_substeps)
-    return TranslationProblem(chaser.mass, t1, np.concatenate([r_c0, v_c0]), np.concatenate([term.r_c, term.v_c]),
-                              sc.limits.force_max, radius_at(t1), attitude_at(t1), target, schedule)
+    return TranslationProblem(
+        chaser.mass,
+        t1,
+        np.concatenate([r_c0, v_c0]),
+        np.concatenate([term.r_c, term.v_c]),
+        sc.limits.force_max,
+        radius_at(t1),
+        attitude_at(t1),
+        target,
+        schedule,
+    )
 
 
 def node_grid(t_from: float, t_to: float, nodes: int) -> Array:
@@ -198,8 +223,16 @@ class Plan:
     timing: dict[str, float] = field(default_factory=dict)
 
 
-def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: Array,
-                  w_init: Array, start: tuple[float, TargetMotion] | None = None, warm: Plan | None = None) -> Plan:
+def plan_maneuver(
+    sc: Scenario,
+    chaser: ChaserModel,
+    r_ko: float,
+    target: TargetModel,
+    q_init: Array,
+    w_init: Array,
+    start: tuple[float, TargetMotion] | None = None,
+    warm: Plan | None = None,
+) -> Plan:
     """The guidance of Sec. 3-4 for one maneuver; the target's state (q_init, w_init) is at window time 0.
 
     ``warm``: the plan in force when re-planning a maneuver under way (``maneuver.elapsed`` > 0, Sec. 6.2): both
@@ -222,8 +255,19 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     else:
         t_start, motion = start
         q_r, w_r = motion.state(t_start + m.t_f)
-        term = select_terminal(chaser, data, target, geom, q_r, w_r, m.kind, m.terminal_velocity, g.phi_samples, s_init.q0,
-                               g.phi_align.vectors() if g.phi_align else None)
+        term = select_terminal(
+            chaser,
+            data,
+            target,
+            geom,
+            q_r,
+            w_r,
+            m.kind,
+            m.terminal_velocity,
+            g.phi_samples,
+            s_init.q0,
+            g.phi_align.vectors() if g.phi_align else None,
+        )
     plan.t_start, plan.motion, plan.geometry, plan.terminal = t_start, motion, geom, term
     dt_ps = preset_duration(chaser, theta_f, term.u_m, m.max_preset)
     timing["terminal"] = time.perf_counter() - tic
@@ -235,8 +279,10 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
     plan.t_ps = t_ps
     if m.elapsed > t_ps - 0.5 * t_ps / (g.step2.nodes - 1):
         plan.status, plan.failed_step = "infeasible", "preset"
-        plan.message = (f"re-planning at {m.elapsed:g} s: the maneuver's pre-set period starts at t_ps = {t_ps:.3g} s, "
-                        "and a maneuver is re-planned only before it (Sec. 6.2: the pre-set motion is followed as planned)")
+        plan.message = (
+            f"re-planning at {m.elapsed:g} s: the maneuver's pre-set period starts at t_ps = {t_ps:.3g} s, "
+            "and a maneuver is re-planned only before it (Sec. 6.2: the pre-set motion is followed as planned)"
+        )
         return plan
     profile = PresetProfile(t_ps, m.t_f, theta_f, term.u_m)
     plan.profile = profile
@@ -273,19 +319,34 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
         w_pre = max(float(np.linalg.norm(pre.state(i, chaser.n).u[3:6])) for i in range(len(pre.t)))  # type: ignore[index]
         if w_pre > rate_max * (1 + 1e-9):
             plan.status, plan.failed_step = "infeasible", "preset"
-            plan.message = (f"pre-set period: the base turns at up to {np.rad2deg(w_pre):.3g} deg/s, above "
-                            f"limits.base_rate_max_deg_s = {sc.limits.base_rate_max_deg_s:g} (the rotation-floating "
-                            "base's rate is fixed by the physics there, eq. 42)")
+            plan.message = (
+                f"pre-set period: the base turns at up to {np.rad2deg(w_pre):.3g} deg/s, above "
+                f"limits.base_rate_max_deg_s = {sc.limits.base_rate_max_deg_s:g} (the rotation-floating "
+                "base's rate is fixed by the physics there, eq. 42)"
+            )
             return plan
 
     # ---------------- Step 2
     tic = time.perf_counter()
     t2 = node_grid(m.elapsed, t_ps, g.step2.nodes)
     prob2 = ReconfigurationProblem(
-        t=t2, q_init=s_init.q0, theta_init=s_init.theta, q_ps=s_ps.q0, w_ps=s_ps.u[3:6], theta_ps=profile.theta(t_ps),
-        joint_min=chaser.joint_min, joint_max=chaser.joint_max, continuous=chaser.continuous,
-        tau_max=chaser.joint_torque_max, n0_max=sc.limits.base_torque_max, f_knots=t1, f_values=f1,
-        w_init=s_init.u[3:6], u_init=s_init.u[6:], base_rate_max=rate_max)
+        t=t2,
+        q_init=s_init.q0,
+        theta_init=s_init.theta,
+        q_ps=s_ps.q0,
+        w_ps=s_ps.u[3:6],
+        theta_ps=profile.theta(t_ps),
+        joint_min=chaser.joint_min,
+        joint_max=chaser.joint_max,
+        continuous=chaser.continuous,
+        tau_max=chaser.joint_torque_max,
+        n0_max=sc.limits.base_torque_max,
+        f_knots=t1,
+        f_values=f1,
+        w_init=s_init.u[3:6],
+        u_init=s_init.u[6:],
+        base_rate_max=rate_max,
+    )
     D_ps = chaser.dynamics(data, ChaserState(np.zeros(3), s_ps.q0, s_ps.theta))
     w_hat = s_ps.u[3:6] / max(float(np.linalg.norm(s_ps.u[3:6])), 1e-12)
     spin_inertia = float(w_hat @ D_ps.A[3:, 3:6] @ w_hat)  # locked inertia about the entry spin axis
@@ -298,8 +359,8 @@ def plan_maneuver(sc: Scenario, chaser: ChaserModel, r_ko: float, target: Target
         return plan
     plan.status, plan.failed_step, plan.message = "feasible", None, ""
     plan.rows = _plan_rows(chaser, data, r_ko, profile, step1, step2, pre, motion, t_start)
-    rc_pre = np.array([chaser.com_motion(data, s)[0] for s in plan.rows.states[plan.rows.n_held:]])
-    rc_step1, _ = com_at(step1, chaser.mass, plan.rows.t[plan.rows.n_held:])
+    rc_pre = np.array([chaser.com_motion(data, s)[0] for s in plan.rows.states[plan.rows.n_held :]])
+    rc_step1, _ = com_at(step1, chaser.mass, plan.rows.t[plan.rows.n_held :])
     plan.preset_com_drift = float(np.max(np.linalg.norm(rc_pre - rc_step1, axis=1))) if len(rc_pre) else 0.0
     return plan
 
@@ -350,8 +411,17 @@ def warm_step2(warm: Plan, prob: ReconfigurationProblem) -> Trajectory2 | None:
     return Trajectory2(w0, u_m, theta, q, tr.tau[k].copy())
 
 
-def _plan_rows(chaser: ChaserModel, data: pin.Data, r_ko: float, profile: PresetProfile, step1: TranslationResult,
-               step2: ReconfigurationResult, pre: PresetMotion, motion: TargetMotion, t_start: float) -> PlanRows:
+def _plan_rows(
+    chaser: ChaserModel,
+    data: pin.Data,
+    r_ko: float,
+    profile: PresetProfile,
+    step1: TranslationResult,
+    step2: ReconfigurationResult,
+    pre: PresetMotion,
+    motion: TargetMotion,
+    t_start: float,
+) -> PlanRows:
     """The feasible plan's rows: Step 2's rows (its nodes and the Step 1 knots inside its intervals, each with the
     state of the true flow and the torque held until the next row), then the pre-set samples (continuous controls).
     The t_ps row (Step 2's last node, the pre-set's entry) carries the pre-set's controls (n0 = 0, eq. 42)."""

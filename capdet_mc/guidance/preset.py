@@ -84,8 +84,9 @@ class PresetMotion:
         return chaser_state(self.x[i], n)
 
 
-def integrate_preset(model: ChaserModel, terminal: TerminalState, profile: PresetProfile,
-                     force: object, knots: Array, samples: Array) -> PresetMotion:
+def integrate_preset(
+    model: ChaserModel, terminal: TerminalState, profile: PresetProfile, force: object, knots: Array, samples: Array
+) -> PresetMotion:
     """Integrate the rotation-floating base backwards from capture (eq. 42, 59) at sample times."""
     x_f = state_vector(ChaserState(terminal.r0, terminal.q0, terminal.theta, terminal.u))
     t, x, tau = integrate_prescribed(model, x_f, profile.t_f, profile.t_ps, force, knots, profile.accel, samples)  # type: ignore[arg-type]

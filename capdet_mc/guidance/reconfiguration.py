@@ -87,8 +87,9 @@ class ReconfigurationResult(SCPResult):
 
 
 # --------------------------------------------------------------------------- rows and their momentum balance
-def plan_rows(model: ChaserModel, data: pin.Data, prob: ReconfigurationProblem, tr: Trajectory2,
-              grid: StepGrid) -> tuple[Rows2, float, float]:
+def plan_rows(
+    model: ChaserModel, data: pin.Data, prob: ReconfigurationProblem, tr: Trajectory2, grid: StepGrid
+) -> tuple[Rows2, float, float]:
     """Rows of a Step 2 trajectory (see :class:`Rows2`) and their accumulated angular-momentum residual
     ``sum_j |h_j+1 - h_j - impulse_j|`` over the row intervals (N m s, and relative to max_k |h_k|; errors of
     opposite sign may not cancel): h_c from each row's state, impulse ``n0 dt + (int (c_base - r_c) dt) x f0`` with
@@ -117,9 +118,15 @@ def plan_rows(model: ChaserModel, data: pin.Data, prob: ReconfigurationProblem, 
 
 
 # --------------------------------------------------------------------------- SCP
-def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg: Step2Config, backend: str,
-                          facets: int = 32, spin_inertia: float | None = None,
-                          guess: Trajectory2 | None = None) -> ReconfigurationResult:
+def solve_reconfiguration(
+    model: ChaserModel,
+    prob: ReconfigurationProblem,
+    cfg: Step2Config,
+    backend: str,
+    facets: int = 32,
+    spin_inertia: float | None = None,
+    guess: Trajectory2 | None = None,
+) -> ReconfigurationResult:
     """Solve Problem 2 by SCP, from the initial guess of Sec. 4.2 or from ``guess`` (at this problem's nodes, with
     its torques: a re-plan's previous plan).
 
@@ -182,8 +189,11 @@ def solve_reconfiguration(model: ChaserModel, prob: ReconfigurationProblem, cfg:
         cost_ok = prev is not None and abs(out.cost - prev) <= cfg.eps_rel * abs(prev)
         prev = out.cost
         if polish == 0 and (not cost_ok or widened):
-            why = (f"the w0 trust region is still widened ({np.rad2deg(p2.rho_w):.3g} deg/s)" if widened else
-                   "the cost still changes by more than eps_rel")
+            why = (
+                f"the w0 trust region is still widened ({np.rad2deg(p2.rho_w):.3g} deg/s)"
+                if widened
+                else "the cost still changes by more than eps_rel"
+            )
             continue
         polish += 1
         why = f"the true flow misses the nodes by {defect:.2g} (defect_tol {cfg.defect_tol:g})"

@@ -237,8 +237,7 @@ def initial_guess(prob: ReconfigurationProblem, spin_inertia: float | None = Non
     q = cv.quat_mul(qba, cv.quat_exp(0.5 * sc[:, None] * psi[None, :]))
     R_b = cv.quat_to_matrix(q_b)
     R_ba = cv.quat_to_matrix(qba)
-    w = (g[:, None] * w_i[None, :] + beta[:, None] * np.einsum("kij,j->ki", R_b, w_a)
-         + np.einsum("kij,j->ki", R_ba, psi) * dsc[:, None])
+    w = g[:, None] * w_i[None, :] + beta[:, None] * np.einsum("kij,j->ki", R_b, w_a) + np.einsum("kij,j->ki", R_ba, psi) * dsc[:, None]
     w[0] = w_i
     w[-1] = prob.w_ps
     return Trajectory2(w, u_m, theta, q, np.zeros((len(t) - 1, 3 + len(prob.theta_init))))

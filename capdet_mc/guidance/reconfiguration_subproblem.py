@@ -147,8 +147,7 @@ class Subproblem2:
         self.values = np.concatenate(vals)
         self.b = b
         self.q = np.zeros(L.size)
-        self.sub = make_subproblem(Structure(L.size, sp.diags(pdiag).tocsc(), A_pat, perm, n_zero, n_nonneg, soc), backend,
-                                   facets)
+        self.sub = make_subproblem(Structure(L.size, sp.diags(pdiag).tocsc(), A_pat, perm, n_zero, n_nonneg, soc), backend, facets)
         self.flow: HeldFlow | None = None
         self.counts = np.full(N - 1, -1)
 
@@ -171,7 +170,7 @@ class Subproblem2:
         d_att = cv.quat_log(cv.quat_mul(fl.q[:, -1], cv.quat_conj(ref.q0[1:])))
         end = np.hstack([d_att, fl.theta[:, -1], fl.ubar[:, -1]])
         x_ref = np.hstack([np.zeros((K, 3)), ref.theta[:-1], ub[:-1]])
-        self.b[self.r_def] = (end - np.einsum("kij,kj->ki", fl.Phi, x_ref) - np.einsum("kij,kj->ki", fl.Gamma, ref.tau))
+        self.b[self.r_def] = end - np.einsum("kij,kj->ki", fl.Phi, x_ref) - np.einsum("kij,kj->ki", fl.Gamma, ref.tau)
         self.b[self.r_phi0] = cv.quat_log(cv.quat_mul(prob.q_init, cv.quat_conj(ref.q0[0])))
         self.b[self.r_phiN] = cv.quat_log(cv.quat_mul(prob.q_ps, cv.quat_conj(ref.q0[-1])))
         if len(self.lim):

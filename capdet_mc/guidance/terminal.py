@@ -70,8 +70,9 @@ class TerminalState:
         return self.u[6:]
 
 
-def combined_angular_momentum(h_c: Array, h_r: Array, m_c: float, m_r: float, r_c: Array, v_c: Array,
-                              r_r: Array | None = None, v_r: Array | None = None) -> Array:
+def combined_angular_momentum(
+    h_c: Array, h_r: Array, m_c: float, m_r: float, r_c: Array, v_c: Array, r_r: Array | None = None, v_r: Array | None = None
+) -> Array:
     """h_comb of eq. 14 about the combined CoM, inertial [3]."""
     r_r = np.zeros(3) if r_r is None else r_r
     v_r = np.zeros(3) if v_r is None else v_r
@@ -179,8 +180,9 @@ def _capture_inputs(m_c: float, m_r: float, r_c: Array, v_g: Array, w_r: Array, 
     return v_c, np.concatenate([v_g - v_c, w_r, np.zeros(3), h_c])
 
 
-def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r: float, r_c: Array,
-                v_g: Array, w_r: Array, h_r: Array, r0: Array) -> tuple[Array, Array]:
+def _velocities(
+    kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r: float, r_c: Array, v_g: Array, w_r: Array, h_r: Array, r0: Array
+) -> tuple[Array, Array]:
     """(u [6+n], v_c [3]) at capture for one attitude; A, J: momentum map and EE Jacobian there."""
     n = A.shape[1] - 6
     if kind == "capture_only":
@@ -194,8 +196,7 @@ def _velocities(kind: str, formulation: str, A: Array, J: Array, m_c: float, m_r
     return u, v_c
 
 
-def _target_at_capture(target: TargetModel, geom: TerminalGeometry, q_r: Array,
-                       w_r: Array) -> tuple[Array, Array, Array, Array, Array]:
+def _target_at_capture(target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array) -> tuple[Array, Array, Array, Array, Array]:
     """(r_g, approach axis, v_g (eq. 28), h_r (eq. 9), r_c on the axis at the grasp reach (eq. 21)), inertial [3]
     each, for the target attitude q_r (xyzw) and angular velocity w_r at t_f; the target CoM at the origin."""
     R_r = cv.quat_to_matrix(q_r)
@@ -204,8 +205,7 @@ def _target_at_capture(target: TargetModel, geom: TerminalGeometry, q_r: Array,
     return r_g, axis, cv.cross(w_r, r_g), R_r @ target.inertia_body @ R_r.T @ w_r, r_g + geom.reach * axis
 
 
-def capture_com_velocity(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array,
-                         kind: str) -> Array:
+def capture_com_velocity(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array, kind: str) -> Array:
     """The chaser CoM's velocity at capture the terminal conditions impose, inertial [3], m/s: eq. 23 for
     capture_detumble, the target's rigid motion ``w_r x r_c`` for capture_only. It does not depend on phi."""
     _, _, v_g, h_r, r_c = _target_at_capture(target, geom, q_r, w_r)
@@ -214,8 +214,17 @@ def capture_com_velocity(chaser: ChaserModel, target: TargetModel, geom: Termina
     return _capture_inputs(chaser.mass, target.mass, r_c, v_g, w_r, h_r)[0]
 
 
-def terminal_state(chaser: ChaserModel, data: pin.Data, target: TargetModel, geom: TerminalGeometry,
-                   q_r: Array, w_r: Array, kind: str, formulation: str, phi: float) -> TerminalState:
+def terminal_state(
+    chaser: ChaserModel,
+    data: pin.Data,
+    target: TargetModel,
+    geom: TerminalGeometry,
+    q_r: Array,
+    w_r: Array,
+    kind: str,
+    formulation: str,
+    phi: float,
+) -> TerminalState:
     """The terminal state for target attitude q_r (xyzw) and angular velocity w_r (inertial) at t_f."""
     r_g, axis, v_g, h_r, r_c = _target_at_capture(target, geom, q_r, w_r)
     q0 = _attitude(geom, axis, phi)  # eq. 22
@@ -228,12 +237,22 @@ def terminal_state(chaser: ChaserModel, data: pin.Data, target: TargetModel, geo
     h_c = mom[3:]
     v_c_actual = mom[:3] / chaser.mass
     return TerminalState(
-        r0=r0, q0=q0, theta=geom.theta_f.copy(), u=u, r_c=r_c, v_c=v_c_actual, h_c=h_c, h_r=h_r,
+        r0=r0,
+        q0=q0,
+        theta=geom.theta_f.copy(),
+        u=u,
+        r_c=r_c,
+        v_c=v_c_actual,
+        h_c=h_c,
+        h_r=h_r,
         h_comb=combined_angular_momentum(h_c, h_r, chaser.mass, target.mass, r_c, v_c_actual),
-        r_g=r_g, v_g=v_g, w_r=np.asarray(w_r, float).copy(),
+        r_g=r_g,
+        v_g=v_g,
+        w_r=np.asarray(w_r, float).copy(),
         contact_linear_mismatch=float(np.linalg.norm(twist[:3] - v_g)),
         contact_angular_mismatch=float(np.linalg.norm(twist[3:] - w_r)),
-        phi=float(phi), reach=geom.reach,
+        phi=float(phi),
+        reach=geom.reach,
     )
 
 
@@ -241,8 +260,9 @@ def _rotation_angle(qa: Array, qb: Array) -> float:
     return float(2 * np.arccos(min(1.0, abs(float(np.dot(qa, qb))))))
 
 
-def _joint_rate_scan(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array,
-                     formulation: str) -> Callable[[Array], Array]:
+def _joint_rate_scan(
+    chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array, formulation: str
+) -> Callable[[Array], Array]:
     """phis [k] -> |u_m^f| [k] of capture_detumble, from one velocity map built here once per target state.
 
     Rotation equivariance: the attitude for phi is ``R_phi R_0`` with R_phi the rotation by phi about the
@@ -264,8 +284,17 @@ def _joint_rate_scan(chaser: ChaserModel, target: TargetModel, geom: TerminalGeo
     return norms
 
 
-def _phi_scores(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array, kind: str,
-                formulation: str, samples: int, q0_initial: Array) -> tuple[Array, Array, Callable[[float], float]]:
+def _phi_scores(
+    chaser: ChaserModel,
+    target: TargetModel,
+    geom: TerminalGeometry,
+    q_r: Array,
+    w_r: Array,
+    kind: str,
+    formulation: str,
+    samples: int,
+    q0_initial: Array,
+) -> tuple[Array, Array, Callable[[float], float]]:
     """(phi grid [samples], score on it, score function) of the phi choice (Sec. 4.3): |u_m^f| for
     capture_detumble; the base rotation from the initial attitude for capture_only (where u_m^f = 0)."""
     grid = np.linspace(-np.pi, np.pi, samples, endpoint=False)
@@ -295,9 +324,18 @@ def aligned_phi(geom: TerminalGeometry, axis: Array, align: tuple[Array, Array])
     return float(np.arctan2(float(np.cross(axis, v) @ n), float(v @ n - (axis @ v) * (axis @ n))))
 
 
-def grid_joint_rate(chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, q_r: Array, w_r: Array,
-                    kind: str, formulation: str, samples: int, q0_initial: Array,
-                    align: tuple[Array, Array] | None = None) -> float:
+def grid_joint_rate(
+    chaser: ChaserModel,
+    target: TargetModel,
+    geom: TerminalGeometry,
+    q_r: Array,
+    w_r: Array,
+    kind: str,
+    formulation: str,
+    samples: int,
+    q0_initial: Array,
+    align: tuple[Array, Array] | None = None,
+) -> float:
     """|u_m^f| (rad/s) at the best angle of the phi grid (at the aligned angle with ``align``, see
     :func:`select_terminal`): the paper's ranking of start times (Sec. 4.4)."""
     if kind == "capture_only":
@@ -309,9 +347,19 @@ def grid_joint_rate(chaser: ChaserModel, target: TargetModel, geom: TerminalGeom
     return float(_phi_scores(chaser, target, geom, q_r, w_r, kind, formulation, samples, q0_initial)[1].min())
 
 
-def select_terminal(chaser: ChaserModel, data: pin.Data, target: TargetModel, geom: TerminalGeometry,
-                    q_r: Array, w_r: Array, kind: str, formulation: str, samples: int,
-                    q0_initial: Array, align: tuple[Array, Array] | None = None) -> TerminalState:
+def select_terminal(
+    chaser: ChaserModel,
+    data: pin.Data,
+    target: TargetModel,
+    geom: TerminalGeometry,
+    q_r: Array,
+    w_r: Array,
+    kind: str,
+    formulation: str,
+    samples: int,
+    q0_initial: Array,
+    align: tuple[Array, Array] | None = None,
+) -> TerminalState:
     """Terminal state with phi chosen on a grid of `samples` angles, then refined (Sec. 4.3); with ``align``
     (base-frame axis, inertial direction) phi instead brings that base axis closest to that direction
     (:func:`aligned_phi`: e.g. a planar arm's joint axis along a test table's normal)."""
@@ -321,7 +369,6 @@ def select_terminal(chaser: ChaserModel, data: pin.Data, target: TargetModel, ge
     grid, vals, score = _phi_scores(chaser, target, geom, q_r, w_r, kind, formulation, samples, q0_initial)
     i = int(np.argmin(vals))
     step = 2 * np.pi / samples
-    res = minimize_scalar(score, bounds=(grid[i] - step, grid[i] + step), method="bounded",
-                          options={"xatol": 1e-4})
+    res = minimize_scalar(score, bounds=(grid[i] - step, grid[i] + step), method="bounded", options={"xatol": 1e-4})
     phi = float(res.x) if res.fun < vals[i] else float(grid[i])
     return terminal_state(chaser, data, target, geom, q_r, w_r, kind, formulation, phi)

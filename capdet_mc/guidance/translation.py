@@ -64,8 +64,21 @@ def _node_schedule(prob: TranslationProblem) -> KeepoutSchedule:
     ends = np.concatenate([[0], nodes, [len(prob.t) - 1]])
     sub_t = np.stack([prob.t[ends[:-1]], prob.t[ends[1:]]], axis=1)
     sub_R = np.stack([prob.R_r[ends[:-1]], prob.R_r[ends[1:]]], axis=1)
-    return KeepoutSchedule(prob.t[nodes], nodes.astype(np.intp), np.zeros(K), prob.R_r[nodes], prob.radius[nodes], sub_t,
-                           sub_R, np.zeros(K + 1), np.zeros(K + 1, bool), np.ones(K, bool), prob.t, prob.R_r, prob.radius)
+    return KeepoutSchedule(
+        prob.t[nodes],
+        nodes.astype(np.intp),
+        np.zeros(K),
+        prob.R_r[nodes],
+        prob.radius[nodes],
+        sub_t,
+        sub_R,
+        np.zeros(K + 1),
+        np.zeros(K + 1, bool),
+        np.ones(K, bool),
+        prob.t,
+        prob.R_r,
+        prob.radius,
+    )
 
 
 @dataclass
@@ -88,8 +101,16 @@ class TranslationResult(SCPResult):
 class _Stage:
     """Structure of Problem 1 for one keep-out stage ('none', 'hull', 'pieces'), built once."""
 
-    def __init__(self, prob: TranslationProblem, sched: KeepoutSchedule, points: NDArray[np.intp], n_pieces: int,
-                 backend: str, facets: int, weight: float) -> None:
+    def __init__(
+        self,
+        prob: TranslationProblem,
+        sched: KeepoutSchedule,
+        points: NDArray[np.intp],
+        n_pieces: int,
+        backend: str,
+        facets: int,
+        weight: float,
+    ) -> None:
         N = len(prob.t)
         self.N = N
         self.n_pieces = n_pieces
@@ -136,8 +157,9 @@ class _Stage:
         self.ko_rows = r0 + np.arange(n_t * n_pieces)
         iv = np.repeat(sched.interval[points], n_pieces)
         tau = np.repeat(sched.tau[points], n_pieces)
-        cols = np.concatenate([6 * iv[:, None] + np.arange(3), 6 * iv[:, None] + 3 + np.arange(3),
-                               nx + 3 * iv[:, None] + np.arange(3)], axis=1)  # [rows x 9]: r_n, v_n, f_n
+        cols = np.concatenate(
+            [6 * iv[:, None] + np.arange(3), 6 * iv[:, None] + 3 + np.arange(3), nx + 3 * iv[:, None] + np.arange(3)], axis=1
+        )  # [rows x 9]: r_n, v_n, f_n
         coef = np.repeat(np.stack([np.ones_like(tau), tau, 0.5 * tau**2 / prob.mass], axis=1), 3, axis=1)  # [rows x 9]
         keep = np.ones(cols.shape, bool)
         keep[:, 3:] = (tau > 0)[:, None]  # a node's own row has entries on r_n only
@@ -178,8 +200,9 @@ class _Stage:
         return X[:, :3].copy(), X[:, 3:].copy(), F.copy()
 
 
-def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, facets: int = 32,
-                      reference: tuple[Array, Array, Array] | None = None) -> TranslationResult:
+def solve_translation(
+    prob: TranslationProblem, cfg: Step1Config, backend: str, facets: int = 32, reference: tuple[Array, Array, Array] | None = None
+) -> TranslationResult:
     """Solve Problem 1 by SCP. Never raises for an ordinary outcome (see TranslationResult.status).
 
     ``reference = (r_c [N x 3], v_c [N x 3], f0 [N-1 x 3])`` at this problem's nodes (a re-plan's previous plan):
@@ -199,8 +222,7 @@ def solve_translation(prob: TranslationProblem, cfg: Step1Config, backend: str, 
 
     def stage(name: str) -> _Stage:
         if name not in stages:
-            stages[name] = _Stage(prob, sched, points[name], {"none": 0, "hull": 1, "pieces": n_box}[name], backend, facets,
-                                  cfg.weight)
+            stages[name] = _Stage(prob, sched, points[name], {"none": 0, "hull": 1, "pieces": n_box}[name], backend, facets, cfg.weight)
         return stages[name]
 
     t, m = prob.t, prob.mass

@@ -71,8 +71,9 @@ class WaitOutcome:
     t_start: float | None = None
 
 
-def ranked_start_times(sc: Scenario, chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry,
-                       motion: TargetMotion, window: float) -> tuple[Array, Array]:
+def ranked_start_times(
+    sc: Scenario, chaser: ChaserModel, target: TargetModel, geom: TerminalGeometry, motion: TargetMotion, window: float
+) -> tuple[Array, Array]:
     """(start times [k] in the order the search tries them, their |v_c^f| [k]): 0 first, then increasing |v_c^f|."""
     grid = np.linspace(0.0, window, sc.guidance.wait.samples) if window > 0 else np.zeros(1)
     t_f = sc.maneuver.t_f
@@ -84,8 +85,15 @@ def ranked_start_times(sc: Scenario, chaser: ChaserModel, target: TargetModel, g
     return grid[order], vc[order]
 
 
-def search_start(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: Array,
-                 w_init: Array, first: tuple[Plan, float] | None = None) -> tuple[Plan, WaitOutcome]:
+def search_start(
+    sc: Scenario,
+    chaser: ChaserModel,
+    r_ko: float,
+    target: TargetModel,
+    q_init: Array,
+    w_init: Array,
+    first: tuple[Plan, float] | None = None,
+) -> tuple[Plan, WaitOutcome]:
     """The wait search of the module docstring: (the chosen plan, or the last candidate's when none is feasible;
     what was tried).
 
@@ -115,12 +123,20 @@ def search_start(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetM
             else:
                 plan = plan_maneuver(sc, chaser, r_ko, target, q_init, w_init, start=(float(ts), motion))
         except Exception as e:  # noqa: BLE001 - one candidate's failure is that candidate's outcome
-            plan = Plan(status="error", message=f"{type(e).__name__}: {e} | "
-                        + traceback.format_exc(limit=2).replace("\n", " ")[-300:])
+            plan = Plan(status="error", message=f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=2).replace("\n", " ")[-300:])
         s1 = plan.step1
-        outcome.candidates.append(Candidate(
-            float(ts), float(vc), plan.status, plan.failed_step, s1.status if s1 else None,
-            s1.cost if s1 else None, time.perf_counter() - tic if spent is None else spent, plan.message))
+        outcome.candidates.append(
+            Candidate(
+                float(ts),
+                float(vc),
+                plan.status,
+                plan.failed_step,
+                s1.status if s1 else None,
+                s1.cost if s1 else None,
+                time.perf_counter() - tic if spent is None else spent,
+                plan.message,
+            )
+        )
         if last is None or plan.status != "error" or last.status == "error":
             last = plan
         if plan.status == "feasible":

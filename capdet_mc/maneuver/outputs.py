@@ -99,8 +99,10 @@ def read_summary(path: str | Path) -> Summary:
     except (ValueError, AttributeError):
         raise ConfigError(f"{p}: not valid JSON (expected the summary.json that 'capdet-mc solve' writes)") from None
     if version != SCHEMA_VERSION:
-        raise ConfigError(f"{p}: summary schema version {version}, this capdet-mc reads version {SCHEMA_VERSION} "
-                          "(solve the maneuver again with this version)")
+        raise ConfigError(
+            f"{p}: summary schema version {version}, this capdet-mc reads version {SCHEMA_VERSION} "
+            "(solve the maneuver again with this version)"
+        )
     try:
         return Summary.model_validate_json(raw)
     except ValueError as e:

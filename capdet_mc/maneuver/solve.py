@@ -64,32 +64,68 @@ class ManeuverResult:
 def _step(res: SCPResult | None, cls: type[StepSummary], **extra: object) -> StepSummary:
     if res is None:
         return cls()
-    return cls(status=res.status, iterations=res.iterations, cost=res.cost, cost_history=[float(c) for c in res.cost_history],
-               solve_time=res.solve_time, solver_time=res.solver_time, message=res.message, **extra)
+    return cls(
+        status=res.status,
+        iterations=res.iterations,
+        cost=res.cost,
+        cost_history=[float(c) for c in res.cost_history],
+        solve_time=res.solve_time,
+        solver_time=res.solver_time,
+        message=res.message,
+        **extra,
+    )
 
 
 def _base_summary(sc: Scenario, chaser: ChaserModel, target: TargetModel, q_init: np.ndarray, w_init: np.ndarray) -> Summary:
     m = sc.maneuver
     cont = [bool(c) for c in chaser.continuous]
     return Summary(
-        scenario=sc.name, maneuver=m.kind, strategy=m.strategy, terminal_velocity=m.terminal_velocity,
-        backend=sc.guidance.backend, seed=m.seed, sample=m.sample, rate_deg_s=sc.target.rate_deg_s, t_f=m.t_f, elapsed=m.elapsed,
-        n1=sc.guidance.step1.nodes, n2=sc.guidance.step2.nodes, end_effector_link=chaser.ee_link,
-        joint_names=list(chaser.joint_names), chaser_mass=chaser.mass,
+        scenario=sc.name,
+        maneuver=m.kind,
+        strategy=m.strategy,
+        terminal_velocity=m.terminal_velocity,
+        backend=sc.guidance.backend,
+        seed=m.seed,
+        sample=m.sample,
+        rate_deg_s=sc.target.rate_deg_s,
+        t_f=m.t_f,
+        elapsed=m.elapsed,
+        n1=sc.guidance.step1.nodes,
+        n2=sc.guidance.step2.nodes,
+        end_effector_link=chaser.ee_link,
+        joint_names=list(chaser.joint_names),
+        chaser_mass=chaser.mass,
         target=TargetSummary(
-            mass=target.mass, inertia_body=target.inertia_body.tolist(), position=[0.0, 0.0, 0.0],
-            grapple_point_body=target.grapple_point_body.tolist(), grapple_axis_body=target.grapple_axis_body.tolist(),
-            shape={"boxes": [BoxSummary(center=b.center.tolist(), half_extents=b.half_extents.tolist(),
-                                        orientation=Rotation.from_matrix(b.rotation).as_quat().tolist()) for b in target.boxes]},
-            initial_attitude=np.asarray(q_init).tolist(), initial_angular_velocity=np.asarray(w_init).tolist()),
+            mass=target.mass,
+            inertia_body=target.inertia_body.tolist(),
+            position=[0.0, 0.0, 0.0],
+            grapple_point_body=target.grapple_point_body.tolist(),
+            grapple_axis_body=target.grapple_axis_body.tolist(),
+            shape={
+                "boxes": [
+                    BoxSummary(
+                        center=b.center.tolist(),
+                        half_extents=b.half_extents.tolist(),
+                        orientation=Rotation.from_matrix(b.rotation).as_quat().tolist(),
+                    )
+                    for b in target.boxes
+                ]
+            },
+            initial_attitude=np.asarray(q_init).tolist(),
+            initial_angular_velocity=np.asarray(w_init).tolist(),
+        ),
         limits=LimitsSummary(
-            force_max=sc.limits.force_max, base_torque_max=sc.limits.base_torque_max,
+            force_max=sc.limits.force_max,
+            base_torque_max=sc.limits.base_torque_max,
             base_rate_max_deg_s=sc.limits.base_rate_max_deg_s,
             joint_torque_max=chaser.joint_torque_max.tolist(),
             joint_min=[None if c else float(v) for c, v in zip(cont, chaser.joint_min, strict=True)],
             joint_max=[None if c else float(v) for c, v in zip(cont, chaser.joint_max, strict=True)],
-            continuous=cont),
-        host=platform.node(), code_version=__version__)
+            continuous=cont,
+        ),
+        host=platform.node(),
+        code_version=__version__,
+    )
 
 
 def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> None:
@@ -101,22 +137,42 @@ def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> Non
     if term is not None and geom is not None:
         mu_axis = float(np.linalg.eigvalsh(geom.A_b[3:, 3:6]).max())  # largest locked moment of inertia at capture
         summary.capture = CaptureSummary(
-            h_comb=term.h_comb.tolist(), h_comb_norm=float(np.linalg.norm(term.h_comb)), h_r=term.h_r.tolist(),
-            h_r_norm=float(np.linalg.norm(term.h_r)), h_r_normalized=float(np.linalg.norm(term.h_r) / mu_axis),
-            u_m_f=term.u_m.tolist(), u_m_f_norm=float(np.linalg.norm(term.u_m)),
-            contact_linear_mismatch=term.contact_linear_mismatch, contact_angular_mismatch=term.contact_angular_mismatch,
-            phi=term.phi, r_c_f=term.r_c.tolist(), v_c_f=term.v_c.tolist(), w0_f=term.u[3:6].tolist(),
-            q0_f=term.q0.tolist(), grasp_reach=term.reach, keep_out_radius=r_ko)
+            h_comb=term.h_comb.tolist(),
+            h_comb_norm=float(np.linalg.norm(term.h_comb)),
+            h_r=term.h_r.tolist(),
+            h_r_norm=float(np.linalg.norm(term.h_r)),
+            h_r_normalized=float(np.linalg.norm(term.h_r) / mu_axis),
+            u_m_f=term.u_m.tolist(),
+            u_m_f_norm=float(np.linalg.norm(term.u_m)),
+            contact_linear_mismatch=term.contact_linear_mismatch,
+            contact_angular_mismatch=term.contact_angular_mismatch,
+            phi=term.phi,
+            r_c_f=term.r_c.tolist(),
+            v_c_f=term.v_c.tolist(),
+            w0_f=term.u[3:6].tolist(),
+            q0_f=term.q0.tolist(),
+            grasp_reach=term.reach,
+            keep_out_radius=r_ko,
+        )
     s1, s2 = plan.step1, plan.step2
-    summary.steps.step1 = _step(s1, Step1Summary, min_keepout_margin=s1.min_keepout_margin if s1 else None,  # type: ignore[assignment]
-                                keepout_intrusion=s1.keepout_intrusion if s1 else None,
-                                keepout_inflation=s1.keepout_inflation if s1 else None)
+    summary.steps.step1 = _step(
+        s1,
+        Step1Summary,
+        min_keepout_margin=s1.min_keepout_margin if s1 else None,  # type: ignore[assignment]
+        keepout_intrusion=s1.keepout_intrusion if s1 else None,
+        keepout_inflation=s1.keepout_inflation if s1 else None,
+    )
     if s2 is not None:
-        summary.steps.step2 = _step(s2, Step2Summary, dynamics_residual=s2.dynamics_residual,  # type: ignore[assignment]
-                                    momentum_residual=s2.momentum_residual,
-                                    momentum_residual_rel=s2.momentum_residual_rel,
-                                    quaternion_norm_error=s2.quaternion_norm_error,
-                                    trust_region_widenings=s2.trust_region_widenings, rho_omega_final_deg_s=s2.rho_omega_final_deg_s)
+        summary.steps.step2 = _step(
+            s2,
+            Step2Summary,
+            dynamics_residual=s2.dynamics_residual,  # type: ignore[assignment]
+            momentum_residual=s2.momentum_residual,
+            momentum_residual_rel=s2.momentum_residual_rel,
+            quaternion_norm_error=s2.quaternion_norm_error,
+            trust_region_widenings=s2.trust_region_widenings,
+            rho_omega_final_deg_s=s2.rho_omega_final_deg_s,
+        )
     if plan.rows is not None and plan.profile is not None and plan.preset_com_drift is not None:
         summary.steps.preset = PresetSummary(duration=plan.profile.duration, com_drift_from_step1=plan.preset_com_drift)
     summary.timing.update(plan.timing)
@@ -154,8 +210,9 @@ def nowait_key(sc: Scenario) -> str:
     return sc.model_copy(update={"name": "", "maneuver": man}).model_dump_json()
 
 
-def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: np.ndarray,
-          w_init: np.ndarray, warm: Plan | None = None) -> tuple[Plan, WaitOutcome | None, float, _Solved | None]:
+def _plan(
+    sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q_init: np.ndarray, w_init: np.ndarray, warm: Plan | None = None
+) -> tuple[Plan, WaitOutcome | None, float, _Solved | None]:
     """The guidance, and for the wait strategy what it tried (Sec. 4.4); the seconds the guidance took; for a
     search whose candidate 0 came from the last nowait maneuver of this process, that maneuver (else None)."""
     m = sc.maneuver
@@ -177,10 +234,22 @@ def _plan(sc: Scenario, chaser: ChaserModel, r_ko: float, target: TargetModel, q
     assert plan.terminal is not None and plan.t_start is not None
     window = capture_window(sc, float(np.linalg.norm(w_init)))
     s1 = plan.step1
-    tried = Candidate(plan.t_start, float(np.linalg.norm(plan.terminal.v_c)), plan.status, plan.failed_step,
-                      s1.status if s1 else None, s1.cost if s1 else None, time.perf_counter() - tic, plan.message)
-    return plan, WaitOutcome("u_m_f", sc.guidance.wait.select, window, [tried],
-                             plan.t_start if plan.status == "feasible" else None), time.perf_counter() - tic, None
+    tried = Candidate(
+        plan.t_start,
+        float(np.linalg.norm(plan.terminal.v_c)),
+        plan.status,
+        plan.failed_step,
+        s1.status if s1 else None,
+        s1.cost if s1 else None,
+        time.perf_counter() - tic,
+        plan.message,
+    )
+    return (
+        plan,
+        WaitOutcome("u_m_f", sc.guidance.wait.select, window, [tried], plan.t_start if plan.status == "feasible" else None),
+        time.perf_counter() - tic,
+        None,
+    )
 
 
 def solve_maneuver(sc: Scenario, warm_start: Plan | None = None) -> ManeuverResult:
@@ -218,8 +287,9 @@ def solve_maneuver(sc: Scenario, warm_start: Plan | None = None) -> ManeuverResu
             traj = trajectory_table(chaser, plan.rows)
             tracking_final = None
             r_c, v_c = (traj[[f"{p}_{a}" for a in "xyz"]].to_numpy() for p in ("rc", "vc"))
-            summary.disturbance_budget = DisturbanceBudget(**dataclasses.asdict(disturbance_budget(
-                r_c, v_c, sc.limits.force_max, chaser.mass, target.mass, sc.verify.orbit)))
+            summary.disturbance_budget = DisturbanceBudget(
+                **dataclasses.asdict(disturbance_budget(r_c, v_c, sc.limits.force_max, chaser.mass, target.mass, sc.verify.orbit))
+            )
             if sc.verify.forward_simulation:
                 tic = time.perf_counter()
                 ver = verify_plan(sc, chaser, target, plan)

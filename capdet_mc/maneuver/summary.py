@@ -226,9 +226,14 @@ class PostCaptureSummary(_Model):
         fields = {k: getattr(r, k) for k in cls.model_fields if k != "contact_modes"}
         fields = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in fields.items()}
         m = r.contact_modes
-        return cls(**fields, contact_modes=ContactModesSummary(frequencies_hz=m.frequencies_hz.tolist(),
-                                                               damping_ratios=m.damping_ratios.tolist(),
-                                                               overdamped_rates=m.overdamped_rates.tolist()))
+        return cls(
+            **fields,
+            contact_modes=ContactModesSummary(
+                frequencies_hz=m.frequencies_hz.tolist(),
+                damping_ratios=m.damping_ratios.tolist(),
+                overdamped_rates=m.overdamped_rates.tolist(),
+            ),
+        )
 
 
 class Summary(_Model):

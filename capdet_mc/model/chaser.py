@@ -281,7 +281,6 @@ class ChaserModel:
         return best
 
 
-
 @lru_cache(maxsize=16)
 def lower_triangle(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Indices of the strict lower triangle of an n x n matrix (cached)."""

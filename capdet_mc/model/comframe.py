@@ -52,8 +52,7 @@ def _skew_batch(a: Array) -> Array:
     return S
 
 
-def reduced_terms_batch(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array
-                        ) -> tuple[Array, Array, Array]:
+def reduced_terms_batch(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array) -> tuple[Array, Array, Array]:
     """Batched :func:`reduced_terms` over N states: (H_bar [N x m x m], c_bar [N x m], K [N x m x 3]).
 
     Pinocchio (CRBA, nonLinearEffects) per state; every conversion to the paper's coordinates
@@ -93,13 +92,13 @@ def reduced_terms(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, u
     H_bar [(3+n) x (3+n)], c_bar [3+n], K [(3+n) x 3] (``K f0`` is the inertial force ``J_c^T f0`` of
     eq. 57-58, plus the moment of f0 about the base CoM). Inertial, u_bar = [w0; u_m].
     """
-    Hbar, cbar, K = reduced_terms_batch(model, data, np.asarray(q0, float)[None], np.asarray(theta, float)[None],
-                                        np.asarray(ubar, float)[None])
+    Hbar, cbar, K = reduced_terms_batch(
+        model, data, np.asarray(q0, float)[None], np.asarray(theta, float)[None], np.asarray(ubar, float)[None]
+    )
     return Hbar[0], cbar[0], K[0]
 
 
-def reduced_dynamics(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array,
-                     f0: Array) -> tuple[Array, Array]:
+def reduced_dynamics(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array, f0: Array) -> tuple[Array, Array]:
     """(H_bar, b_bar) with tau_bar = H_bar a + b_bar for the force f0 (see :func:`reduced_terms`)."""
     Hbar, cbar, K = reduced_terms(model, data, q0, theta, ubar)
     return Hbar, cbar + K @ f0
@@ -131,8 +130,9 @@ class Forward:
     da_dtau: Array | None = None
 
 
-def forward_batch(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array, tau: Array, f0: Array,
-                  derivatives: bool = False) -> Forward:
+def forward_batch(
+    model: ChaserModel, data: pin.Data, q0: Array, theta: Array, ubar: Array, tau: Array, f0: Array, derivatives: bool = False
+) -> Forward:
     """``a = H_bar^-1 (tau_bar - c_bar - K f0)`` at N states (eq. 59), batched, by Pinocchio's ABA on the free flyer.
 
     q0 [N x 4] (normalised here), theta [N x n], ubar [N x m], tau [N x m] = [n0; tau_m], f0 [N x 3], inertial.
@@ -188,8 +188,12 @@ def forward_batch(model: ChaserModel, data: pin.Data, q0: Array, theta: Array, u
     Sf = Rt @ _skew_batch(f0)
     Av_w = np.ascontiguousarray(Av[:, :, 3:6])
     Mi_w = np.ascontiguousarray(Mi[:, :, 3:6])
-    dphi = (np.ascontiguousarray(Aq[:, :, 3:6]) @ Rt + Av_w @ (Rt @ _skew_batch(ubar[:, :3]))
-            + np.ascontiguousarray(Mi[:, :, :3]) @ Sf + Mi_w @ (Rt @ _skew_batch(tau[:, :3]) + cv.skew(model.base_lever_b) @ Sf))
+    dphi = (
+        np.ascontiguousarray(Aq[:, :, 3:6]) @ Rt
+        + Av_w @ (Rt @ _skew_batch(ubar[:, :3]))
+        + np.ascontiguousarray(Mi[:, :, :3]) @ Sf
+        + Mi_w @ (Rt @ _skew_batch(tau[:, :3]) + cv.skew(model.base_lever_b) @ Sf)
+    )
     Xu = np.concatenate([Av_w @ Rt, Av[:, :, 6:]], axis=2)
     Xt = np.concatenate([Mi_w @ Rt, Mi[:, :, 6:]], axis=2)
     Xth = Aq[:, :, 6:].copy()
@@ -253,8 +257,7 @@ def _quat_rate(w: Array, q: Array) -> Array:
     """dq/dt = 1/2 [w; 0] (x) q for inertial rates w [N x 3] and quaternions q [N x 4] (xyzw), batched."""
     x, y, z, s = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     a, b, c = w[:, 0], w[:, 1], w[:, 2]
-    return 0.5 * np.stack([a * s + b * z - c * y, b * s + c * x - a * z, c * s + a * y - b * x,
-                           -(a * x + b * y + c * z)], axis=1)
+    return 0.5 * np.stack([a * s + b * z - c * y, b * s + c * x - a * z, c * s + a * y - b * x, -(a * x + b * y + c * z)], axis=1)
 
 
 def _expm_upper(a: Array, b: Array) -> tuple[Array, Array]:
@@ -315,8 +318,18 @@ class HeldFlow:
     Gamma: Array | None = None
 
 
-def held_flow(model: ChaserModel, data: pin.Data, q0: Array, theta0: Array, ubar0: Array, tau: Array, h: Array,
-              f: Array, jacobians: bool = False, lever: bool = False) -> HeldFlow:
+def held_flow(
+    model: ChaserModel,
+    data: pin.Data,
+    q0: Array,
+    theta0: Array,
+    ubar0: Array,
+    tau: Array,
+    h: Array,
+    f: Array,
+    jacobians: bool = False,
+    lever: bool = False,
+) -> HeldFlow:
     """Integrate eq. 59 over K independent intervals under held tau_bar [K x m] with classical RK4.
 
     Starts q0 [K x 4] (unit), theta0 [K x n], ubar0 [K x m]; interval k takes the steps of lengths h[k] [K x M] s
@@ -375,8 +388,14 @@ def held_flow(model: ChaserModel, data: pin.Data, q0: Array, theta0: Array, ubar
             if lever:
                 lev[sel, j] = hj / 6 * (l1 + 2 * l2 + 2 * l3 + l4)  # type: ignore[operator]
         traj[:, j + 1] = y
-    out = HeldFlow(np.ascontiguousarray(traj[:, :, :4]), np.ascontiguousarray(traj[:, :, 4 : 4 + n]),
-                   np.ascontiguousarray(traj[:, :, 4 + n :]), lev, a_min, a_max)
+    out = HeldFlow(
+        np.ascontiguousarray(traj[:, :, :4]),
+        np.ascontiguousarray(traj[:, :, 4 : 4 + n]),
+        np.ascontiguousarray(traj[:, :, 4 + n :]),
+        lev,
+        a_min,
+        a_max,
+    )
     if jacobians:  # the Gauss points: cubic Hermite on the step holding each (end slope k4); one batch for both points
         t_rel = np.cumsum(np.concatenate([np.zeros((K_, 1)), h[:, :-1]], axis=1), axis=1)
         dt = h.sum(axis=1)
@@ -386,10 +405,15 @@ def held_flow(model: ChaserModel, data: pin.Data, q0: Array, theta0: Array, ubar
         js = M - 1 - np.argmax(holds[:, ::-1], axis=1)  # the last of them
         hk = h[rows, js][:, None]
         sh = np.clip((g_t - t_rel[rows, js])[:, None] / hk, 0.0, 1.0)
-        ys = ((2 * sh**3 - 3 * sh**2 + 1) * traj[rows, js] + (sh**3 - 2 * sh**2 + sh) * hk * slope0[rows, js]
-              + (3 * sh**2 - 2 * sh**3) * end[rows, js] + (sh**3 - sh**2) * hk * slope1[rows, js])
-        fw = forward_batch(model, data, ys[:, :4], ys[:, 4 : 4 + n], ys[:, 4 + n :], np.concatenate([tau, tau]),
-                           f[rows, js], derivatives=True)
+        ys = (
+            (2 * sh**3 - 3 * sh**2 + 1) * traj[rows, js]
+            + (sh**3 - 2 * sh**2 + sh) * hk * slope0[rows, js]
+            + (3 * sh**2 - 2 * sh**3) * end[rows, js]
+            + (sh**3 - sh**2) * hk * slope1[rows, js]
+        )
+        fw = forward_batch(
+            model, data, ys[:, :4], ys[:, 4 : 4 + n], ys[:, 4 + n :], np.concatenate([tau, tau]), f[rows, js], derivatives=True
+        )
         J = tangent_jacobian(fw, np.ascontiguousarray(ys[:, 4 + n :]))
         out.Phi, out.Gamma = magnus4(J[:K_], J[K_:], dt)
     return out

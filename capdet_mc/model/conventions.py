@@ -43,8 +43,14 @@ def quat_mul(p: Array, q: Array) -> Array:
     if p.ndim == 1 and q.ndim == 1:  # fast path (hot in the integrators)
         px, py, pz, pw = p.tolist()
         qx, qy, qz, qw = q.tolist()
-        return np.array([pw * qx + px * qw + py * qz - pz * qy, pw * qy - px * qz + py * qw + pz * qx,
-                         pw * qz + px * qy - py * qx + pz * qw, pw * qw - px * qx - py * qy - pz * qz])
+        return np.array(
+            [
+                pw * qx + px * qw + py * qz - pz * qy,
+                pw * qy - px * qz + py * qw + pz * qx,
+                pw * qz + px * qy - py * qx + pz * qw,
+                pw * qw - px * qx - py * qy - pz * qz,
+            ]
+        )
     px, py, pz, pw = np.moveaxis(p, -1, 0)
     qx, qy, qz, qw = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
     return np.stack(
@@ -131,11 +137,13 @@ def quat_to_matrix(q: Array) -> Array:
     if q.ndim == 1:  # fast path for one quaternion (hot in the SCP loops)
         x, y, z, w = q.tolist()
         k = 1.0 / (x * x + y * y + z * z + w * w)
-        return np.array([
-            [1 - 2 * k * (y * y + z * z), 2 * k * (x * y - z * w), 2 * k * (x * z + y * w)],
-            [2 * k * (x * y + z * w), 1 - 2 * k * (x * x + z * z), 2 * k * (y * z - x * w)],
-            [2 * k * (x * z - y * w), 2 * k * (y * z + x * w), 1 - 2 * k * (x * x + y * y)],
-        ])
+        return np.array(
+            [
+                [1 - 2 * k * (y * y + z * z), 2 * k * (x * y - z * w), 2 * k * (x * z + y * w)],
+                [2 * k * (x * y + z * w), 1 - 2 * k * (x * x + z * z), 2 * k * (y * z - x * w)],
+                [2 * k * (x * z - y * w), 2 * k * (y * z + x * w), 1 - 2 * k * (x * x + y * y)],
+            ]
+        )
     # batched: R = I + sum_p C_p (q_i q_j)_p / |q|^2 over the nine products below (a handful of array ops)
     prod = q[..., _QI] * q[..., _QJ] / np.sum(q * q, axis=-1, keepdims=True)
     return (prod @ _QC + _QE).reshape(q.shape[:-1] + (3, 3))
@@ -144,18 +152,21 @@ def quat_to_matrix(q: Array) -> Array:
 # products [xx, yy, zz, xy, xz, yz, wx, wy, wz] and their coefficients in the row-major entries of R
 _QI = np.array([0, 1, 2, 0, 0, 1, 3, 3, 3])
 _QJ = np.array([0, 1, 2, 1, 2, 2, 0, 1, 2])
-_QC = 2.0 * np.array([
-    # R00 R01 R02 R10 R11 R12 R20 R21 R22
-    [0, 0, 0, 0, -1, 0, 0, 0, -1],   # xx
-    [-1, 0, 0, 0, 0, 0, 0, 0, -1],   # yy
-    [-1, 0, 0, 0, -1, 0, 0, 0, 0],   # zz
-    [0, 1, 0, 1, 0, 0, 0, 0, 0],     # xy
-    [0, 0, 1, 0, 0, 0, 1, 0, 0],     # xz
-    [0, 0, 0, 0, 0, 1, 0, 1, 0],     # yz
-    [0, 0, 0, 0, 0, -1, 0, 1, 0],    # wx
-    [0, 0, 1, 0, 0, 0, -1, 0, 0],    # wy
-    [0, -1, 0, 1, 0, 0, 0, 0, 0],    # wz
-], dtype=float)
+_QC = 2.0 * np.array(
+    [
+        # R00 R01 R02 R10 R11 R12 R20 R21 R22
+        [0, 0, 0, 0, -1, 0, 0, 0, -1],  # xx
+        [-1, 0, 0, 0, 0, 0, 0, 0, -1],  # yy
+        [-1, 0, 0, 0, -1, 0, 0, 0, 0],  # zz
+        [0, 1, 0, 1, 0, 0, 0, 0, 0],  # xy
+        [0, 0, 1, 0, 0, 0, 1, 0, 0],  # xz
+        [0, 0, 0, 0, 0, 1, 0, 1, 0],  # yz
+        [0, 0, 0, 0, 0, -1, 0, 1, 0],  # wx
+        [0, 0, 1, 0, 0, 0, -1, 0, 0],  # wy
+        [0, -1, 0, 1, 0, 0, 0, 0, 0],  # wz
+    ],
+    dtype=float,
+)
 _QE = np.eye(3).ravel()
 
 

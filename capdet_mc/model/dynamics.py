@@ -60,8 +60,9 @@ def _qdot(x: Array, n: int, q0: Array, R0: Array) -> Array:
     return out
 
 
-def forward_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array, tau_m: Array,
-                field: tuple[Array, Array] | None = None) -> Array:
+def forward_rhs(
+    model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array, tau_m: Array, field: tuple[Array, Array] | None = None
+) -> Array:
     """dx/dt under all controls (Pinocchio ABA), [len(x)].
 
     ``field = (G [3 x 3], b [3])``: an acceleration field ``g = G r_c + b`` (inertial, m/s^2; the relative orbital
@@ -84,8 +85,7 @@ def forward_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Arr
     return np.concatenate([_qdot(x, n, q0, R0), a])
 
 
-def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array,
-                   a_m: Array) -> tuple[Array, Array]:
+def prescribed_rhs(model: ChaserModel, data: pin.Data, x: Array, f0: Array, n0: Array, a_m: Array) -> tuple[Array, Array]:
     """(dx/dt, tau_m) with joint accelerations a_m prescribed and the base wrench given."""
     n = model.n
     q0, R0, q = _unpack(x, n)
@@ -114,9 +114,17 @@ def zoh(knots: Array, values: Array, t: float | Array) -> Array:
     return values[zoh_index(knots, t, len(values))]
 
 
-def integrate_prescribed(model: ChaserModel, x_start: Array, t_start: float, t_stop: float,
-                         force: Callable[[float], Array], knots: Array, accel: Callable[[float], Array],
-                         t_eval: Array, rtol: float = 1e-9) -> tuple[Array, Array, Array]:
+def integrate_prescribed(
+    model: ChaserModel,
+    x_start: Array,
+    t_start: float,
+    t_stop: float,
+    force: Callable[[float], Array],
+    knots: Array,
+    accel: Callable[[float], Array],
+    t_eval: Array,
+    rtol: float = 1e-9,
+) -> tuple[Array, Array, Array]:
     """Integrate with prescribed joint accelerations and n0 = 0 from t_start to t_stop (either direction).
 
     ``force`` is piecewise constant between ``knots``; each sub-interval uses the force at its middle,
@@ -152,8 +160,5 @@ def integrate_prescribed(model: ChaserModel, x_start: Array, t_start: float, t_s
     keys = sorted(k for k in samples if np.any(np.isclose(k, ev_all, atol=1e-9)))
     t_arr = np.asarray(keys)
     x_arr = np.asarray([samples[k] for k in keys])
-    tau = np.array([prescribed_rhs(model, data, xx, force(tt), zero, accel(tt))[1]
-                    for tt, xx in zip(t_arr, x_arr, strict=True)])
+    tau = np.array([prescribed_rhs(model, data, xx, force(tt), zero, accel(tt))[1] for tt, xx in zip(t_arr, x_arr, strict=True)])
     return t_arr, x_arr, tau
-
-

@@ -81,8 +81,7 @@ class Hull:
         return np.sum(u * p_body, axis=1) - support, u
 
 
-def signed_distances(target: TargetModel, hull: Hull, stage: str, p: Array, R_r: Array,
-                     interior: str = "radial") -> tuple[Array, Array]:
+def signed_distances(target: TargetModel, hull: Hull, stage: str, p: Array, R_r: Array, interior: str = "radial") -> tuple[Array, Array]:
     """Signed distances of inertial points p [k x 3] to the pieces of `stage` at target attitudes R_r [k x 3 x 3].
 
     stage 'hull' -> (d [k x 1], n [k x 1 x 3]); 'pieces' -> (d [k x nbox], n [k x nbox x 3]); gradients inertial.

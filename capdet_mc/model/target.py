@@ -106,8 +106,14 @@ def _dense_table(sol: object) -> tuple[Array, Array, Array, Array, Array, str] |
         parts = sol.interpolants  # type: ignore[attr-defined]
         if not sol.ascending or not all(type(p).__name__ == "Dop853DenseOutput" for p in parts):  # type: ignore[attr-defined]
             return None
-        return (np.asarray(sol.ts_sorted, dtype=np.float64), np.array([p.t_old for p in parts]), np.array([p.h for p in parts]),  # type: ignore[attr-defined]
-                np.array([p.y_old for p in parts]), np.array([p.F for p in parts]), str(sol.side))  # type: ignore[attr-defined]
+        return (
+            np.asarray(sol.ts_sorted, dtype=np.float64),  # type: ignore[attr-defined]
+            np.array([p.t_old for p in parts]),
+            np.array([p.h for p in parts]),
+            np.array([p.y_old for p in parts]),
+            np.array([p.F for p in parts]),
+            str(sol.side),  # type: ignore[attr-defined]
+        )
     except (AttributeError, TypeError, ValueError):
         return None
 
@@ -130,6 +136,7 @@ class TargetMotion:
     def propagate(cls, model: TargetModel, q0: Array, w0: Array, t_end: float, rtol: float = 1e-12) -> TargetMotion:
         Ib = model.inertia_body
         Ib_inv = np.linalg.inv(Ib)
+
         def rhs(_t: float, x: Array) -> Array:
             # Euler's equations I w_dot = -w x (I w) in the body frame; q_dot = 1/2 q (x) [wb; 0]
             wx, wy, wz = x[4:].tolist()

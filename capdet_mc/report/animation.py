@@ -42,9 +42,7 @@ def _interp_state(sol: Solve, times: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
-def animate(
-    sol: Solve, H: Histories, kin: ChaserKinematics, out_dir: Path, seconds: float = 10.0, fps: int = 10
-) -> list[Path]:
+def animate(sol: Solve, H: Histories, kin: ChaserKinematics, out_dir: Path, seconds: float = 10.0, fps: int = 10) -> list[Path]:
     """GIF (and MP4 where ffmpeg exists) of the maneuver, ``seconds`` long."""
     n_frames = max(2, int(round(seconds * fps)))
     times = np.linspace(H.t[0], H.t[-1], n_frames)
@@ -67,9 +65,7 @@ def animate(
             ax.grid(False)  # keeps the GIF small: fewer pixels change from frame to frame
 
         frame_box(0)
-        target_pc = Poly3DCollection(
-            tg.faces(S["qr"][0]), facecolor="0.65", edgecolor="0.2", linewidths=0.3, alpha=0.6
-        )
+        target_pc = Poly3DCollection(tg.faces(S["qr"][0]), facecolor="0.65", edgecolor="0.2", linewidths=0.3, alpha=0.6)
         ax.add_collection3d(target_pc)
         kin.place(S["r0"][0], S["q0"][0], S["theta"][0])
         chaser_pc = Poly3DCollection(kin.box_faces(), facecolor="#aec7e8", edgecolor="#1f3b73", linewidths=0.4, alpha=0.7)

@@ -31,13 +31,25 @@ def _verified_with_orbit(d: Doc, df: pd.DataFrame, exp: pd.DataFrame) -> None:
     t = S.verified_feasibility(df, by, exp)
     t = t.assign(_on=t["orbit"] != "none").sort_values(["_on", *by]).drop(columns="_on").reset_index(drop=True)  # none first
     others = sorted(set(df["orbit"]) - {"none"})
-    d.md("The verdict of the tracking check when the verification simulations add the relative orbital dynamics (and "
-         "drag) of `verify.orbit` (" + ", ".join(others) + ")" + ("; `none`: the same plans' jobs without it"
-                                                                  if "none" in set(df["orbit"]) else "") + ".")
+    d.md(
+        "The verdict of the tracking check when the verification simulations add the relative orbital dynamics (and "
+        "drag) of `verify.orbit` ("
+        + ", ".join(others)
+        + ")"
+        + ("; `none`: the same plans' jobs without it" if "none" in set(df["orbit"]) else "")
+        + "."
+    )
     long = t[[*by, "decided", "verified_pct", "verified_ci95_lo_pct", "verified_ci95_hi_pct"]].set_axis(
-        [*by, "decided", "feasible_pct", "ci95_lo_pct", "ci95_hi_pct"], axis=1)
-    p = F.grouped_feasibility(long, "rate_deg_s", "orbit", d.fig_path("orbit_verified"), xlabel=F.RATE_LABEL,
-                              title="Feasible and verified, per orbit of the verification")
+        [*by, "decided", "feasible_pct", "ci95_lo_pct", "ci95_hi_pct"], axis=1
+    )
+    p = F.grouped_feasibility(
+        long,
+        "rate_deg_s",
+        "orbit",
+        d.fig_path("orbit_verified"),
+        xlabel=F.RATE_LABEL,
+        title="Feasible and verified, per orbit of the verification",
+    )
     d.fig(p, "verified share per orbit")
     d.table("orbit_verified", t, "Feasible and feasible-and-verified per orbit of the verification simulations and rate")
 
@@ -51,16 +63,28 @@ def disturbance_budget(c: Campaign, d: Doc) -> None:
     df, exp, chosen = reference_subset(c, keep=keep)
     feas = df[S.categorize(df) == "feasible"]
     d.md("## Disturbance budget (assumption A.2)")
-    d.md("The accelerations the plan neglects, as shares of the chaser's largest acceleration F_max / m_c, from each feasible "
-         "plan's own relative position and velocity: the Clohessy-Wiltshire estimate 3 n^2 r + 2 n r_dot at 500 km and at "
-         "GEO, its tidal part 2 n^2 r at 500 km, and the worst-case differential drag at 500 km; every t_f and start rule "
-         "pooled. The paper estimates 1.9 % (500 km) and 0.12 % (GEO) at 10 deg/s. " + with_rows(chosen))
-    p = boxes(feas, d.fig_path("disturbance_budget"), series=[], title="Disturbance budget of the feasible plans",
-              panels=[Panel(col, f"{label}\n[% of F_max / m_c]", scale=100.0, log=True) for col, label in cols])
+    d.md(
+        "The accelerations the plan neglects, as shares of the chaser's largest acceleration F_max / m_c, from each feasible "
+        "plan's own relative position and velocity: the Clohessy-Wiltshire estimate 3 n^2 r + 2 n r_dot at 500 km and at "
+        "GEO, its tidal part 2 n^2 r at 500 km, and the worst-case differential drag at 500 km; every t_f and start rule "
+        "pooled. The paper estimates 1.9 % (500 km) and 0.12 % (GEO) at 10 deg/s. " + with_rows(chosen)
+    )
+    p = boxes(
+        feas,
+        d.fig_path("disturbance_budget"),
+        series=[],
+        title="Disturbance budget of the feasible plans",
+        panels=[Panel(col, f"{label}\n[% of F_max / m_c]", scale=100.0, log=True) for col, label in cols],
+    )
     d.fig(p, "disturbance budget")
     t = quantile_table(feas, [col for col, _ in cols], ["rate_deg_s"], "quantity")
     top = feas.loc[feas["rate_deg_s"] == feas["rate_deg_s"].max()] if len(feas) else feas
-    d.items([f"`{col}` at {top['rate_deg_s'].iloc[0]:g} deg/s: median {100 * top[col].median():.3g} %, largest "
-             f"{100 * top[col].max():.3g} %" for col, _ in cols if len(top) and top[col].notna().any()])
+    d.items(
+        [
+            f"`{col}` at {top['rate_deg_s'].iloc[0]:g} deg/s: median {100 * top[col].median():.3g} %, largest {100 * top[col].max():.3g} %"
+            for col, _ in cols
+            if len(top) and top[col].notna().any()
+        ]
+    )
     d.table("disturbance_budget", t, "Disturbance budget (share of F_max / m_c, not percent) per rate, feasible plans")
     _verified_with_orbit(d, df, exp)

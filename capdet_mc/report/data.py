@@ -135,8 +135,14 @@ def _expected(meta: dict[str, Any]) -> pd.DataFrame:
     for s in range(int(meta["samples"])):
         for label, combo in zip(meta["cells"], itertools.product(*(a["values"] for a in axes)), strict=True):
             f = _cell_fields(axes, combo)
-            rows.append((f"{label}|sample={s}" if label else f"sample={s}", s, orbit_label(f, base),
-                         *(_axis_value(f[p] if p in f else _base_value(base, p)) for p in paths)))
+            rows.append(
+                (
+                    f"{label}|sample={s}" if label else f"sample={s}",
+                    s,
+                    orbit_label(f, base),
+                    *(_axis_value(f[p] if p in f else _base_value(base, p)) for p in paths),
+                )
+            )
     exp = pd.DataFrame(rows, columns=["key", "sample", "orbit", *(AXIS_COLUMNS.get(p, p) for p in paths)])
     for path, col in AXIS_COLUMNS.items():
         if col not in exp:

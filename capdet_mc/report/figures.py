@@ -338,8 +338,9 @@ def log_hist(values: dict[str, np.ndarray], path: Path, *, xlabel: str, title: s
         for name in names:
             v = values[name]
             v = np.clip(v[np.isfinite(v)], floor, None)
-            ax.hist(v, bins=list(bins), alpha=0.6, color=color_of(name, names), label=f"{name} (n = {v.size})",
-                    edgecolor="white", linewidth=0.3)
+            ax.hist(
+                v, bins=list(bins), alpha=0.6, color=color_of(name, names), label=f"{name} (n = {v.size})", edgecolor="white", linewidth=0.3
+            )
         ax.set_xscale("log")
         ax.set_xlabel(xlabel + (f"\n(values below {floor:g} drawn at {floor:g})" if (allv <= floor).any() else ""))
         ax.set_ylabel("maneuvers [count]")

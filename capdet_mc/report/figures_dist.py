@@ -32,8 +32,18 @@ def _series_labels(df: pd.DataFrame, series: Sequence[str]) -> pd.Series:
     return df[list(series)].astype(str).agg(", ".join, axis=1)
 
 
-def boxes(df: pd.DataFrame, path: Path, *, panels: Sequence[Panel], series: Sequence[str], title: str, x: str = "rate_deg_s",
-          xlabel: str = RATE_LABEL, ncols: int = 2, floor: float = 1e-12) -> Path:
+def boxes(
+    df: pd.DataFrame,
+    path: Path,
+    *,
+    panels: Sequence[Panel],
+    series: Sequence[str],
+    title: str,
+    x: str = "rate_deg_s",
+    xlabel: str = RATE_LABEL,
+    ncols: int = 2,
+    floor: float = 1e-12,
+) -> Path:
     """Per panel, box plots of the panel's column at each ``x`` value, one box per ``series`` combination (box:
     quartiles, whiskers 5-95 %, dots beyond; the count under each box). Log panels draw values <= ``floor`` at it."""
     labels = _series_labels(df, series)
@@ -42,8 +52,9 @@ def boxes(df: pd.DataFrame, path: Path, *, panels: Sequence[Panel], series: Sequ
     nrows = (len(panels) + ncols - 1) // ncols
     ncols = min(ncols, len(panels))
     with style():
-        fig, axes = plt.subplots(nrows, ncols, figsize=(max(5.2, 0.55 * len(xs) * max(1, len(order)) + 2.4) * ncols,
-                                                       3.9 * nrows + 0.6), squeeze=False)
+        fig, axes = plt.subplots(
+            nrows, ncols, figsize=(max(5.2, 0.55 * len(xs) * max(1, len(order)) + 2.4) * ncols, 3.9 * nrows + 0.6), squeeze=False
+        )
         for ax, p in zip(axes.ravel(), panels, strict=False):
             v_all = pd.to_numeric(df[p.column], errors="coerce") * p.scale if p.column in df else pd.Series(dtype=float)
             w = 0.8 / max(1, len(order))
@@ -62,14 +73,31 @@ def boxes(df: pd.DataFrame, path: Path, *, panels: Sequence[Panel], series: Sequ
                 if not data:
                     continue
                 drawn += 1
-                bp = ax.boxplot(data, positions=pos, widths=0.9 * w, whis=(5, 95), patch_artist=True, manage_ticks=False,
-                                flierprops={"markersize": 2.5, "alpha": 0.5}, medianprops={"color": "black"})
+                bp = ax.boxplot(
+                    data,
+                    positions=pos,
+                    widths=0.9 * w,
+                    whis=(5, 95),
+                    patch_artist=True,
+                    manage_ticks=False,
+                    flierprops={"markersize": 2.5, "alpha": 0.5},
+                    medianprops={"color": "black"},
+                )
                 for patch in bp["boxes"]:
                     patch.set_facecolor(color_of(s, order))
                     patch.set_alpha(0.65)
                 for xp, v in zip(pos, data, strict=True):
-                    ax.annotate(f"{v.size}", (xp, 1), xycoords=("data", "axes fraction"), xytext=(0, 2), textcoords="offset points",
-                                ha="center", va="bottom", fontsize=6.5, color="0.3")
+                    ax.annotate(
+                        f"{v.size}",
+                        (xp, 1),
+                        xycoords=("data", "axes fraction"),
+                        xytext=(0, 2),
+                        textcoords="offset points",
+                        ha="center",
+                        va="bottom",
+                        fontsize=6.5,
+                        color="0.3",
+                    )
             for val, lab in p.refs:
                 ax.axhline(val, color="black", linestyle="--", linewidth=1.0, label=lab)
             if p.log:
@@ -89,15 +117,24 @@ def boxes(df: pd.DataFrame, path: Path, *, panels: Sequence[Panel], series: Sequ
             h, lab = ax.get_legend_handles_labels()
             if handles or h:
                 ax.legend(handles=handles + h, loc="best", fontsize=8)
-        for ax in axes.ravel()[len(panels):]:
+        for ax in axes.ravel()[len(panels) :]:
             ax.set_visible(False)
         fig.suptitle(title + " (box: quartiles, whiskers: 5-95 %)", fontsize=12)
         fig.tight_layout(h_pad=2.0)
         return _save(fig, path)
 
 
-def stacked_shares(table: pd.DataFrame, path: Path, *, x: str, categories: Sequence[str], title: str, panel: str | None = None,
-                   xlabel: str = RATE_LABEL, legend_title: str = "") -> Path:
+def stacked_shares(
+    table: pd.DataFrame,
+    path: Path,
+    *,
+    x: str,
+    categories: Sequence[str],
+    title: str,
+    panel: str | None = None,
+    xlabel: str = RATE_LABEL,
+    legend_title: str = "",
+) -> Path:
     """Stacked bars of the share (percent) of each category's count per ``x`` value, one axes per ``panel`` value;
     the total count above each bar."""
     panels = [None] if panel is None else list(dict.fromkeys(table[panel]))
@@ -111,8 +148,15 @@ def stacked_shares(table: pd.DataFrame, path: Path, *, x: str, categories: Seque
             share = 100.0 * counts / np.where(total > 0, total, 1.0)[:, None]
             bottom = np.zeros(len(t))
             for k, c in enumerate(categories):
-                ax.bar(xs, share[:, k], bottom=bottom, color=SERIES_COLORS[k % len(SERIES_COLORS)], edgecolor="0.3", linewidth=0.4,
-                       label=str(c))
+                ax.bar(
+                    xs,
+                    share[:, k],
+                    bottom=bottom,
+                    color=SERIES_COLORS[k % len(SERIES_COLORS)],
+                    edgecolor="0.3",
+                    linewidth=0.4,
+                    label=str(c),
+                )
                 bottom += share[:, k]
             for xv, n in zip(xs, total, strict=True):
                 ax.text(xv, 101, f"{int(n)}", ha="center", va="bottom", fontsize=7, color="0.3")

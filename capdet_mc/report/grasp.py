@@ -66,9 +66,21 @@ def capture_histories(sol: Solve, kin: ChaserKinematics) -> CaptureHistories:
     h_r = np.einsum("nij,nj->ni", Rr @ tg.inertia_body @ np.transpose(Rr, (0, 2, 1)), wr)
     h = h_c + m_c * np.cross(com - rg, vc) + h_r + m_r * np.cross(rr - rg, vr)
     t = pc["t"].to_numpy(float)
-    return CaptureHistories(t - t[0], pc["phase"].to_numpy(int), columns(pc, "f"), columns(pc, "n"), joint_columns(pc, "tau", n),
-                            joint_columns(pc, "dtheta", n), columns(pc, "w0"), wr, columns(pc, "wcomb"), m_c * vc + m_r * vr, h,
-                            h_r, float(np.max(np.linalg.norm(com - rc, axis=1))))
+    return CaptureHistories(
+        t - t[0],
+        pc["phase"].to_numpy(int),
+        columns(pc, "f"),
+        columns(pc, "n"),
+        joint_columns(pc, "tau", n),
+        joint_columns(pc, "dtheta", n),
+        columns(pc, "w0"),
+        wr,
+        columns(pc, "wcomb"),
+        m_c * vc + m_r * vr,
+        h,
+        h_r,
+        float(np.max(np.linalg.norm(com - rc, axis=1))),
+    )
 
 
 def capture_numbers(sol: Solve, C: CaptureHistories) -> list[tuple[str, Any]]:
@@ -77,22 +89,34 @@ def capture_numbers(sol: Solve, C: CaptureHistories) -> list[tuple[str, Any]]:
     lim = np.asarray(sol.summary.limits.joint_torque_max, float)
     dec = C.phase == 0
     i = C.end_of_deceleration
-    rows: list[tuple[str, Any]] = [("post-capture: grasp model", pc.model if pc else None),
-                                   ("post-capture: start", pc.start if pc else None)]
+    rows: list[tuple[str, Any]] = [
+        ("post-capture: grasp model", pc.model if pc else None),
+        ("post-capture: start", pc.start if pc else None),
+    ]
     for what, unit, summ, rec in (
         ("peak grasp force", "N", pc.grasp_force_peak if pc else None, float(np.linalg.norm(C.force, axis=1).max())),
         ("peak grasp torque", "N m", pc.grasp_torque_peak if pc else None, float(np.linalg.norm(C.torque, axis=1).max())),
-        ("peak joint torque / limit, deceleration", "-", pc.joint_torque_limit_ratio if pc else None,
-         float((np.abs(C.tau[dec]) / lim).max())),
-        ("combined rate after the deceleration", "deg/s", pc.combined_rate_deg_s if pc else None,
-         float(np.linalg.norm(C.wcomb[i]) * RAD2DEG)),
+        (
+            "peak joint torque / limit, deceleration",
+            "-",
+            pc.joint_torque_limit_ratio if pc else None,
+            float((np.abs(C.tau[dec]) / lim).max()),
+        ),
+        (
+            "combined rate after the deceleration",
+            "deg/s",
+            pc.combined_rate_deg_s if pc else None,
+            float(np.linalg.norm(C.wcomb[i]) * RAD2DEG),
+        ),
     ):
         rows += [(f"post-capture: {what} [{unit}] (summary)", summ), (f"post-capture: {what} [{unit}] (post_capture.parquet)", rec)]
     rows += [
         ("post-capture: target rate at closure [deg/s]", float(np.linalg.norm(C.wr[0]) * RAD2DEG)),
         ("post-capture: target rate after the deceleration [deg/s]", float(np.linalg.norm(C.wr[i]) * RAD2DEG)),
-        ("post-capture: max |h(t) - h(closure)| [N m s] (recomputed: Pinocchio + target)",
-         float(np.linalg.norm(C.h - C.h[0], axis=1).max())),
+        (
+            "post-capture: max |h(t) - h(closure)| [N m s] (recomputed: Pinocchio + target)",
+            float(np.linalg.norm(C.h - C.h[0], axis=1).max()),
+        ),
         ("post-capture: |h| at closure [N m s] (recomputed)", float(np.linalg.norm(C.h[0]))),
         ("post-capture: target's |h_r| at closure [N m s] (recomputed)", float(np.linalg.norm(C.h_r[0]))),
         ("post-capture: max |p(t) - p(closure)| [N s] (recomputed)", float(np.linalg.norm(C.p - C.p[0], axis=1).max())),
@@ -114,8 +138,10 @@ def fig_capture(sol: Solve, C: CaptureHistories, path: Path) -> Path:
     with style():
         colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
         fig, axes = plt.subplots(3, 2, figsize=(12.5, 10.5), sharex=True)
-        for ax, v, name, unit in ((axes[0][0], C.force, "grasp force on the target", "N"),
-                                  (axes[0][1], C.torque, "grasp torque on the target", "N m")):
+        for ax, v, name, unit in (
+            (axes[0][0], C.force, "grasp force on the target", "N"),
+            (axes[0][1], C.torque, "grasp torque on the target", "N m"),
+        ):
             ax.plot(C.s, np.clip(np.linalg.norm(v, axis=1), 1e-12, None), color="black", label="norm")
             ax.set_yscale("log")
             ax.set_ylabel(f"|{name.split()[1]}| [{unit}]")
@@ -148,15 +174,17 @@ def fig_capture(sol: Solve, C: CaptureHistories, path: Path) -> Path:
         ax.set_yscale("log")
         ax.set_ylim(bottom=max(1e-16, 1e-4 * float(max(dh.max(), dp.max(), 1e-16))))
         ax.set_ylabel("change of the total momenta")
-        ax.set_title(f"Total momenta recomputed from the states (target's |h_r| {np.linalg.norm(C.h_r[0]):.3g} N m s at closure)",
-                     fontsize=10)
+        ax.set_title(
+            f"Total momenta recomputed from the states (target's |h_r| {np.linalg.norm(C.h_r[0]):.3g} N m s at closure)", fontsize=10
+        )
         for ax in axes.ravel():
             _phases(ax, C)
             ax.legend(loc="best", fontsize=8)
         for ax in axes[-1]:
             ax.set_xlabel("time since the gripper closed [s]  (shaded: deceleration; then drift)")
         pc = sol.summary.post_capture
-        fig.suptitle("Capture: grasp, deceleration and drift" + (f" (start: {pc.start}; {pc.model.split(',')[0]})" if pc else ""),
-                     fontsize=11)
+        fig.suptitle(
+            "Capture: grasp, deceleration and drift" + (f" (start: {pc.start}; {pc.model.split(',')[0]})" if pc else ""), fontsize=11
+        )
         fig.tight_layout()
         return _save(fig, path)

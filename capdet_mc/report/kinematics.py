@@ -42,8 +42,11 @@ class ChaserKinematics:
                     self.segments.append((parent, i))
         self.ee = self.model.getFrameId(ee_link)
         # vertices [8 x 3] of each visual box in its geometry frame
-        self.boxes = [(k, BOX_SIGNS * np.asarray(g.geometry.halfSide)) for k, g in enumerate(self.geom.geometryObjects)
-                      if hasattr(g.geometry, "halfSide")]
+        self.boxes = [
+            (k, BOX_SIGNS * np.asarray(g.geometry.halfSide))
+            for k, g in enumerate(self.geom.geometryObjects)
+            if hasattr(g.geometry, "halfSide")
+        ]
 
     def place(self, r0: np.ndarray, q0: np.ndarray, theta: np.ndarray) -> None:
         q = cv.pin_configuration(r0, q0, theta)

@@ -24,11 +24,19 @@ from ..model import conventions as cv
 XYZ = ("x", "y", "z")
 XYZW = ("x", "y", "z", "w")
 #: the trajectory columns besides the per-joint ones (theta_i, dtheta_i, tau_i)
-COLUMNS = ["t", *(f"{p}_{c}" for p in ("r0", "v0", "w0", "rc", "vc", "f0", "n0", "wr") for c in XYZ),
-           *(f"{p}_{c}" for p in ("q0", "qr") for c in XYZW), "ko_radius"]
+COLUMNS = [
+    "t",
+    *(f"{p}_{c}" for p in ("r0", "v0", "w0", "rc", "vc", "f0", "n0", "wr") for c in XYZ),
+    *(f"{p}_{c}" for p in ("q0", "qr") for c in XYZW),
+    "ko_radius",
+]
 #: the post-capture columns besides the per-joint ones (tau_i, theta_i, dtheta_i)
-PC_COLUMNS = ["t", "phase", *(f"{p}_{c}" for p in ("f", "n", "r0", "v0", "w0", "rc", "vc", "rr", "vr", "wr", "p", "h", "wcomb")
-                              for c in XYZ), *(f"{p}_{c}" for p in ("q0", "qr") for c in XYZW)]
+PC_COLUMNS = [
+    "t",
+    "phase",
+    *(f"{p}_{c}" for p in ("f", "n", "r0", "v0", "w0", "rc", "vc", "rr", "vr", "wr", "p", "h", "wcomb") for c in XYZ),
+    *(f"{p}_{c}" for p in ("q0", "qr") for c in XYZW),
+]
 #: the 8 vertices of a box as sign patterns of its half extents, and its 6 faces as vertex indices
 BOX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 BOX_FACES = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
@@ -48,8 +56,13 @@ class Target:
     @classmethod
     def from_summary(cls, summary: Summary) -> Target:
         tg = summary.target
-        return cls(tg.mass, np.asarray(tg.inertia_body, float).reshape(3, 3), np.asarray(tg.position, float),
-                   np.asarray(tg.grapple_point_body, float), [b.model_dump() for b in tg.shape["boxes"]])
+        return cls(
+            tg.mass,
+            np.asarray(tg.inertia_body, float).reshape(3, 3),
+            np.asarray(tg.position, float),
+            np.asarray(tg.grapple_point_body, float),
+            [b.model_dump() for b in tg.shape["boxes"]],
+        )
 
     def faces(self, q: np.ndarray) -> list[np.ndarray]:
         """Inertial quads [4 x 3] of every box at attitude q (xyzw)."""

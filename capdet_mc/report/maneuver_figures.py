@@ -65,9 +65,7 @@ def _clip(pts: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
     return out
 
 
-def _draw_scene(
-    ax: Any, sol: Solve, H: Histories, kin: ChaserKinematics, instants: list[int], zoom: bool = False
-) -> None:
+def _draw_scene(ax: Any, sol: Solve, H: Histories, kin: ChaserKinematics, instants: list[int], zoom: bool = False) -> None:
     tg = sol.target
     if zoom:
         c, r = _zoom_box(H)
@@ -80,9 +78,7 @@ def _draw_scene(
     for j, i in enumerate(instants):
         last = j == len(instants) - 1
         if last:  # the target at capture, filled; earlier instants as light outlines
-            pc = Poly3DCollection(
-                tg.faces(qr[i]), facecolor=cmap(0.45), edgecolor="0.2", linewidths=0.3, alpha=0.55
-            )
+            pc = Poly3DCollection(tg.faces(qr[i]), facecolor=cmap(0.45), edgecolor="0.2", linewidths=0.3, alpha=0.55)
         else:
             shade = 0.75 - 0.35 * j / max(1, len(instants) - 1)
             pc = Poly3DCollection(
@@ -143,9 +139,7 @@ def fig_3d(sol: Solve, H: Histories, kin: ChaserKinematics, path: Path) -> Path:
     return path
 
 
-def _limit_lines(
-    ax: Any, lo: float | None, hi: float | None, color: str = "black", label: str | None = "limit"
-) -> None:
+def _limit_lines(ax: Any, lo: float | None, hi: float | None, color: str = "black", label: str | None = "limit") -> None:
     for j, v in enumerate((lo, hi)):
         if v is not None and np.isfinite(v):
             ax.axhline(v, color=color, ls="--", lw=1.0, label=label if j == 1 or lo is None else None)
@@ -175,10 +169,14 @@ def fig_controls(sol: Solve, path: Path) -> Path:
     colors = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2"]
     with style():
         fig, axes = plt.subplots(3, 2, figsize=(12, 9.5), sharex=True)
-        for ax, (name, limit, ylabel, title) in zip(axes[0], (
-            ("f", "force_max", "force at base CoM [N]", "Force (Step 1)"),
-            ("n", "base_torque_max", "base torque [N m]", "Base torque (Step 2; zero in the pre-set period)"),
-        ), strict=True):
+        for ax, (name, limit, ylabel, title) in zip(
+            axes[0],
+            (
+                ("f", "force_max", "force at base CoM [N]", "Force (Step 1)"),
+                ("n", "base_torque_max", "base torque [N m]", "Base torque (Step 2; zero in the pre-set period)"),
+            ),
+            strict=True,
+        ):
             v = sol.cols(f"{name}0")
             for k, c in enumerate("xyz"):
                 ax.plot(t, v[:, k], lw=1.0, color=colors[k], label=f"${name}_{{0,{c}}}$")

@@ -34,7 +34,8 @@ def post_capture(c: Campaign, d: Doc) -> None:
     d.md(
         "The capture simulated after every feasible plan: the gripper closes at t_f (a stiff, damped 6-DoF contact), the "
         "joints decelerate to rest, the combined body drifts. Per rate and terminal-velocity formulation"
-        + (" and maneuver kind" if "maneuver" in series else "") + ", every t_f and start rule pooled: the peak grasp force "
+        + (" and maneuver kind" if "maneuver" in series else "")
+        + ", every t_f and start rule pooled: the peak grasp force "
         "(the closing transient absorbs the contact velocity mismatch), the combined body's rate after the deceleration "
         "over the target's initial rate (capture-and-detumble: below 1 %; capture-only keeps the tumble), and the joint "
         "torques over their limits, closing transient included and for the deceleration alone. " + with_rows(chosen)
@@ -50,11 +51,12 @@ def post_capture(c: Campaign, d: Doc) -> None:
     e = S.exceed_counts(df, lim, by)
     tot = S.exceed_counts(df, lim, [])
     lines = []
-    for col, what in (("pc_joint_torque_ratio", "exceed a joint torque limit (closing included)"),
-                      ("pc_joint_torque_decel_ratio", "exceed a joint torque limit in the deceleration alone"),
-                      ("pc_combined_rate_rel", "keep more than 1 % of the target's initial rate")):
+    for col, what in (
+        ("pc_joint_torque_ratio", "exceed a joint torque limit (closing included)"),
+        ("pc_joint_torque_decel_ratio", "exceed a joint torque limit in the deceleration alone"),
+        ("pc_combined_rate_rel", "keep more than 1 % of the target's initial rate"),
+    ):
         if col in lim:
             lines.append(f"{int(tot[f'{col}_over'].iloc[0])} of {int(tot[f'n_{col}'].iloc[0])} captures {what}")
     d.items(lines)
-    d.table("post_capture_limits", e, "Captures over the joint torque limits (ratio > 1) and over 1 % residual rate, per "
-            + ", ".join(by))
+    d.table("post_capture_limits", e, "Captures over the joint torque limits (ratio > 1) and over 1 % residual rate, per " + ", ".join(by))

@@ -37,7 +37,8 @@ def overview(c: Campaign, d: Doc, chosen: dict[str, Any]) -> None:
     lines.append(f"Samples per cell: up to {int(df.groupby(c.axes).size().max())}")
     if chosen:
         lines.append(
-            "Figs. 7-10 use " + ", ".join(f"`{k} = {v}`" for k, v in chosen.items())
+            "Figs. 7-10 use "
+            + ", ".join(f"`{k} = {v}`" for k, v in chosen.items())
             + " (the paper's setting where present); the other values have their own sections"
         )
     lines.append(f"Convergence thresholds (relative cost change): step 1 {100 * c.thresholds[1]:g} %, step 2 {100 * c.thresholds[2]:g} %")
@@ -64,8 +65,10 @@ def status(c: Campaign, d: Doc) -> None:
     panel = "behaviour" if "wait_criterion" in c.axes else ("strategy" if c.df["strategy"].nunique() > 1 else None)
     by = ([panel] if panel else []) + ["rate_deg_s"]
     agg = S.status_counts(c.df, by, c.expected)
-    d.fig(F.status_stacked(agg, d.fig_path("status_by_rate"), x="rate_deg_s", panel=panel, categories=S.CATEGORIES),
-          "status breakdown by tumbling rate")
+    d.fig(
+        F.status_stacked(agg, d.fig_path("status_by_rate"), x="rate_deg_s", panel=panel, categories=S.CATEGORIES),
+        "status breakdown by tumbling rate",
+    )
     d.table("status_by_rate", agg, "Outcome counts per tumbling rate (all other axes pooled)")
     d.table("status_by_cell", S.status_counts(c.df, c.axes, c.expected), "Outcome counts per cell (every axis)", max_rows=2000)
     failed = c.df[S.categorize(c.df).isin(S.RUN_FAILURES)]
@@ -81,8 +84,14 @@ def fig7(d: Doc, df: pd.DataFrame, exp: pd.DataFrame) -> None:
     by = ["strategy", "rate_deg_s"]
     t = S.feasibility(df, by, exp)
     d.md("### Fig. 7A: feasibility vs initial tumbling rate")
-    p = F.grouped_feasibility(t, "rate_deg_s", "strategy", d.fig_path("fig7a_feasibility_vs_rate"), xlabel=RATE_LABEL,
-                              title="Feasible maneuvers vs tumbling rate (Fig. 7A)")
+    p = F.grouped_feasibility(
+        t,
+        "rate_deg_s",
+        "strategy",
+        d.fig_path("fig7a_feasibility_vs_rate"),
+        xlabel=RATE_LABEL,
+        title="Feasible maneuvers vs tumbling rate (Fig. 7A)",
+    )
     d.fig(p, "Fig. 7A")
     d.table("fig7a_feasibility_vs_rate", t, "Feasibility per strategy and tumbling rate, all t_f pooled")
 
@@ -94,9 +103,15 @@ def fig7(d: Doc, df: pd.DataFrame, exp: pd.DataFrame) -> None:
         edges = S.hr_bins(dd["h_r_normalized_deg_s"], int(np.clip(dd["rate_deg_s"].nunique(), 4, 12)))
         tb = S.feasibility_binned(dd, "h_r_normalized_deg_s", edges, ["strategy"])
         tb = tb.rename(columns={c: f"{c}_deg_s" for c in ("bin_lo", "bin_hi", "bin_centre", "mean_in_bin")})
-        p = F.grouped_feasibility(tb, "bin_centre_deg_s", "strategy", d.fig_path("fig7b_feasibility_vs_hr"),
-                                  xlabel="$|h_r| \\,/\\, I_{c,\\max}$ [deg/s]  (bin centres)",
-                                  title="Feasible maneuvers vs target angular momentum (Fig. 7B)", width=float(edges[1] - edges[0]))
+        p = F.grouped_feasibility(
+            tb,
+            "bin_centre_deg_s",
+            "strategy",
+            d.fig_path("fig7b_feasibility_vs_hr"),
+            xlabel="$|h_r| \\,/\\, I_{c,\\max}$ [deg/s]  (bin centres)",
+            title="Feasible maneuvers vs target angular momentum (Fig. 7B)",
+            width=float(edges[1] - edges[0]),
+        )
         d.fig(p, "Fig. 7B")
         d.md(
             f"{len(edges) - 1} equal-width bins of |h_r| / I_c,max (the chaser's largest principal moment of inertia), "
@@ -126,13 +141,22 @@ def fig8_9(d: Doc, df: pd.DataFrame) -> None:
             d.md(f"No feasible (converged) maneuver in the reference subset: Fig. {fig_no} not drawn.")
             continue
         name = f"fig{fig_no}_mean_{col}"
-        p = F.lines_per_tf(tables, d.fig_path(name), rates=sorted(df["rate_deg_s"].dropna().unique()),
-                           panels=list(dict.fromkeys(df["strategy"].dropna())), ylabels={k: ylabels[k] for k in steps},
-                           title=f"{what.capitalize()} vs tumbling rate, feasible cases only (Fig. {fig_no})")
+        p = F.lines_per_tf(
+            tables,
+            d.fig_path(name),
+            rates=sorted(df["rate_deg_s"].dropna().unique()),
+            panels=list(dict.fromkeys(df["strategy"].dropna())),
+            ylabels={k: ylabels[k] for k in steps},
+            title=f"{what.capitalize()} vs tumbling rate, feasible cases only (Fig. {fig_no})",
+        )
         d.fig(p, f"Fig. {fig_no}")
         for k in steps:
-            d.table(f"{name}_step{k}", tables[k], f"Step {k}: {what} (mean, std, n) over the feasible cases per strategy, t_f and rate",
-                    max_rows=2000)
+            d.table(
+                f"{name}_step{k}",
+                tables[k],
+                f"Step {k}: {what} (mean, std, n) over the feasible cases per strategy, t_f and rate",
+                max_rows=2000,
+            )
 
 
 def fig10(c: Campaign, d: Doc, df: pd.DataFrame) -> None:
@@ -161,17 +185,30 @@ def capture_only(c: Campaign, d: Doc) -> None:
     if chosen:
         d.md(with_rows(chosen))
     t = S.feasibility(df, ["strategy", "maneuver", "rate_deg_s"], exp)
-    p = F.grouped_feasibility(t, "rate_deg_s", "maneuver", d.fig_path("capture_only_feasibility"), xlabel=RATE_LABEL,
-                              title="Feasible maneuvers by maneuver kind", panel="strategy")
+    p = F.grouped_feasibility(
+        t,
+        "rate_deg_s",
+        "maneuver",
+        d.fig_path("capture_only_feasibility"),
+        xlabel=RATE_LABEL,
+        title="Feasible maneuvers by maneuver kind",
+        panel="strategy",
+    )
     d.fig(p, "capture-only vs capture-and-detumble feasibility")
     d.table("capture_only_feasibility", t, "Feasibility per strategy, maneuver kind and rate, t_f pooled")
     if _present(df, "h_comb_norm"):
         feas = df[S.categorize(df) == "feasible"]
-        vals = {str(m): pd.to_numeric(feas.loc[feas["maneuver"] == m, "h_comb_norm"], errors="coerce").to_numpy(float)
-                for m in sorted(feas["maneuver"].dropna().unique())}
+        vals = {
+            str(m): pd.to_numeric(feas.loc[feas["maneuver"] == m, "h_comb_norm"], errors="coerce").to_numpy(float)
+            for m in sorted(feas["maneuver"].dropna().unique())
+        }
         if vals:
-            p = F.log_hist(vals, d.fig_path("capture_only_hcomb"), xlabel="$|h_{comb}|$ after capture [N m s]",
-                           title="Post-capture angular momentum of the combined system (feasible cases)")
+            p = F.log_hist(
+                vals,
+                d.fig_path("capture_only_hcomb"),
+                xlabel="$|h_{comb}|$ after capture [N m s]",
+                title="Post-capture angular momentum of the combined system (feasible cases)",
+            )
             d.fig(p, "h_comb distribution")
         q = S.quantiles(df, "h_comb_norm", ["maneuver", "rate_deg_s"], rows="feasible")
         d.table("capture_only_hcomb", q, "|h_comb| [N m s] per maneuver kind and rate, feasible cases")
@@ -187,17 +224,25 @@ def mismatch(c: Campaign, d: Doc) -> None:
     d.md(
         "End-effector velocity relative to the grapple fixture at contact, from the terminal conditions, every job "
         "with a value (all outcomes). "
-        + ("Both terminal-velocity formulations are in the campaign. " if formulations > 1
-           else f"The campaign holds one formulation (`{df['terminal_velocity'].iloc[0]}`). ")
+        + (
+            "Both terminal-velocity formulations are in the campaign. "
+            if formulations > 1
+            else f"The campaign holds one formulation (`{df['terminal_velocity'].iloc[0]}`). "
+        )
         + with_rows(chosen)
     )
-    t = pd.concat([S.quantiles(df, col, ["terminal_velocity", "strategy", "rate_deg_s"]).assign(value=col) for col in cols],
-                  ignore_index=True)
+    t = pd.concat(
+        [S.quantiles(df, col, ["terminal_velocity", "strategy", "rate_deg_s"]).assign(value=col) for col in cols], ignore_index=True
+    )
     t = t[["value", *t.columns[:-1]]]
-    panels = [(col, lab, sc) for col, lab, sc in (
-        ("contact_linear_mismatch", "linear mismatch at contact [mm/s]", 1000.0),
-        ("contact_angular_mismatch", "angular mismatch at contact [deg/s]", RAD2DEG),
-    ) if col in cols]
+    panels = [
+        (col, lab, sc)
+        for col, lab, sc in (
+            ("contact_linear_mismatch", "linear mismatch at contact [mm/s]", 1000.0),
+            ("contact_angular_mismatch", "angular mismatch at contact [deg/s]", RAD2DEG),
+        )
+        if col in cols
+    ]
     series = ["terminal_velocity", "strategy"] if df["strategy"].nunique() > 1 else ["terminal_velocity"]
     title = "Contact velocity mismatch vs tumbling rate"
     d.fig(F.median_iqr_lines(t, d.fig_path("contact_mismatch"), panels=panels, series=series, title=title), "contact mismatch")

@@ -37,8 +37,9 @@ def numbers(sol: Solve, H: Histories) -> list[tuple[str, Any]]:
     """(quantity, value) of the summary next to the same quantities recomputed from the files."""
     s = sol.summary
     cap = s.capture
-    rows: list[tuple[str, Any]] = [(k, getattr(s, k)) for k in ("status", "maneuver", "strategy", "terminal_velocity", "backend",
-                                                                "rate_deg_s")]
+    rows: list[tuple[str, Any]] = [
+        (k, getattr(s, k)) for k in ("status", "maneuver", "strategy", "terminal_velocity", "backend", "rate_deg_s")
+    ]
     rows += [(f"{k} [s]", getattr(s, k)) for k in ("t_start", "t_f", "t_ps")]
     rows += [
         ("|h_r| [N m s] (summary)", cap.h_r_norm if cap else None),
@@ -47,8 +48,9 @@ def numbers(sol: Solve, H: Histories) -> list[tuple[str, Any]]:
         ("|h_comb| at t_f [N m s] (recomputed, eq. 14, Pinocchio on chaser.urdf)", float(np.linalg.norm(H.h_comb[-1]))),
         ("max |CoM(Pinocchio) - rc| [m]", H.rc_pin_error),
     ]
-    rows += [(f"{k} (summary)", getattr(cap, k) if cap else None)
-             for k in ("contact_linear_mismatch", "contact_angular_mismatch", "u_m_f_norm")]
+    rows += [
+        (f"{k} (summary)", getattr(cap, k) if cap else None) for k in ("contact_linear_mismatch", "contact_angular_mismatch", "u_m_f_norm")
+    ]
     ver = s.verification
     for name, block in (("open loop", ver.open_loop if ver else None), ("tracking", ver.closed_loop if ver else None)):
         if block is not None:

@@ -35,8 +35,15 @@ CATEGORIES: tuple[str, ...] = (
     "error",
     "crashed",
 )
-DECIDED = ("feasible", "infeasible_terminal", "infeasible_step1", "infeasible_preset", "infeasible_step2", "infeasible_step?",
-           "not_converged")
+DECIDED = (
+    "feasible",
+    "infeasible_terminal",
+    "infeasible_step1",
+    "infeasible_preset",
+    "infeasible_step2",
+    "infeasible_step?",
+    "not_converged",
+)
 RUN_FAILURES = ("timeout", "error", "crashed")
 
 
@@ -268,8 +275,10 @@ def verified_feasibility(df: pd.DataFrame, by: Sequence[str], expected: pd.DataF
     d = _ensure_category(df)
     v = verdicts(d)
     feas = d["category"] == "feasible"
-    flags = pd.DataFrame({"verified": feas & v.eq(True).fillna(False), "not_verified": feas & v.eq(False).fillna(False),
-                          "unchecked": feas & v.isna()}, index=d.index)
+    flags = pd.DataFrame(
+        {"verified": feas & v.eq(True).fillna(False), "not_verified": feas & v.eq(False).fillna(False), "unchecked": feas & v.isna()},
+        index=d.index,
+    )
     if by:
         counts = flags.groupby([d[b] for b in by], dropna=False).sum().astype(int).reset_index()
         t = t.merge(counts, on=list(by), how="left")
@@ -298,8 +307,17 @@ def verdict_reasons(df: pd.DataFrame, by: Sequence[str], tol: dict[str, float]) 
     mom = num("cl_h_comb_error") > tol["momentum_tolerance_rel"] * num("h_r_norm") + tol["momentum_tolerance_abs"]
     sat = num("cl_saturated_fraction").fillna(0.0) > tol["max_saturated_fraction"]
     failed = verdicts(d).eq(False)
-    f = pd.DataFrame({"checked": True, "failed": failed, "position_miss": failed & pos, "momentum_miss": failed & mom,
-                      "saturated": failed & sat, "recomputed_disagrees": failed == (~pos & ~mom & ~sat)}, index=d.index)
+    f = pd.DataFrame(
+        {
+            "checked": True,
+            "failed": failed,
+            "position_miss": failed & pos,
+            "momentum_miss": failed & mom,
+            "saturated": failed & sat,
+            "recomputed_disagrees": failed == (~pos & ~mom & ~sat),
+        },
+        index=d.index,
+    )
     if not by:
         return pd.DataFrame([f.sum().astype(int)])
     return f.groupby([d[b] for b in by], dropna=False).sum().astype(int).reset_index()

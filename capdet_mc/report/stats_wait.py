@@ -67,8 +67,15 @@ def ratio_table(p: pd.DataFrame, by: Sequence[str]) -> pd.DataFrame:
     if p.empty:
         return pd.DataFrame(columns=cols)
     g = p.groupby(list(by))
-    out = pd.DataFrame({"pairs": g.size(), "ratio_median": g["ratio"].median(), "ratio_p90": g["ratio"].quantile(0.9),
-                        "wait_median": g["wait"].median(), "nowait_median": g["nowait"].median()}).reset_index()
+    out = pd.DataFrame(
+        {
+            "pairs": g.size(),
+            "ratio_median": g["ratio"].median(),
+            "ratio_p90": g["ratio"].quantile(0.9),
+            "wait_median": g["wait"].median(),
+            "nowait_median": g["nowait"].median(),
+        }
+    ).reset_index()
     out["pairs"] = out["pairs"].astype(int)
     return out[cols]
 
@@ -89,9 +96,20 @@ def candidates(df: pd.DataFrame, keep: Sequence[str] = ("rate_deg_s",)) -> pd.Da
             outcome = f"infeasible_{cand['failed_step'] or '?'}" if st == "infeasible" else st
             is_chosen = bool(not picked and chosen is not None and st == "feasible" and cand["t_start"] == chosen)
             picked |= is_chosen
-            rows.append({**head, "rank": i + 1, "t_start": cand["t_start"], "v_c_f_norm": cand["v_c_f_norm"], "status": st,
-                         "failed_step": cand["failed_step"], "step1_status": cand["step1_status"],
-                         "step1_cost": cand["step1_cost"], "outcome": outcome, "chosen": is_chosen})
+            rows.append(
+                {
+                    **head,
+                    "rank": i + 1,
+                    "t_start": cand["t_start"],
+                    "v_c_f_norm": cand["v_c_f_norm"],
+                    "status": st,
+                    "failed_step": cand["failed_step"],
+                    "step1_status": cand["step1_status"],
+                    "step1_cost": cand["step1_cost"],
+                    "outcome": outcome,
+                    "chosen": is_chosen,
+                }
+            )
     cols = ["key", *keep, "rank", "t_start", "v_c_f_norm", "status", "failed_step", "step1_status", "step1_cost", "outcome", "chosen"]
     return pd.DataFrame(rows, columns=cols)
 
@@ -104,8 +122,9 @@ def choice(df: pd.DataFrame, by: Sequence[str]) -> pd.DataFrame:
     chosen = d["wait_json"].map(lambda s: json.loads(s).get("t_start"))
     ts = pd.to_numeric(chosen, errors="coerce")
     kind = pd.Series(np.where(ts.isna(), "none", np.where(ts == 0, "first", "later")), index=d.index)
-    g = pd.DataFrame({"first": kind == "first", "later": kind == "later", "none": kind == "none",
-                      "_t": ts.where(kind == "later")}, index=d.index).groupby([d[b] for b in by])
+    g = pd.DataFrame(
+        {"first": kind == "first", "later": kind == "later", "none": kind == "none", "_t": ts.where(kind == "later")}, index=d.index
+    ).groupby([d[b] for b in by])
     out = g[["first", "later", "none"]].sum().astype(int)
     out.insert(0, "jobs", out.sum(axis=1))
     for col in ("first", "later", "none"):

@@ -22,9 +22,11 @@ def tolerances(c: Campaign) -> dict[str, float]:
 
 
 def _verdict_text(tol: dict[str, float]) -> str:
-    return (f"the closed-loop tracking simulation ends within {tol['ee_tolerance'] * 100:g} cm of the fixture, with |h_comb| "
-            f"within {tol['momentum_tolerance_rel'] * 100:g} % of |h_r| (+{tol['momentum_tolerance_abs']:g} N m s) of the "
-            f"planned one, saturating at most {tol['max_saturated_fraction'] * 100:g} % of its control samples")
+    return (
+        f"the closed-loop tracking simulation ends within {tol['ee_tolerance'] * 100:g} cm of the fixture, with |h_comb| "
+        f"within {tol['momentum_tolerance_rel'] * 100:g} % of |h_r| (+{tol['momentum_tolerance_abs']:g} N m s) of the "
+        f"planned one, saturating at most {tol['max_saturated_fraction'] * 100:g} % of its control samples"
+    )
 
 
 def verified_feasibility(c: Campaign, d: Doc, df: pd.DataFrame, exp: pd.DataFrame) -> None:
@@ -33,25 +35,34 @@ def verified_feasibility(c: Campaign, d: Doc, df: pd.DataFrame, exp: pd.DataFram
         return
     tol = tolerances(c)
     d.md("## Verified feasibility (Fig. 7A, feasible and verified)")
-    d.md(f"A feasible plan is *verified* when {_verdict_text(tol)} (column `verified`; the campaign's base scenario "
-         "states these tolerances). Both shares count among the same decided jobs as Fig. 7A; `unchecked`: feasible "
-         "plans without a verdict (tracking did not run).")
+    d.md(
+        f"A feasible plan is *verified* when {_verdict_text(tol)} (column `verified`; the campaign's base scenario "
+        "states these tolerances). Both shares count among the same decided jobs as Fig. 7A; `unchecked`: feasible "
+        "plans without a verdict (tracking did not run)."
+    )
     by = ["strategy", "rate_deg_s"]
     t = S.verified_feasibility(df, by, exp)
-    long = pd.concat([
-        t[[*by, "decided", "feasible_pct", "ci95_lo_pct", "ci95_hi_pct"]].assign(share="feasible"),
-        t[[*by, "decided", "verified_pct", "verified_ci95_lo_pct", "verified_ci95_hi_pct"]].set_axis(
-            [*by, "decided", "feasible_pct", "ci95_lo_pct", "ci95_hi_pct"], axis=1).assign(share="feasible and verified"),
-    ], ignore_index=True)
+    long = pd.concat(
+        [
+            t[[*by, "decided", "feasible_pct", "ci95_lo_pct", "ci95_hi_pct"]].assign(share="feasible"),
+            t[[*by, "decided", "verified_pct", "verified_ci95_lo_pct", "verified_ci95_hi_pct"]]
+            .set_axis([*by, "decided", "feasible_pct", "ci95_lo_pct", "ci95_hi_pct"], axis=1)
+            .assign(share="feasible and verified"),
+        ],
+        ignore_index=True,
+    )
     panel = "strategy" if t["strategy"].nunique() > 1 else None
-    p = F.grouped_feasibility(long, "rate_deg_s", "share", d.fig_path("fig7a_verified"), xlabel=F.RATE_LABEL, panel=panel,
-                              title="Feasible and verified (Fig. 7A)")
+    p = F.grouped_feasibility(
+        long, "rate_deg_s", "share", d.fig_path("fig7a_verified"), xlabel=F.RATE_LABEL, panel=panel, title="Feasible and verified (Fig. 7A)"
+    )
     d.fig(p, "Fig. 7A, feasible and verified")
     d.table("fig7a_verified", t, "Feasible and feasible-and-verified per strategy and rate, all t_f pooled (Wilson 95 %)")
     r = S.verdict_reasons(df, by, tol)
     n_failed, n_checked = int(r["failed"].sum()), int(r["checked"].sum())
-    d.md(f"Feasible plans that fail the verdict: **{n_failed} of {n_checked}** checked. A failed plan may fail several "
-         "tests; `recomputed_disagrees` counts verdicts the three tests, recomputed from the `cl_*` columns, do not reproduce.")
+    d.md(
+        f"Feasible plans that fail the verdict: **{n_failed} of {n_checked}** checked. A failed plan may fail several "
+        "tests; `recomputed_disagrees` counts verdicts the three tests, recomputed from the `cl_*` columns, do not reproduce."
+    )
     d.table("verification_failures", r, "Feasible plans failing the verdict per strategy and rate, by reason")
 
 
@@ -62,23 +73,40 @@ def open_loop(c: Campaign, d: Doc) -> None:
     d.md("## Open-loop end-effector error at capture")
     feas = c.df[S.categorize(c.df) == "feasible"]
     tol = tolerances(c)["ee_tolerance"]
-    d.md("Distance from the end-effector to the grapple fixture at t_f when the planned controls are integrated open loop "
-         "on the full nonlinear dynamics (`sim_ee_position_error`), over the feasible cases that ran it, every other axis "
-         f"pooled; `over_tolerance`: cases ending more than {tol * 100:g} cm off.")
-    p = boxes(feas, d.fig_path("open_loop_ee_error"), series=[], title="Open-loop end-effector error at capture",
-              panels=[Panel("sim_ee_position_error", "end-effector to fixture at $t_f$ [m]", log=True,
-                            refs=((tol, f"{tol * 100:g} cm"),))], ncols=1)
+    d.md(
+        "Distance from the end-effector to the grapple fixture at t_f when the planned controls are integrated open loop "
+        "on the full nonlinear dynamics (`sim_ee_position_error`), over the feasible cases that ran it, every other axis "
+        f"pooled; `over_tolerance`: cases ending more than {tol * 100:g} cm off."
+    )
+    p = boxes(
+        feas,
+        d.fig_path("open_loop_ee_error"),
+        series=[],
+        title="Open-loop end-effector error at capture",
+        panels=[Panel("sim_ee_position_error", "end-effector to fixture at $t_f$ [m]", log=True, refs=((tol, f"{tol * 100:g} cm"),))],
+        ncols=1,
+    )
     d.fig(p, "open-loop end-effector error")
     t = S.quantiles(feas, "sim_ee_position_error", ["rate_deg_s"])
     over = S.exceed_counts(feas, {"sim_ee_position_error": tol}, ["rate_deg_s"])
-    t = t.merge(over[["rate_deg_s", "sim_ee_position_error_over"]].rename(columns={"sim_ee_position_error_over": "over_tolerance"}),
-                on="rate_deg_s", how="left")
+    t = t.merge(
+        over[["rate_deg_s", "sim_ee_position_error_over"]].rename(columns={"sim_ee_position_error_over": "over_tolerance"}),
+        on="rate_deg_s",
+        how="left",
+    )
     d.table("open_loop_ee_error", t, "Open-loop end-effector error at capture [m] per rate, feasible cases")
 
 
 #: unit of a verification column, by the first of these words in its name
-_VERIFY_UNITS = {"angular_velocity": "rad/s", "velocity": "m/s", "position": "m", "h_comb": "N m s", "attitude": "rad",
-                 "joint": "rad", "fraction": "-"}
+_VERIFY_UNITS = {
+    "angular_velocity": "rad/s",
+    "velocity": "m/s",
+    "position": "m",
+    "h_comb": "N m s",
+    "attitude": "rad",
+    "joint": "rad",
+    "fraction": "-",
+}
 
 
 def _unit(col: str) -> str:
@@ -100,16 +128,26 @@ def verification(c: Campaign, d: Doc) -> None:
     t.insert(1, "unit", t["quantity"].map(_unit))
     feas = c.df[S.categorize(c.df) == "feasible"]
     tol = tolerances(c)
-    panels = [Panel(col, f"{label} [{_unit(col)}]", log=log, refs=refs) for col, label, log, refs in (
-        ("cl_ee_position_error", "tracking: end-effector to fixture", True, ((tol["ee_tolerance"], "verdict tolerance"),)),
-        ("cl_h_comb_error", "tracking: |h_comb| error", True, ()),
-        ("cl_peak_control_fraction", "tracking: peak command / limit", True, ((1.0, "limit"),)),
-        ("cl_saturated_fraction", "tracking: share of samples saturated", False,
-         ((tol["max_saturated_fraction"], "verdict tolerance"),)),
-        ("sim_ee_velocity_error", "open loop: end-effector velocity error", True, ()),
-        ("sim_h_comb_norm", "open loop: |h_comb| at capture", True, ()),
-    ) if col in cols]
+    panels = [
+        Panel(col, f"{label} [{_unit(col)}]", log=log, refs=refs)
+        for col, label, log, refs in (
+            ("cl_ee_position_error", "tracking: end-effector to fixture", True, ((tol["ee_tolerance"], "verdict tolerance"),)),
+            ("cl_h_comb_error", "tracking: |h_comb| error", True, ()),
+            ("cl_peak_control_fraction", "tracking: peak command / limit", True, ((1.0, "limit"),)),
+            (
+                "cl_saturated_fraction",
+                "tracking: share of samples saturated",
+                False,
+                ((tol["max_saturated_fraction"], "verdict tolerance"),),
+            ),
+            ("sim_ee_velocity_error", "open loop: end-effector velocity error", True, ()),
+            ("sim_h_comb_norm", "open loop: |h_comb| at capture", True, ()),
+        )
+        if col in cols
+    ]
     if panels:
-        d.fig(boxes(feas, d.fig_path("verification"), panels=panels, series=[], title="Forward simulations, feasible cases"),
-              "verification errors")
+        d.fig(
+            boxes(feas, d.fig_path("verification"), panels=panels, series=[], title="Forward simulations, feasible cases"),
+            "verification errors",
+        )
     d.table("verification", t, "Verification errors over the feasible cases")

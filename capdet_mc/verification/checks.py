@@ -59,9 +59,17 @@ class TerminalErrors:
     saturated_fraction: float | None = None
 
 
-def terminal_errors(chaser: ChaserModel, data: pin.Data, target: TargetModel, term: TerminalState, s_f: ChaserState,
-                    motion: TargetMotion, t_capture: float, peak: float | None = None,
-                    saturated: float | None = None) -> TerminalErrors:
+def terminal_errors(
+    chaser: ChaserModel,
+    data: pin.Data,
+    target: TargetModel,
+    term: TerminalState,
+    s_f: ChaserState,
+    motion: TargetMotion,
+    t_capture: float,
+    peak: float | None = None,
+    saturated: float | None = None,
+) -> TerminalErrors:
     """Errors of a simulated state s_f at capture (window time t_capture) against the grapple fixture and the plan."""
     D = chaser.dynamics(data, s_f)
     assert s_f.u is not None
@@ -120,13 +128,29 @@ def verify_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Pl
         open_loop = terminal_errors(chaser, data, target, term, chaser_state(xs[-1], chaser.n), motion, t_capture)
     if sc.verify.closed_loop:
         st = rows.states
-        ref = Reference(rows.t, np.array([s.q0 for s in st]), np.array([s.u[3:6] for s in st]),  # type: ignore[index]
-                        np.array([s.theta for s in st]), np.array([s.u[6:] for s in st]))  # type: ignore[index]
-        _, xs_cl, peak, sat = simulate_tracking(chaser, plan.s_init, ctrl, ref, t_f, sc.limits.base_torque_max,
-                                                chaser.joint_torque_max, sc.verify.tracking_bandwidth,
-                                                sc.verify.control_rate_hz, rtol=sc.verify.rtol, orbit=orbit,
-                                                t_begin=sc.maneuver.elapsed, integrator=sc.verify.tracking_integrator,
-                                                rk4_steps=sc.verify.tracking_rk4_steps)
+        ref = Reference(
+            rows.t,
+            np.array([s.q0 for s in st]),
+            np.array([s.u[3:6] for s in st]),  # type: ignore[index]
+            np.array([s.theta for s in st]),
+            np.array([s.u[6:] for s in st]),  # type: ignore[index]
+        )
+        _, xs_cl, peak, sat = simulate_tracking(
+            chaser,
+            plan.s_init,
+            ctrl,
+            ref,
+            t_f,
+            sc.limits.base_torque_max,
+            chaser.joint_torque_max,
+            sc.verify.tracking_bandwidth,
+            sc.verify.control_rate_hz,
+            rtol=sc.verify.rtol,
+            orbit=orbit,
+            t_begin=sc.maneuver.elapsed,
+            integrator=sc.verify.tracking_integrator,
+            rk4_steps=sc.verify.tracking_rk4_steps,
+        )
         tracking_final = chaser_state(xs_cl[-1], chaser.n)
         closed_loop = terminal_errors(chaser, data, target, term, tracking_final, motion, t_capture, peak, sat)
     return Verification(open_loop, closed_loop, tracking_final)
@@ -137,6 +161,8 @@ def verdict(sc: Scenario, closed_loop: TerminalErrors | None) -> bool | None:
     if closed_loop is None:
         return None
     v = sc.verify
-    return bool(closed_loop.ee_position_error <= v.ee_tolerance
-                and closed_loop.h_comb_error <= v.momentum_tolerance_rel * closed_loop.h_r_norm + v.momentum_tolerance_abs
-                and (closed_loop.saturated_fraction or 0.0) <= v.max_saturated_fraction)
+    return bool(
+        closed_loop.ee_position_error <= v.ee_tolerance
+        and closed_loop.h_comb_error <= v.momentum_tolerance_rel * closed_loop.h_r_norm + v.momentum_tolerance_abs
+        and (closed_loop.saturated_fraction or 0.0) <= v.max_saturated_fraction
+    )

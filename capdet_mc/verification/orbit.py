@@ -112,8 +112,9 @@ def cw_estimate(r: Array, v: Array, n: float) -> float:
     return float(np.max(3.0 * n**2 * np.linalg.norm(r, axis=1) + 2.0 * n * np.linalg.norm(v, axis=1)))
 
 
-def disturbance_budget(r: Array, v: Array, force_max: float, chaser_mass: float, target_mass: float,
-                       orbit: OrbitConfig | None = None) -> Budget:
+def disturbance_budget(
+    r: Array, v: Array, force_max: float, chaser_mass: float, target_mass: float, orbit: OrbitConfig | None = None
+) -> Budget:
     """The budget of one plan from its CoM motion relative to the target's CoM, r [k x 3] (m) and v [k x 3] (m/s),
     the force bound (N), the chaser's and the target's masses (kg) and the configured orbit, if any."""
     a_max = force_max / chaser_mass
@@ -124,7 +125,13 @@ def disturbance_budget(r: Array, v: Array, force_max: float, chaser_mass: float,
         cw_orbit = cw_estimate(r, v, mean_motion(orbit.altitude_km)) / a_max
         if orbit.drag is not None:
             drag_orbit = drag_acceleration(orbit.altitude_km, orbit.drag, target_mass) / a_max
-    return Budget(cw_500km=cw_estimate(r, v, n_leo) / a_max, cw_geo=cw_estimate(r, v, n_geo) / a_max, cw_orbit=cw_orbit,
-                  tidal_500km=2.0 * n_leo**2 * r_max / a_max,
-                  drag=drag_acceleration(LEO_ALTITUDE_KM, DragConfig(), target_mass) / a_max, drag_orbit=drag_orbit,
-                  r_max=r_max, r_dot_max=float(np.max(np.linalg.norm(v, axis=1))))
+    return Budget(
+        cw_500km=cw_estimate(r, v, n_leo) / a_max,
+        cw_geo=cw_estimate(r, v, n_geo) / a_max,
+        cw_orbit=cw_orbit,
+        tidal_500km=2.0 * n_leo**2 * r_max / a_max,
+        drag=drag_acceleration(LEO_ALTITUDE_KM, DragConfig(), target_mass) / a_max,
+        drag_orbit=drag_orbit,
+        r_max=r_max,
+        r_dot_max=float(np.max(np.linalg.norm(v, axis=1))),
+    )

@@ -145,9 +145,21 @@ class PostCaptureHistory:
         for name, arr in (("tau", self.tau_m), ("theta", self.theta), ("dtheta", self.u_m)):
             for j in range(arr.shape[1]):
                 cols[f"{name}_{j + 1}"] = arr[:, j]
-        for name, arr in (("r0", self.r0), ("q0", self.q0), ("v0", self.v0), ("w0", self.w0), ("rc", self.r_c), ("vc", self.v_c),
-                          ("rr", self.r_r), ("qr", self.q_r), ("vr", self.v_r), ("wr", self.w_r), ("p", self.p_total),
-                          ("h", self.h_total), ("wcomb", self.w_comb)):
+        for name, arr in (
+            ("r0", self.r0),
+            ("q0", self.q0),
+            ("v0", self.v0),
+            ("w0", self.w0),
+            ("rc", self.r_c),
+            ("vc", self.v_c),
+            ("rr", self.r_r),
+            ("qr", self.q_r),
+            ("vr", self.v_r),
+            ("wr", self.w_r),
+            ("p", self.p_total),
+            ("h", self.h_total),
+            ("wcomb", self.w_comb),
+        ):
             for i, ax in enumerate("xyzw"[: arr.shape[1]]):
                 cols[f"{name}_{ax}"] = arr[:, i]
         return pd.DataFrame(cols)
@@ -221,10 +233,12 @@ class PostCaptureResult:
 
 def model_description(cfg: PostCaptureConfig) -> str:
     """The ``model`` string of a result: how the grasp and the deceleration were modelled, with the numbers."""
-    return (f"6-DoF spring-damper between the end-effector and grapple fixture frames, unstretched at closure "
-            f"(k = {cfg.stiffness:g} N/m, c = {cfg.damping:g} N s/m, k_r = {cfg.rotational_stiffness:g} N m/rad, "
-            f"c_r = {cfg.rotational_damping:g} N m s/rad); prescribed joint deceleration ({cfg.profile}), then joints "
-            f"held; base free")
+    return (
+        f"6-DoF spring-damper between the end-effector and grapple fixture frames, unstretched at closure "
+        f"(k = {cfg.stiffness:g} N/m, c = {cfg.damping:g} N s/m, k_r = {cfg.rotational_stiffness:g} N m/rad, "
+        f"c_r = {cfg.rotational_damping:g} N m s/rad); prescribed joint deceleration ({cfg.profile}), then joints "
+        f"held; base free"
+    )
 
 
 class GraspContact:
@@ -243,8 +257,9 @@ class GraspContact:
         """Unstretched at closure: E at (R_e, p_e), the fixture point g with the target's (or fixture's) attitude R_g."""
         return cls(cfg, R_e.T @ (np.asarray(g, float) - p_e), R_e.T @ R_g)
 
-    def wrench(self, R_e: Array, p_e: Array, v_e: Array, w_e: Array, g: Array, R_g: Array, v_g: Array,
-               w_g: Array) -> tuple[Array, Array, Array, Array]:
+    def wrench(
+        self, R_e: Array, p_e: Array, v_e: Array, w_e: Array, g: Array, R_g: Array, v_g: Array, w_g: Array
+    ) -> tuple[Array, Array, Array, Array]:
         """(F, T, deflection, rotation) [3] each: the contact wrench on the target (F at the fixture point g, T), from
         E's pose (R_e, p_e) and twist (v_e of its origin, w_e) and the fixture point's position g, velocity v_g, the
         target's attitude R_g and rate w_g; all in one frame. The chaser gets minus it at g."""
@@ -364,8 +379,20 @@ class _Coupled:
             return dy, {}
         tau_m = a_b @ M_bm + symmetric(M[6:, 6:]) @ a_m + d.nle[6:] - tau_ext[6:]
         P, h, w_comb, r_c, v_c = self._momenta(yt, R_r, w_r)
-        return dy, {"force": F, "torque": Tq, "deflection": defl, "rotation": rot, "tau_m": tau_m, "w_r": w_r,
-                    "q_r": q_r, "p_total": P, "h_total": h, "w_comb": w_comb, "r_c": r_c, "v_c": v_c}
+        return dy, {
+            "force": F,
+            "torque": Tq,
+            "deflection": defl,
+            "rotation": rot,
+            "tau_m": tau_m,
+            "w_r": w_r,
+            "q_r": q_r,
+            "p_total": P,
+            "h_total": h,
+            "w_comb": w_comb,
+            "r_c": r_c,
+            "v_c": v_c,
+        }
 
     def rhs(self, phase: int):  # noqa: ANN201 - a scipy callback
         def f(tau: float, y: Array) -> Array:
@@ -388,13 +415,14 @@ class _Coupled:
         r_g = (m_c * r_c + m_r * r_r) / (m_c + m_r)  # eq. 11
         dc, dr = r_c - r_g, r_r - r_g
         h = h_c + cv.cross(dc, p_c) + I_r @ w_r + m_r * cv.cross(dr, v_r)  # eq. 12
-        I_tot = (I_c + m_c * (dc @ dc * np.eye(3) - np.outer(dc, dc)) + I_r + m_r * (dr @ dr * np.eye(3) - np.outer(dr, dr)))
+        I_tot = I_c + m_c * (dc @ dc * np.eye(3) - np.outer(dc, dc)) + I_r + m_r * (dr @ dr * np.eye(3) - np.outer(dr, dr))
         w = np.asarray(np.linalg.solve(I_tot, h), dtype=np.float64)
         return p_c + m_r * v_r, h, w, r_c, p_c / m_c
 
 
-def contact_modes(chaser: ChaserModel, target: TargetModel, cfg: PostCaptureConfig, s: ChaserState, q_r: Array,
-                  r_r: Array | None = None) -> ContactModes:
+def contact_modes(
+    chaser: ChaserModel, target: TargetModel, cfg: PostCaptureConfig, s: ChaserState, q_r: Array, r_r: Array | None = None
+) -> ContactModes:
     """Modes of the grasp contact at closure (see :class:`ContactModes`).
 
     The chaser with locked joints reacts to a wrench at E as one rigid body (mobility ``J_b M_bb^-1 J_b^T`` at E,
@@ -444,8 +472,9 @@ def _sample_times(cfg: PostCaptureConfig, modes: ContactModes) -> tuple[Array, A
     return grid(0.0, T), (grid(T, T + drift)[1:] if drift > 0 else np.zeros(0))
 
 
-def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCaptureConfig, s_c: ChaserState,
-                          q_r: Array, w_r: Array, t_f: float, start: str) -> PostCaptureResult:
+def simulate_post_capture(
+    chaser: ChaserModel, target: TargetModel, cfg: PostCaptureConfig, s_c: ChaserState, q_r: Array, w_r: Array, t_f: float, start: str
+) -> PostCaptureResult:
     """Simulate the grasp at t_f, the deceleration and the drift (module docstring).
 
     s_c: the chaser's state at closure (paper convention, u required); q_r (xyzw [4]), w_r (inertial [3]): the
@@ -454,15 +483,36 @@ def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCap
     tic = time.perf_counter()
     n = chaser.n
     R_r0 = cv.quat_to_matrix(q_r)
-    y0 = np.concatenate([state_vector(s_c), np.zeros(3), np.asarray(q_r, float) / np.linalg.norm(q_r), np.zeros(3),
-                         R_r0.T @ np.asarray(w_r, float)])
+    y0 = np.concatenate(
+        [state_vector(s_c), np.zeros(3), np.asarray(q_r, float) / np.linalg.norm(q_r), np.zeros(3), R_r0.T @ np.asarray(w_r, float)]
+    )
     sys_ = _Coupled(chaser, target, cfg, y0)
     modes = contact_modes(chaser, target, cfg, s_c, q_r)
     T, drift = cfg.deceleration_s, cfg.drift_s
     grid = _sample_times(cfg, modes)
     nc = sys_.nc
-    names = ("force", "torque", "deflection", "rotation", "tau_m", "theta", "u_m", "r0", "q0", "v0", "w0", "r_c", "v_c", "r_r",
-             "q_r", "v_r", "w_r", "p_total", "h_total", "w_comb")
+    names = (
+        "force",
+        "torque",
+        "deflection",
+        "rotation",
+        "tau_m",
+        "theta",
+        "u_m",
+        "r0",
+        "q0",
+        "v0",
+        "w0",
+        "r_c",
+        "v_c",
+        "r_r",
+        "q_r",
+        "v_r",
+        "w_r",
+        "p_total",
+        "h_total",
+        "w_comb",
+    )
     out: dict[str, list[Array]] = {name: [] for name in names}
     phases: list[int] = []
     times: list[float] = []
@@ -478,8 +528,7 @@ def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCap
         for t, yy in zip(ts, ys, strict=True):
             _, ex = sys_.terms(float(t), yy, phase, full=True)
             R0 = sys_.data.oMi[1].rotation
-            for name in ("force", "torque", "deflection", "rotation", "tau_m", "w_r", "q_r", "p_total", "h_total", "w_comb",
-                         "r_c", "v_c"):
+            for name in ("force", "torque", "deflection", "rotation", "tau_m", "w_r", "q_r", "p_total", "h_total", "w_comb", "r_c", "v_c"):
                 out[name].append(ex[name])
             out["theta"].append(yy[7 : 7 + n])
             out["u_m"].append(yy[13 + n : nc])
@@ -533,27 +582,47 @@ def simulate_post_capture(chaser: ChaserModel, target: TargetModel, cfg: PostCap
 
     w_comb = H["w_comb"][i_end_dec]
     return PostCaptureResult(
-        model=model_description(cfg), start=start, deceleration_s=T, drift_s=drift, profile=cfg.profile,
+        model=model_description(cfg),
+        start=start,
+        deceleration_s=T,
+        drift_s=drift,
+        profile=cfg.profile,
         contact_linear_mismatch=float(np.linalg.norm(tw[:3] - v_g)),
         contact_angular_mismatch=float(np.linalg.norm(tw[3:] - np.asarray(w_r, float))),
-        grasp_force_peak=float(fn.max()), grasp_force_peak_time=float(t_all[int(np.argmax(fn))]),
-        grasp_torque_peak=float(tn.max()), grasp_torque_peak_time=float(t_all[int(np.argmax(tn))]),
-        grasp_force_decel=float(fn[late].max()), grasp_torque_decel=float(tn[late].max()),
-        joint_torque_peak=tau_peak, joint_torque_peak_time=float(t_all[i_tau]),
-        joint_torque_limit_ratio=float(ratio[dec].max()), joint_torque_decel=np.abs(H["tau_m"])[late].max(axis=0),
-        joint_torque_decel_ratio=float(ratio[late].max()), holding_torque_peak=hold, joint_angle_margin=margin,
-        combined_angular_velocity=w_comb, combined_rate_deg_s=float(np.rad2deg(np.linalg.norm(w_comb))),
-        target_angular_velocity=H["w_r"][i_end_dec], base_angular_velocity=H["w0"][i_end_dec],
-        relative_rate=rel_rate(i_end_dec), relative_rate_end=rel_rate(K - 1),
-        combined_velocity=H["p_total"][-1] / (m_c + m_r), momentum_error=max(err_p, err_h),
+        grasp_force_peak=float(fn.max()),
+        grasp_force_peak_time=float(t_all[int(np.argmax(fn))]),
+        grasp_torque_peak=float(tn.max()),
+        grasp_torque_peak_time=float(t_all[int(np.argmax(tn))]),
+        grasp_force_decel=float(fn[late].max()),
+        grasp_torque_decel=float(tn[late].max()),
+        joint_torque_peak=tau_peak,
+        joint_torque_peak_time=float(t_all[i_tau]),
+        joint_torque_limit_ratio=float(ratio[dec].max()),
+        joint_torque_decel=np.abs(H["tau_m"])[late].max(axis=0),
+        joint_torque_decel_ratio=float(ratio[late].max()),
+        holding_torque_peak=hold,
+        joint_angle_margin=margin,
+        combined_angular_velocity=w_comb,
+        combined_rate_deg_s=float(np.rad2deg(np.linalg.norm(w_comb))),
+        target_angular_velocity=H["w_r"][i_end_dec],
+        base_angular_velocity=H["w0"][i_end_dec],
+        relative_rate=rel_rate(i_end_dec),
+        relative_rate_end=rel_rate(K - 1),
+        combined_velocity=H["p_total"][-1] / (m_c + m_r),
+        momentum_error=max(err_p, err_h),
         contact_deflection_peak=float(np.linalg.norm(H["deflection"], axis=1).max()),
         contact_rotation_peak=float(np.arcsin(min(1.0, np.linalg.norm(H["rotation"], axis=1).max()))),
         transient_decay_s=modes.decay_time,
-        contact_modes=modes, rhs_evaluations=sys_.nfev, sim_time=time.perf_counter() - tic, history=hist)
+        contact_modes=modes,
+        rhs_evaluations=sys_.nfev,
+        sim_time=time.perf_counter() - tic,
+        history=hist,
+    )
 
 
-def post_capture_for_plan(sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Plan,
-                          tracking_final: ChaserState | None = None) -> PostCaptureResult:
+def post_capture_for_plan(
+    sc: Scenario, chaser: ChaserModel, target: TargetModel, plan: Plan, tracking_final: ChaserState | None = None
+) -> PostCaptureResult:
     """The post-capture simulation of a feasible plan, as ``sc.post_capture`` asks. It starts from the closed-loop
     tracking simulation's final state when given (``start = "tracking"``), else from the plan's last row
     (``"plan"``); the target's state at capture is the plan's ``motion.state(t_start + t_f)``."""

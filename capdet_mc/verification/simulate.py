@@ -53,8 +53,16 @@ class Controls:
         return (1 - w) * self.n0[k] + w * self.n0[k + 1], (1 - w) * self.tau_m[k] + w * self.tau_m[k + 1]
 
 
-def simulate(model: ChaserModel, s0: ChaserState, controls: Controls, t_end: float, rtol: float = 1e-9,
-             t_eval: Array | None = None, orbit: OrbitField | None = None, t_begin: float = 0.0) -> tuple[Array, Array]:
+def simulate(
+    model: ChaserModel,
+    s0: ChaserState,
+    controls: Controls,
+    t_end: float,
+    rtol: float = 1e-9,
+    t_eval: Array | None = None,
+    orbit: OrbitField | None = None,
+    t_begin: float = 0.0,
+) -> tuple[Array, Array]:
     """Open-loop forward simulation of eq. 1 from s0 at maneuver time t_begin to t_end; returns (t [k], x [k x dim]).
 
     Integrates piecewise between control knots so no zero-order-hold step is straddled. ``orbit``: the relative
@@ -152,8 +160,19 @@ class Reference:
         return q, w, th, um, np.concatenate([dw, am])
 
 
-def _law_torque(model: ChaserModel, data: pin.Data, x: Array, q_r: Array, w_r: Array, th_r: Array, um_r: Array, a_r: Array,
-                f0: Array, kp: float, kd: float) -> Array:
+def _law_torque(
+    model: ChaserModel,
+    data: pin.Data,
+    x: Array,
+    q_r: Array,
+    w_r: Array,
+    th_r: Array,
+    um_r: Array,
+    a_r: Array,
+    f0: Array,
+    kp: float,
+    kd: float,
+) -> Array:
     """The computed-torque law at an integration state x (:mod:`capdet_mc.model.dynamics`), [3+n]:
     ``[n0; tau_m] = H_bar a_cmd + c_bar + K f0`` (eq. 59 in the CoM frame, :func:`capdet_mc.model.comframe.reduced_terms`)
     with ``a_cmd = a_ref + kd (u_ref - u) + kp e`` (e = [attitude error rotation vector; theta_ref - theta]).
@@ -186,8 +205,19 @@ def _law_torque(model: ChaserModel, data: pin.Data, x: Array, q_r: Array, w_r: A
     return np.concatenate([R @ n_b, tau_u[3:]])
 
 
-def _law_torque_reduced(model: ChaserModel, data: pin.Data, x: Array, q_r: Array, w_r: Array, th_r: Array, um_r: Array,
-                        a_r: Array, f0: Array, kp: float, kd: float) -> Array:
+def _law_torque_reduced(
+    model: ChaserModel,
+    data: pin.Data,
+    x: Array,
+    q_r: Array,
+    w_r: Array,
+    th_r: Array,
+    um_r: Array,
+    a_r: Array,
+    f0: Array,
+    kp: float,
+    kd: float,
+) -> Array:
     """:func:`_law_torque` through the explicit reduction (:func:`capdet_mc.model.comframe.reduced_terms`); reference."""
     n = model.n
     s = chaser_state(x, n)
@@ -227,8 +257,14 @@ class _HeldRk4:
         bx, by, bz = r00 * fx + r10 * fy + r20 * fz, r01 * fx + r11 * fy + r21 * fz, r02 * fx + r12 * fy + r22 * fz
         lx, ly, lz = self.lever
         tau = self.tau
-        tau[:6] = (bx, by, bz, r00 * nx + r10 * ny + r20 * nz + ly * bz - lz * by,
-                   r01 * nx + r11 * ny + r21 * nz + lz * bx - lx * bz, r02 * nx + r12 * ny + r22 * nz + lx * by - ly * bx)
+        tau[:6] = (
+            bx,
+            by,
+            bz,
+            r00 * nx + r10 * ny + r20 * nz + ly * bz - lz * by,
+            r01 * nx + r11 * ny + r21 * nz + lz * bx - lx * bz,
+            r02 * nx + r12 * ny + r22 * nz + lx * by - ly * bx,
+        )
         tau[6:] = tm
         q = self.q
         q[:] = x[: 7 + n]
@@ -238,9 +274,15 @@ class _HeldRk4:
         a = pin.aba(self.pm, self.data, q, v, tau)
         vx, vy, vz, wx, wy, wz = v[:6].tolist()
         dx = np.empty_like(x)
-        dx[:7] = (r00 * vx + r01 * vy + r02 * vz, r10 * vx + r11 * vy + r12 * vz, r20 * vx + r21 * vy + r22 * vz,
-                  0.5 * (qw * wx + qy * wz - qz * wy), 0.5 * (qw * wy - qx * wz + qz * wx),
-                  0.5 * (qw * wz + qx * wy - qy * wx), -0.5 * (qx * wx + qy * wy + qz * wz))
+        dx[:7] = (
+            r00 * vx + r01 * vy + r02 * vz,
+            r10 * vx + r11 * vy + r12 * vz,
+            r20 * vx + r21 * vy + r22 * vz,
+            0.5 * (qw * wx + qy * wz - qz * wy),
+            0.5 * (qw * wy - qx * wz + qz * wx),
+            0.5 * (qw * wz + qx * wy - qy * wx),
+            -0.5 * (qx * wx + qy * wy + qz * wz),
+        )
         dx[7 : 7 + n] = v[6:]
         dx[7 + n :] = a
         if self.orbit is not None:  # the uniform field at the CoM, on the base's linear acceleration (body frame)
@@ -250,8 +292,7 @@ class _HeldRk4:
             dx[7 + n : 10 + n] += g @ R
         return dx
 
-    def step(self, t: float, x: Array, h: float, f0: tuple[float, float, float], n0: tuple[float, float, float],
-             tm: Array) -> Array:
+    def step(self, t: float, x: Array, h: float, f0: tuple[float, float, float], n0: tuple[float, float, float], tm: Array) -> Array:
         k1 = self.rhs(t, x, f0, n0, tm)
         k2 = self.rhs(t + 0.5 * h, x + (0.5 * h) * k1, f0, n0, tm)
         k3 = self.rhs(t + 0.5 * h, x + (0.5 * h) * k2, f0, n0, tm)
@@ -261,10 +302,22 @@ class _HeldRk4:
         return y
 
 
-def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, ref: Reference, t_end: float,
-                      n0_max: float, tau_max: Array, natural_frequency: float = 1.0, rate_hz: float = 10.0,
-                      rtol: float = 1e-8, orbit: OrbitField | None = None, t_begin: float = 0.0,
-                      integrator: str = "rk4", rk4_steps: int = 1) -> tuple[Array, Array, float, float]:
+def simulate_tracking(
+    model: ChaserModel,
+    s0: ChaserState,
+    controls: Controls,
+    ref: Reference,
+    t_end: float,
+    n0_max: float,
+    tau_max: Array,
+    natural_frequency: float = 1.0,
+    rate_hz: float = 10.0,
+    rtol: float = 1e-8,
+    orbit: OrbitField | None = None,
+    t_begin: float = 0.0,
+    integrator: str = "rk4",
+    rk4_steps: int = 1,
+) -> tuple[Array, Array, float, float]:
     """Forward simulation of eq. 1 with the planned force and a sampled computed-torque tracking law.
 
     Every ``1 / rate_hz`` seconds (a digital controller, zero-order hold in between):
@@ -326,6 +379,7 @@ def simulate_tracking(model: ChaserModel, s0: ChaserState, controls: Controls, r
             for k in range(rk4_steps):
                 x = rk.step(a + k * h, x, h, f_t, n_t, tm)
         else:
+
             def rhs(t: float, y: Array, f0: Array = f0, n0: Array = n0, tm: Array = tm) -> Array:
                 return forward_rhs(model, data, y, f0, n0, tm, None if orbit is None else orbit.field(t))
 
