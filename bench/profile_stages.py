@@ -47,7 +47,7 @@ from capdet_mc.campaign.spec import load_campaign  # noqa: E402
 from capdet_mc.config import with_overrides  # noqa: E402
 from capdet_mc.guidance import backends, pipeline, reconfiguration, reconfiguration_subproblem, translation, wait  # noqa: E402
 from capdet_mc.maneuver import solve as msolve  # noqa: E402
-from capdet_mc.model import comframe  # noqa: E402
+from capdet_mc.model import comframe, heldflow  # noqa: E402
 from capdet_mc.verification import checks, postcapture, simulate  # noqa: E402
 
 PAPER = ROOT / "campaigns" / "paper-fig7.yaml"
@@ -126,7 +126,8 @@ def install() -> None:
     for mod in (reconfiguration, reconfiguration_subproblem):
         if hasattr(mod, "held_flow"):
             patch(mod, "held_flow", _in("held_flow"))
-    patch(comframe, "forward_batch", _in("forward_batch"))
+    for mod in (comframe, heldflow):  # heldflow calls it by its own name
+        patch(mod, "forward_batch", _in("forward_batch"))
     # every conic solve, booked under the step that called it
     patch(backends._Numbers, "solve", _in("solve"))
     # the plan's table

@@ -17,6 +17,7 @@ import pytest
 
 from capdet_mc.campaign import schema as sch
 from capdet_mc.campaign import store
+from capdet_mc.campaign.rows import failure_row, finish_row, rows_to_table, summary_to_row
 from capdet_mc.campaign.runner import CampaignRunner
 from capdet_mc.campaign.spec import campaign_from_dict
 from capdet_mc.config import ConfigError
@@ -132,16 +133,16 @@ def _rows(camp, out: Path, attempt: int = 1, status: str | None = None) -> list[
     for job in camp.jobs():
         row = runner.payload(job, attempt)["row"]
         if status is None:
-            sch.summary_to_row(row, SUMMARY)
+            summary_to_row(row, SUMMARY)
         else:
-            sch.failure_row(row, status, f"{status} here")
-        rows.append(sch.finish_row(row, host="h", wall_time=0.5))
+            failure_row(row, status, f"{status} here")
+        rows.append(finish_row(row, host="h", wall_time=0.5))
     return rows
 
 
 def test_rows_have_the_schema_and_every_documented_column(camp, tmp_path: Path) -> None:
     rows = _rows(camp, tmp_path)
-    t = sch.rows_to_table(rows)
+    t = rows_to_table(rows)
     assert t.schema.equals(sch.SCHEMA)
     for col in (
         "key t_f rate_deg_s strategy maneuver backend terminal_velocity sample seed axes_json target_q_x target_q_y "
@@ -160,14 +161,14 @@ def test_rows_have_the_schema_and_every_documented_column(camp, tmp_path: Path) 
     assert r["schema_version"] == sch.SCHEMA_VERSION and r["seed"] == 0 and r["t_f"] == 80.0
     assert r["axes_json"] == '{"maneuver.strategy":"nowait","maneuver.t_f":80}'
     with pytest.raises(ValueError):
-        sch.rows_to_table([{**rows[0], "bogus": 1}])
+        rows_to_table([{**rows[0], "bogus": 1}])
 
 
 def test_part_files_are_atomic_and_hidden_temps_are_ignored(camp, tmp_path: Path) -> None:
     out = tmp_path / "out"
     store.init_output(out, camp)
     rows = _rows(camp, out)
-    p = store.write_part(out, sch.rows_to_table(rows[:5]), 1)
+    p = store.write_part(out, rows_to_table(rows[:5]), 1)
     assert p.name.startswith("part-") and p.suffix == ".parquet"
     assert not [x for x in out.iterdir() if x.name.startswith(".part-")]
     # a writer killed mid-write leaves only a hidden temp: ignored by us and by pandas
@@ -181,8 +182,8 @@ def test_truncated_part_file_does_not_break_reading(camp, tmp_path: Path) -> Non
     out = tmp_path / "out"
     store.init_output(out, camp)
     rows = _rows(camp, out)
-    store.write_part(out, sch.rows_to_table(rows[:3]), 1)
-    good2 = store.write_part(out, sch.rows_to_table(rows[3:6]), 2)
+    store.write_part(out, rows_to_table(rows[:3]), 1)
+    good2 = store.write_part(out, rows_to_table(rows[3:6]), 2)
     # a crash (or a full disk) truncates a committed-looking part file
     bad = out / "part-20000101T000000-x-1-000001.parquet"
     data = good2.read_bytes()
@@ -204,9 +205,9 @@ def test_retry_rows_supersede_older_attempts(camp, tmp_path: Path) -> None:
     out = tmp_path / "out"
     store.init_output(out, camp)
     first = _rows(camp, out, attempt=1, status="timeout")
-    store.write_part(out, sch.rows_to_table(first), 1)
+    store.write_part(out, rows_to_table(first), 1)
     second = _rows(camp, out, attempt=2)[:3]
-    store.write_part(out, sch.rows_to_table(second), 2)
+    store.write_part(out, rows_to_table(second), 2)
     t = store.read_results(out)
     assert t.num_rows == len(first)
     got = dict(zip(t.column("key").to_pylist(), t.column("status").to_pylist(), strict=True))
@@ -226,7 +227,7 @@ def test_a_changed_campaign_is_refused_under_the_same_folder(camp, tmp_path: Pat
         store.init_output(out, other)
     orphan = tmp_path / "orphan"
     orphan.mkdir()
-    store.write_part(orphan, sch.rows_to_table(_rows(camp, orphan)[:1]), 1)
+    store.write_part(orphan, rows_to_table(_rows(camp, orphan)[:1]), 1)
     with pytest.raises(ConfigError, match="no _campaign.json"):
         store.init_output(orphan, camp)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from capdet_mc.campaign.schema import summary_to_row
+from capdet_mc.campaign.rows import summary_to_row
 from capdet_mc.config import ConfigError, DragConfig, OrbitConfig, load_scenario, with_overrides
 from capdet_mc.maneuver.solve import solve_maneuver
 from capdet_mc.model.dynamics import chaser_state

@@ -22,8 +22,9 @@ from capdet_mc.guidance.reconfiguration_problem import ReconfigurationProblem, i
 from capdet_mc.maneuver.solve import solve_maneuver
 from capdet_mc.model import conventions as cv
 from capdet_mc.model.chaser import ChaserState
-from capdet_mc.model.comframe import forward_batch, held_flow, lever_batch, momentum_batch, reduced_dynamics
+from capdet_mc.model.comframe import forward_batch, lever_batch, momentum_batch, reduced_dynamics
 from capdet_mc.model.dynamics import forward_rhs, state_vector
+from capdet_mc.model.heldflow import held_flow
 
 
 def random_reduced_state(chaser, rng, K=1, spin=0.2):

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from capdet_mc.campaign.rows import rows_to_table
 from capdet_mc.report import stats as S
 
 STATUSES = ["feasible", "infeasible", "infeasible", "not_converged", "timeout", "error", "crashed", "feasible", "infeasible"]
@@ -132,7 +133,6 @@ def results(tmp_path: Path) -> Path:
     built by the schema helpers from a fixed solver summary (the store tests' one)."""
     from test_campaign_store import _rows
 
-    from capdet_mc.campaign import schema as sch
     from capdet_mc.campaign import store
     from capdet_mc.campaign.spec import campaign_from_dict
 
@@ -143,7 +143,7 @@ def results(tmp_path: Path) -> Path:
     out = tmp_path / "syn"
     store.init_output(out, camp)
     rows = _rows(camp, out)
-    store.write_part(out, sch.rows_to_table(rows[:-1]), 1)  # one key still missing
+    store.write_part(out, rows_to_table(rows[:-1]), 1)  # one key still missing
     return out
 
 

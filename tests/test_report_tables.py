@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 from test_report_stats import wilson_by_formula
 
+from capdet_mc.campaign.rows import rows_to_table
 from capdet_mc.report import stats as S
 from capdet_mc.report import stats_wait as SW
 from capdet_mc.report.data import behaviour_label
@@ -201,7 +202,6 @@ def case_folder(tmp_path: Path) -> Path:
     """3 start rules (a case axis) x 2 rates x 2 samples through the campaign store; one key missing."""
     from test_campaign_store import _rows
 
-    from capdet_mc.campaign import schema as sch
     from capdet_mc.campaign import store
     from capdet_mc.campaign.spec import campaign_from_dict
 
@@ -223,7 +223,7 @@ def case_folder(tmp_path: Path) -> Path:
     out = tmp_path / "cases"
     store.init_output(out, camp)
     rows = _rows(camp, out)
-    store.write_part(out, sch.rows_to_table(rows[:-1]), 1)
+    store.write_part(out, rows_to_table(rows[:-1]), 1)
     return out
 
 
@@ -261,7 +261,6 @@ def test_orbit_label_follows_the_fields_over_the_base() -> None:
 def test_orbit_case_axis_folder(tmp_path: Path) -> None:
     from test_campaign_store import _rows
 
-    from capdet_mc.campaign import schema as sch
     from capdet_mc.campaign import store
     from capdet_mc.campaign.spec import campaign_from_dict
     from capdet_mc.report.data import load_campaign
@@ -272,7 +271,7 @@ def test_orbit_case_axis_folder(tmp_path: Path) -> None:
     )
     out = tmp_path / "orb"
     store.init_output(out, camp)
-    store.write_part(out, sch.rows_to_table(_rows(camp, out)), 1)
+    store.write_part(out, rows_to_table(_rows(camp, out)), 1)
     c = load_campaign(out)
     assert c.expected.set_index("key")["orbit"].to_dict() == c.df.set_index("key")["orbit"].to_dict()
     assert sorted(c.df["orbit"]) == ["500 km", "500 km", "none", "none"]

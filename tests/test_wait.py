@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from capdet_mc.campaign.schema import DETERMINISTIC_COLUMNS, summary_to_row
+from capdet_mc.campaign.rows import summary_to_row
+from capdet_mc.campaign.schema import DETERMINISTIC_COLUMNS
 from capdet_mc.config import load_scenario, with_overrides
 from capdet_mc.guidance import wait as wait_mod
 from capdet_mc.guidance.pipeline import build_chaser, capture_window

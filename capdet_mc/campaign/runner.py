@@ -37,6 +37,7 @@ from . import schema as sch
 from . import store
 from .jobproc import FAULT_ENV, JobProcess, code_version, fault_for, parse_faults
 from .progress import ProgressReporter
+from .rows import base_row, failure_row, finish_row, summary_to_row
 from .spec import Campaign, Job
 
 
@@ -62,12 +63,12 @@ def run_job(jp: JobProcess, payload: dict[str, Any]) -> dict[str, Any]:
         if data["ok"] and "row" in data:  # an experiment run: its columns come from the job itself
             row.update(data["row"])
         elif data["ok"]:
-            sch.summary_to_row(row, data["summary"])
+            summary_to_row(row, data["summary"])
         else:
-            sch.failure_row(row, "error", data["error"])
+            failure_row(row, "error", data["error"])
     else:
-        sch.failure_row(row, {"timeout": "timeout", "died": "crashed"}.get(kind, "error"), data)
-    return sch.finish_row(row, host=socket.gethostname(), wall_time=time.perf_counter() - t0)
+        failure_row(row, {"timeout": "timeout", "died": "crashed"}.get(kind, "error"), data)
+    return finish_row(row, host=socket.gethostname(), wall_time=time.perf_counter() - t0)
 
 
 def run_task(jp: JobProcess, task: dict[str, Any]) -> list[dict[str, Any]]:
@@ -115,8 +116,8 @@ def in_flight(
                 rows = f.result()
             except lost as e:
                 rows = [
-                    sch.finish_row(
-                        sch.failure_row(dict(m["row"]), "crashed", f"the worker died while running this job ({type(e).__name__})"),
+                    finish_row(
+                        failure_row(dict(m["row"]), "crashed", f"the worker died while running this job ({type(e).__name__})"),
                         host=socket.gethostname(),
                         wall_time=float("nan"),
                     )
@@ -226,7 +227,7 @@ class CampaignRunner:
             return {**p, "fault": fault_for(job.key, self.faults), "time_limit": self.time_limit, "max_jobs": self.max_jobs_per_process}
         sc = self.campaign.scenario(job)
         q, w = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
-        row = sch.base_row(
+        row = base_row(
             key=job.key,
             campaign=self.campaign.name,
             cell=job.cell,

@@ -40,6 +40,7 @@ import yaml
 from ..config import ConfigError
 from ..files import atomic_write, atomic_write_bytes, fsync_dir
 from . import schema as sch
+from .rows import rows_to_table
 
 META_FILE = "_campaign.json"
 CAMPAIGN_COPY = "_campaign.yaml"
@@ -345,7 +346,7 @@ class PartWriter:
                 return None
             self._seq += 1
             try:
-                path = write_part(self.out_dir, sch.rows_to_table(rows), self._seq)
+                path = write_part(self.out_dir, rows_to_table(rows), self._seq)
             except BaseException:
                 with self._lock:  # keep them for a later attempt
                     self._rows = rows + self._rows

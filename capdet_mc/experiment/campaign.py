@@ -30,7 +30,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from ..campaign import schema as sch
+from ..campaign.rows import empty_row
 from ..campaign.spec import Campaign, CampaignFile, Job, _canonical, _flatten, build_axes
 from ..config import ConfigError, read_yaml, set_path
 from .config import ExperimentConfig, experiment_from_dict, load_experiment
@@ -93,7 +93,7 @@ class ExperimentCampaign(Campaign):
     def job_payload(self, job: Job, attempt: int, code_version: str) -> dict[str, Any]:
         """The job's row so far and its request (everything the solver process needs)."""
         cfg, kind = self.cell_config(job.cell_index)
-        row = sch.empty_row()
+        row = empty_row()
         row.update(
             key=job.key,
             campaign=self.name,

@@ -58,7 +58,8 @@ from numpy.typing import NDArray
 
 from ..config import Step2Config
 from ..model.chaser import ChaserModel
-from ..model.comframe import held_flow, momentum_batch
+from ..model.comframe import momentum_batch
+from ..model.heldflow import held_flow
 from .conic import SCPResult
 from .reconfiguration_problem import ReconfigurationProblem, Rows2, StepGrid, Trajectory2, guess_torques, initial_guess
 from .reconfiguration_subproblem import Subproblem2

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..config import Step2Config
 from ..model import conventions as cv
 from ..model.chaser import ChaserModel
-from ..model.comframe import HeldFlow, held_flow
+from ..model.heldflow import HeldFlow, held_flow
 from .backends import make_subproblem
 from .conic import Builder, Index, Structure
 from .reconfiguration_problem import ReconfigurationProblem, StepLayout, Trajectory2, steps_needed
