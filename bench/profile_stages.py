@@ -131,7 +131,7 @@ def install() -> None:
     # every conic solve, booked under the step that called it
     patch(backends._Numbers, "solve", _in("solve"))
     # the plan's table
-    patch(pipeline, "_plan_rows", "table")
+    patch(pipeline, "tabulate_plan", "table")
     patch(msolve, "trajectory_table", "table")
     patch(msolve, "disturbance_budget", "table")
     # verification and post-capture

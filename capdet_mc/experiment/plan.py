@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from ..guidance.pipeline import com_at
+from ..guidance.plan_table import com_at
 from ..maneuver.solve import ManeuverResult
 from ..verification.simulate import Controls, Reference
 from .planar import PlanarChaser

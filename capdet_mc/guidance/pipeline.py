@@ -8,9 +8,7 @@ Times: the capture window starts at window time 0 (where the target's initial st
 maneuver starts at ``t_start`` (0 for ``nowait``) and the plan's ``t`` is maneuver time, 0 at the start,
 ``t_f`` at capture.
 
-The plan's rows (:class:`PlanRows`) are the tabulated motion: every Step 2 node and every Step 1 knot
-before t_ps, whose controls are held until the next row, then the pre-set period's samples (controls
-continuous, linear between rows, ``n0 = 0``). The last row is the planned capture state.
+The plan's rows (:class:`capdet_mc.guidance.plan_table.PlanRows`) are the tabulated motion.
 """
 
 from __future__ import annotations
@@ -27,10 +25,11 @@ from scipy.spatial.transform import Rotation, Slerp
 from ..config import ChaserConfig, LimitsConfig, Scenario
 from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState, wrap_to_range
-from ..model.dynamics import chaser_state, zoh, zoh_index
+from ..model.dynamics import chaser_state, zoh
 from ..model.target import TargetModel, TargetMotion
 from .conic import SCPResult
 from .keepout_schedule import KeepoutSchedule
+from .plan_table import PlanRows, com_at, keepout_radius, tabulate_plan
 from .preset import PresetMotion, PresetProfile, integrate_preset, preset_duration
 from .reconfiguration import ReconfigurationResult, solve_reconfiguration
 from .reconfiguration_problem import ReconfigurationProblem, Trajectory2
@@ -72,15 +71,6 @@ def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: pin.Data) -> C
     # base-origin velocity from the CoM's: r_c_dot = r0_dot + (CoM velocity of u = [0; u_bar])
     c_rel, v_of_ubar = chaser.com_motion(data, ChaserState(np.zeros(3), q0, theta, np.concatenate([np.zeros(3), ubar])))
     return ChaserState(r_c - c_rel, q0, theta, np.concatenate([np.asarray(c.initial_com_velocity, float) - v_of_ubar, ubar]))
-
-
-def com_at(step1: TranslationResult, mass: float, t: Array) -> tuple[Array, Array]:
-    """Exact Step-1 CoM position and velocity between nodes (zero-order-hold force), inertial [k x 3] each."""
-    assert step1.t is not None and step1.r_c is not None and step1.v_c is not None and step1.f0 is not None
-    k = zoh_index(step1.t, t, len(step1.f0))
-    tau = (t - step1.t[k])[:, None]
-    acc = step1.f0[k] / mass
-    return step1.r_c[k] + step1.v_c[k] * tau + 0.5 * acc * tau**2, step1.v_c[k] + acc * tau
 
 
 def capture_window(sc: Scenario, rate: float) -> float:
@@ -170,33 +160,6 @@ def node_grid(t_from: float, t_to: float, nodes: int) -> Array:
     if t_from <= 0.0:
         return full
     return np.concatenate([[t_from], full[full > t_from + 0.25 * (full[1] - full[0])]])
-
-
-def keepout_radius(chaser: ChaserModel, data: pin.Data, r_ko: float, profile: PresetProfile, t: Array) -> Array:
-    """Radius of the chaser's keep-out sphere in force at times t (eq. 51), m [k]: R_KO before t_ps and
-    R_KO^PS(t), the reach of the pre-set configuration, from t_ps on."""
-    radius = np.full(len(t), r_ko)
-    after = t >= profile.t_ps
-    radius[after] = [chaser.reach(data, th) for th in profile.theta(t[after])]
-    return radius
-
-
-@dataclass
-class PlanRows:
-    """The plan as a table (see the module docstring). t [R] (maneuver time, s); states [R] (paper convention);
-    f0, n0 [R x 3] (inertial, N and N m); tau_m [R x n] (N m); q_r [R x 4], w_r [R x 3] (target attitude xyzw and
-    inertial rate); ko [R] (keep-out radius in force, m); n_held: the first n_held rows hold their controls until
-    the next row (Step 2's part), the rest are pre-set samples."""
-
-    t: Array
-    states: list[ChaserState]
-    f0: Array
-    n0: Array
-    tau_m: Array
-    q_r: Array
-    w_r: Array
-    ko: Array
-    n_held: int
 
 
 @dataclass
@@ -358,7 +321,7 @@ def plan_maneuver(
     if _failed(plan, "step2", step2):
         return plan
     plan.status, plan.failed_step, plan.message = "feasible", None, ""
-    plan.rows = _plan_rows(chaser, data, r_ko, profile, step1, step2, pre, motion, t_start)
+    plan.rows = tabulate_plan(chaser, data, r_ko, profile, step1, step2, pre, motion, t_start)
     rc_pre = np.array([chaser.com_motion(data, s)[0] for s in plan.rows.states[plan.rows.n_held :]])
     rc_step1, _ = com_at(step1, chaser.mass, plan.rows.t[plan.rows.n_held :])
     plan.preset_com_drift = float(np.max(np.linalg.norm(rc_pre - rc_step1, axis=1))) if len(rc_pre) else 0.0
@@ -409,38 +372,3 @@ def warm_step2(warm: Plan, prob: ReconfigurationProblem) -> Trajectory2 | None:
     theta = np.vstack([prob.theta_init, lin(tr.theta)])
     k = np.clip(np.searchsorted(nodes_old, t[:-1], side="right") - 1, 0, len(tr.tau) - 1)
     return Trajectory2(w0, u_m, theta, q, tr.tau[k].copy())
-
-
-def _plan_rows(
-    chaser: ChaserModel,
-    data: pin.Data,
-    r_ko: float,
-    profile: PresetProfile,
-    step1: TranslationResult,
-    step2: ReconfigurationResult,
-    pre: PresetMotion,
-    motion: TargetMotion,
-    t_start: float,
-) -> PlanRows:
-    """The feasible plan's rows: Step 2's rows (its nodes and the Step 1 knots inside its intervals, each with the
-    state of the true flow and the torque held until the next row), then the pre-set samples (continuous controls).
-    The t_ps row (Step 2's last node, the pre-set's entry) carries the pre-set's controls (n0 = 0, eq. 42)."""
-    r2 = step2.rows
-    assert r2 is not None and step1.t is not None and step1.f0 is not None
-    rows_t = np.concatenate([r2.t, pre.t[1:]])
-    rc_all, vc_all = com_at(step1, chaser.mass, rows_t)
-    states: list[ChaserState] = []
-    for i in range(len(r2.t)):
-        ubar = r2.ubar[i]
-        q0, th = r2.q0[i], r2.theta[i]
-        # base-origin velocity relative to the CoM from p = 0 in C: minus the CoM velocity of u = [0; u_bar]
-        c_rel, v_c_of_ubar = chaser.com_motion(data, ChaserState(np.zeros(3), q0, th, np.concatenate([np.zeros(3), ubar])))
-        states.append(ChaserState(rc_all[i] - c_rel, q0, th, np.concatenate([vc_all[i] - v_c_of_ubar, ubar])))
-    n_held = len(r2.t)
-    pre_states = [pre.state(i, chaser.n) for i in range(1, len(pre.t))]
-    states.extend(pre_states)
-    n0 = np.vstack([r2.tau[:-1, :3], np.zeros((1 + len(pre_states), 3))])
-    tau_m = np.vstack([r2.tau[:-1, 3:], pre.tau_m])
-    q_r, w_r = motion.state(t_start + rows_t)
-    ko = keepout_radius(chaser, data, r_ko, profile, rows_t)
-    return PlanRows(rows_t, states, zoh(step1.t, step1.f0, rows_t), n0, tau_m, q_r, w_r, ko, n_held)

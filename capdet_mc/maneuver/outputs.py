@@ -4,7 +4,7 @@ simulated) ``post_capture.parquet``; written and read here.
 ``trajectory.parquet``: one row per instant from maneuver start (t = 0) to capture (t = t_f), SI, inertial,
 quaternions xyzw: ``t; r0_*`` (base-link origin); ``q0_*; v0_*; w0_*; theta_i; dtheta_i; rc_*; vc_*`` (chaser CoM);
 ``f0_*`` (force at the base CoM); ``n0_*`` (base torque); ``tau_i``; ``qr_*; wr_*`` (target); ``ko_radius``
-(the keep-out radius in force, eq. 51). Rows: see :class:`capdet_mc.guidance.pipeline.PlanRows`.
+(the keep-out radius in force, eq. 51). Rows: see :class:`capdet_mc.guidance.plan_table.PlanRows`.
 
 ``post_capture.parquet``: the post-capture simulation's time histories, columns in
 :meth:`capdet_mc.verification.postcapture.PostCaptureHistory.to_frame` (t is maneuver time, t_f at closure).
@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 
 from ..config import ConfigError
 from ..files import atomic_write, atomic_write_bytes
-from ..guidance.pipeline import PlanRows
+from ..guidance.plan_table import PlanRows
 from ..model.chaser import ChaserModel
 from .summary import SCHEMA_VERSION, Summary
 
