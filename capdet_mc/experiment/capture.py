@@ -1,10 +1,10 @@
 """The capture on the table (Sec. 6.2): grasp, the 5 s manipulator deceleration and the free drift, simulated on the
 testbed's planar truth (:mod:`.planar`: the dispersed chaser with its wheel rotor, and the target FSS).
 
-The grasp is :class:`capdet_mc.verification.postcapture.GraspContact`, the stiff, damped 6-DoF spring-damper between
+The grasp is :class:`capdet_mc.verification.grasp.GraspContact`, the stiff, damped 6-DoF spring-damper between
 the end-effector frame and the grapple fixture frame, unstretched at closure, of the 3-D post-capture simulation; its
 gains are the experiment's (:class:`~capdet_mc.experiment.config.ContactConfig`, sized for the FSS, not the paper's
-105 kg chaser). The joint deceleration is that simulation's :class:`~capdet_mc.verification.postcapture.JointDeceleration`
+105 kg chaser). The joint deceleration is that simulation's :class:`~capdet_mc.verification.grasp.JointDeceleration`
 (the arm's rates at closure to rest over ``deceleration_s``, then held). The reaction wheel keeps its speed (its speed
 loop holds the rotor's rate relative to the base: a prescribed zero acceleration, its motor torque computed);
 thrusters of both vehicles are off, the target's controller too; the table's tilt and the residual torques act
@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 from ..config import PostCaptureConfig
-from ..verification.postcapture import GraspContact, JointDeceleration, model_description
+from ..verification.grasp import GraspContact, JointDeceleration, model_description
 from .planar import PlanarBody, PlanarChaser, rot2
 
 Array = NDArray[np.float64]
