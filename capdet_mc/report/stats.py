@@ -23,6 +23,8 @@ import numpy as np
 import pandas as pd
 from scipy.stats import binomtest
 
+from ..campaign.schema import RUNNER_STATUSES
+
 CATEGORIES: tuple[str, ...] = (
     "feasible",
     "infeasible_terminal",
@@ -35,16 +37,10 @@ CATEGORIES: tuple[str, ...] = (
     "error",
     "crashed",
 )
-DECIDED = (
-    "feasible",
-    "infeasible_terminal",
-    "infeasible_step1",
-    "infeasible_preset",
-    "infeasible_step2",
-    "infeasible_step?",
-    "not_converged",
-)
-RUN_FAILURES = ("timeout", "error", "crashed")
+#: the runner's statuses (no outcome of the guidance)
+RUN_FAILURES = tuple(RUNNER_STATUSES)
+#: the categories with a guidance outcome
+DECIDED = tuple(c for c in CATEGORIES if c not in RUN_FAILURES)
 
 
 # --------------------------------------------------------------------------- intervals
