@@ -13,10 +13,10 @@ import pytest
 
 from capdet_mc.campaign import schema as sch
 from capdet_mc.campaign import store
+from capdet_mc.campaign.experiment_jobs import ExperimentCampaign
 from capdet_mc.campaign.runner import run_campaign
 from capdet_mc.campaign.spec import load_campaign
 from capdet_mc.config import ConfigError
-from capdet_mc.experiment.campaign import ExperimentCampaign
 from capdet_mc.report.experiment import build_experiment_report, failures, is_experiment, load_rows
 
 # two cells: a thrust bound the guidance cannot fly (infeasible at t = 0, a second) and the shipped testbed (a full run)

@@ -68,7 +68,7 @@ class CampaignFile(_Strict):
     kind: Literal["maneuver", "experiment"] = Field(
         "maneuver",
         description="jobs are maneuvers (a scenario each) or closed-loop experiment runs "
-        "(capdet_mc.experiment.campaign: base_experiment, axes over its fields, a run per sample)",
+        "(capdet_mc.campaign.experiment_jobs: base_experiment, axes over its fields, a run per sample)",
     )
     base_scenario: str | None = None
     base_experiment: str | None = Field(None, description="kind experiment: the experiment YAML (default: the POSEIDYN testbed)")

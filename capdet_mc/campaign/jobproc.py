@@ -98,8 +98,8 @@ def run_request(req: dict[str, Any], jobs_done: int) -> dict[str, Any]:
         if fault in ("segv", "crash"):
             os.kill(os.getpid(), signal.SIGSEGV if fault == "segv" else signal.SIGKILL)
             time.sleep(60)
-        if req.get("kind") == "experiment":  # a closed-loop experiment run (capdet_mc.experiment.campaign)
-            from capdet_mc.experiment.campaign import run_request as run_experiment_request
+        if req.get("kind") == "experiment":  # a closed-loop experiment run (capdet_mc.campaign.experiment_jobs)
+            from capdet_mc.campaign.experiment_jobs import run_request as run_experiment_request
 
             reply: dict[str, Any] = {"ok": True, "row": run_experiment_request(req["scenario"])}
         else:

@@ -222,7 +222,7 @@ class CampaignRunner:
         """What a job needs to run anywhere: its row so far, its scenario, fault, time limit and recycling."""
         from ..model.target import initial_state
 
-        if getattr(self.campaign, "kind", "maneuver") == "experiment":  # capdet_mc.experiment.campaign.ExperimentCampaign
+        if getattr(self.campaign, "kind", "maneuver") == "experiment":  # capdet_mc.campaign.experiment_jobs.ExperimentCampaign
             p = self.campaign.job_payload(job, attempt, self._code_version)  # type: ignore[attr-defined]
             return {**p, "fault": fault_for(job.key, self.faults), "time_limit": self.time_limit, "max_jobs": self.max_jobs_per_process}
         sc = self.campaign.scenario(job)

@@ -43,7 +43,7 @@ Column groups (units: s, m, m/s, rad/s, deg/s where the name says ``_deg_s``):
   dynamics estimate 3 n^2 r + 2 n r_dot over the plan, as a share of F_max / m_c), ``budget_tidal_500km``
   (2 n^2 max r, the tidal term acting in the plan's inertial axes), ``budget_drag`` (worst-case differential
   drag at 500 km) (:mod:`capdet_mc.verification.orbit`; feasible plans only);
-* closed-loop experiment runs (``kind: experiment`` campaigns, :mod:`capdet_mc.experiment.campaign`; null for
+* closed-loop experiment runs (``kind: experiment`` campaigns, :mod:`capdet_mc.campaign.experiment_jobs`; null for
   maneuver jobs): ``testbed`` (poseidyn | spatial), ``exp_status`` (the run's own status: captured, missed,
   guidance_<status>, error), ``captured``, ``trigger_time`` and ``capture_time`` (s), ``ee_error_at_capture`` (m),
   ``grasp_force_peak`` (N), ``grasp_torque_peak`` (N m), ``target_initial_rate_deg_s``, ``combined_rate_deg_s`` (after

@@ -53,12 +53,12 @@ from .file_model import BAD_KEY_CHARS, MAX_VALIDATED_CELLS, RESERVED_AXES, Campa
 
 
 # --------------------------------------------------------------------------- helpers
-def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in d.items():
         path = f"{prefix}{k}"
         if isinstance(v, dict):
-            out.update(_flatten(v, path + "."))
+            out.update(flatten(v, path + "."))
         else:
             out[path] = v
     return out
@@ -69,7 +69,7 @@ def cell_overrides(cell: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for path, v in cell.items():
         if isinstance(v, dict):
-            out.update(_flatten(v))
+            out.update(flatten(v))
         else:
             out[path] = v
     return out
@@ -84,7 +84,7 @@ def format_value(v: Any) -> str:
     """Canonical text of an axis value in a key: 80.0 -> '80', 2.5 -> '2.5', True -> 'true'; a case (mapping)
     -> its values joined by '/'."""
     if isinstance(v, dict):
-        return "/".join(format_value(x) for x in _flatten(v).values())
+        return "/".join(format_value(x) for x in flatten(v).values())
     if isinstance(v, bool) or v is None:
         return {True: "true", False: "false", None: "null"}[v]
     if isinstance(v, int | float):
@@ -95,16 +95,16 @@ def format_value(v: Any) -> str:
     return str(v)
 
 
-def _canonical(v: Any) -> Any:
+def canonical(v: Any) -> Any:
     """JSON-canonical value (floats that are integers become ints) for fingerprints."""
     if isinstance(v, bool) or v is None or isinstance(v, str):
         return v
     if isinstance(v, int | float):
         return _whole(float(v))
     if isinstance(v, list | tuple):
-        return [_canonical(x) for x in v]
+        return [canonical(x) for x in v]
     if isinstance(v, dict):
-        return {str(k): _canonical(x) for k, x in v.items()}
+        return {str(k): canonical(x) for k, x in v.items()}
     return str(v)
 
 
@@ -250,9 +250,9 @@ class Campaign:
             "samples": self.cfg.samples,
             "root_seed": self.cfg.root_seed,
             # equivalent spellings (ranges vs lists, nested vs dotted, 80 vs 80.0) count as equal
-            "axes": [[a.path, _canonical(list(a.values))] for a in self.axes],
-            "overrides": _canonical(_flatten(overrides) if isinstance(overrides, dict) else {}),
-            "base_scenario": _canonical(self.base_raw),
+            "axes": [[a.path, canonical(list(a.values))] for a in self.axes],
+            "overrides": canonical(flatten(overrides) if isinstance(overrides, dict) else {}),
+            "base_scenario": canonical(self.base_raw),
             "urdf_sha256": _sha256_file(self.base.chaser.urdf),
         }
 
@@ -324,7 +324,7 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
         raise ConfigError(format_validation_error(source, e)) from None
 
     if cfg.kind == "experiment":
-        from ..experiment.campaign import experiment_campaign
+        from .experiment_jobs import experiment_campaign
 
         return experiment_campaign(cfg, data, source, base_dir)
     if cfg.base_experiment is not None:
@@ -334,7 +334,7 @@ def campaign_from_dict(data: Any, source: str, base_dir: Path | None = None) -> 
         raise ConfigError(f"{source}: field 'base_scenario': no such file {p}")
     base, base_raw = load_scenario(p), read_yaml(p)
     if cfg.overrides:
-        flat = _flatten(cfg.overrides)
+        flat = flatten(cfg.overrides)
         for k in RESERVED_AXES & set(flat):
             raise ConfigError(f"{source}: field 'overrides.{k}': reserved (set by root_seed and samples)")
         base = with_overrides(base, flat, f"{source}: overrides")

@@ -1,4 +1,4 @@
-"""The report of a ``kind: experiment`` campaign (closed-loop runs, :mod:`capdet_mc.experiment.campaign`): capture rate,
+"""The report of a ``kind: experiment`` campaign (closed-loop runs, :mod:`capdet_mc.campaign.experiment_jobs`): capture rate,
 residual rate, grasp loads, re-plan times and the truth's constraint margins per cell, and every run that did not
 capture and detumble with its cause. Every number is recomputed from the rows; figures under ``figures/``, tables as
 CSV under ``tables/``, ``report.md`` and ``report.html`` as for maneuver campaigns.

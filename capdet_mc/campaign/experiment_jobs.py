@@ -30,10 +30,10 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from ..campaign.rows import empty_row
-from ..campaign.spec import Campaign, CampaignFile, Job, _canonical, _flatten, build_axes
 from ..config import ConfigError, read_yaml, set_path
-from .config import ExperimentConfig, experiment_from_dict, load_experiment
+from ..experiment.config import ExperimentConfig, experiment_from_dict, load_experiment
+from .rows import empty_row
+from .spec import Campaign, CampaignFile, Job, build_axes, canonical, flatten
 
 #: the campaign field that is not an experiment config field: the maneuver kind of a cell
 MANEUVER = "maneuver"
@@ -115,14 +115,14 @@ class ExperimentCampaign(Campaign):
 def _cell(cell: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for path, v in cell.items():
-        out.update(_flatten(v) if isinstance(v, dict) else {path: v})
+        out.update(flatten(v) if isinstance(v, dict) else {path: v})
     return out
 
 
 def _nominal(cfg: ExperimentConfig) -> dict[str, Any]:
     """The cell's nominal t_f, tumbling rate (deg/s), terminal velocity formulation and backend (row columns)."""
     if cfg.testbed == "spatial":
-        from .spatial import spatial_scenario
+        from ..experiment.spatial import spatial_scenario
 
         sc = spatial_scenario(cfg, "capture_detumble", 0, 0)
         return {
@@ -151,11 +151,11 @@ def experiment_campaign(cfg: CampaignFile, data: dict[str, Any], source: str, ba
         base, base_raw = load_experiment(p), read_yaml(p)
     base_maneuver = "capture_detumble"
     if cfg.overrides:
-        flat = _flatten(cfg.overrides)
+        flat = flatten(cfg.overrides)
         base, base_maneuver = experiment_with_overrides(base, flat, f"{source}: overrides")
     axes = build_axes(cfg, base, source, _check)
-    camp = ExperimentCampaign(cfg, source, base, axes, raw=data, base_raw=_canonical(base_raw), base_maneuver=base_maneuver)
-    from .run import check_config
+    camp = ExperimentCampaign(cfg, source, base, axes, raw=data, base_raw=canonical(base_raw), base_maneuver=base_maneuver)
+    from ..experiment.run import check_config
 
     for c in range(camp.n_cells):
         check_config(camp.cell_config(c)[0])  # every cell fits its models (URDF, scenario) before any job runs
@@ -165,7 +165,7 @@ def experiment_campaign(cfg: CampaignFile, data: dict[str, Any], source: str, ba
 # --------------------------------------------------------------------------- the job (in the solver process)
 def run_request(req: dict[str, Any]) -> dict[str, Any]:
     """Run one experiment job (``req``: config, maneuver, run, seed) -> its row's columns."""
-    from .run import run_one
+    from ..experiment.run import run_one
 
     cfg = ExperimentConfig.model_validate(req["config"])
     r = run_one(cfg, req["maneuver"], int(req["run"]), int(req["seed"]))
@@ -185,7 +185,7 @@ _STATUS = {
 
 def summary_row(s: dict[str, Any]) -> dict[str, Any]:
     """A run's experiment.json entry as row columns (schema names)."""
-    from .run import _clean
+    from ..experiment.run import _clean
 
     m = s.get("margins") or {}
     g = s.get("guidance") or {}
