@@ -17,8 +17,9 @@ from scipy.spatial.transform import Rotation
 
 from capdet_mc.config import with_overrides
 from capdet_mc.experiment.config import ExperimentConfig
-from capdet_mc.experiment.loop import default_planner, run_once
 from capdet_mc.experiment.planar import PlanarChaser, wrap
+from capdet_mc.experiment.planar_run import run_once
+from capdet_mc.experiment.replanning import default_planner
 from capdet_mc.experiment.run import RUN_FIELDS, run_experiment
 from capdet_mc.experiment.testbed import default_fss_urdf
 from capdet_mc.maneuver.solve import ManeuverResult, solve_maneuver

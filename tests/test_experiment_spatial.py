@@ -1,4 +1,4 @@
-"""The 3-D testbed (capdet_mc.experiment.spatial): its filters are consistent (NEES within chi-square bounds on truths
+"""The 3-D testbed (capdet_mc.experiment.spatial_*): its filters are consistent (NEES within chi-square bounds on truths
 that move as their models say), its dispersed truth keeps the model's structure, and a shortened closed-loop run on the
 paper scenario re-plans from the estimate and follows the plan."""
 
@@ -11,7 +11,9 @@ from scipy.stats import chi2
 
 from capdet_mc.experiment.config import ExperimentConfig
 from capdet_mc.experiment.planar import rk4
-from capdet_mc.experiment.spatial import AttitudeGyroFilter, PositionFilter, TumblingBodyFilter, dispersed_chaser, run_spatial
+from capdet_mc.experiment.spatial_filters import AttitudeGyroFilter, PositionFilter, TumblingBodyFilter
+from capdet_mc.experiment.spatial_run import run_spatial
+from capdet_mc.experiment.spatial_truth import dispersed_chaser
 from capdet_mc.model import conventions as cv
 
 DT = 0.02

@@ -122,7 +122,7 @@ def _cell(cell: dict[str, Any]) -> dict[str, Any]:
 def _nominal(cfg: ExperimentConfig) -> dict[str, Any]:
     """The cell's nominal t_f, tumbling rate (deg/s), terminal velocity formulation and backend (row columns)."""
     if cfg.testbed == "spatial":
-        from .spatial import spatial_scenario
+        from .spatial_truth import spatial_scenario
 
         sc = spatial_scenario(cfg, "capture_detumble", 0, 0)
         return {

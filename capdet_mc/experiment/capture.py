@@ -355,3 +355,28 @@ def simulate_capture(
         deflection_peak=float(df["contact_deflection"].max()),
         rhs_evaluations=sys_.nfev,
     )
+
+
+def momenta(
+    truth: PlanarChaser,
+    data: pin.Data,
+    q: Array,
+    v: Array,
+    target: PlanarBody,
+    xt: Array,
+    wheel_inertia: float,
+    suffix: str = "_at_capture",
+) -> dict[str, float]:
+    """Angular momenta about the table normal and the two vehicles' combined CoM, N m s: ``combined_angular_momentum``
+    with the wheel's rotor counted as locked to the base (the guidance's h_comb of eq. 14, which treats the base torque
+    as external: zero at t_f by design), the rotor's spin relative to the base I_w Omega (the total is their sum), and
+    the target's own spin I_t w_t; ``combined_rate_rigid_deg_s``: the combined body's rate if it were rigid now with
+    the rotor at its speed. A momentum-conserving grasp and an internal deceleration, thrusters off and the rotor's
+    relative speed held, keep the first."""
+    m = planar_momenta(truth, data, q, v, target, xt, wheel_inertia)
+    return {
+        f"combined_angular_momentum{suffix}": float(m["H"]) - float(m["rotor"]),
+        f"wheel_relative_momentum{suffix}": float(m["rotor"]),
+        f"target_spin_angular_momentum{suffix}": target.inertia * float(xt[5]),
+        f"combined_rate_rigid_deg_s{suffix}": float(np.rad2deg(m["rate_rigid"])),
+    }

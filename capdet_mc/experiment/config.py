@@ -268,7 +268,7 @@ class DispersionConfig(_Strict):
 
 
 class SpatialConfig(_Strict):
-    """The same closed loop on a 3-D capdet-mc scenario (``testbed: spatial``, :mod:`capdet_mc.experiment.spatial`).
+    """The same closed loop on a 3-D capdet-mc scenario (``testbed: spatial``, :mod:`capdet_mc.experiment.spatial_run`).
 
     The scenario (default: the paper's, capdet_mc/data/paper.yaml) gives the chaser, the target, the limits and the
     guidance; run i's target state is the scenario's random draw ``(maneuver.seed = seed, maneuver.sample = i)``, as in
@@ -309,7 +309,7 @@ class SpatialConfig(_Strict):
 class ExperimentConfig(_Strict):
     """An experiment: the POSEIDYN testbed (``testbed: poseidyn``, planar truth, every block below) or the same closed
     loop on a 3-D capdet-mc scenario (``testbed: spatial``, its ``spatial`` block; the guidance, capture, navigation
-    noise and dispersion blocks apply as stated in :mod:`capdet_mc.experiment.spatial`)."""
+    noise and dispersion blocks apply as stated in :mod:`capdet_mc.experiment.spatial_run`)."""
 
     name: str = "poseidyn"
     testbed: Literal["poseidyn", "spatial"] = "poseidyn"

@@ -204,3 +204,46 @@ def rk4(f: object, x: Array, dt: float) -> Array:
     k3 = f(x + 0.5 * dt * k2)  # type: ignore[operator]
     k4 = f(x + dt * k3)  # type: ignore[operator]
     return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def step_truth(
+    truth: PlanarChaser,
+    tdata: pin.Data,
+    target: PlanarBody,
+    qc: Array,
+    vc: Array,
+    xt: Array,
+    f_c_body: Array,
+    tq_c: float,
+    tau_j: Array,
+    tau_m: float,
+    f_t_body: Array,
+    tq_t: float,
+    dt: float,
+    sub: int,
+) -> tuple[Array, Array, Array]:
+    """Both vehicles' truth over one control sample [t, t + dt] under held inputs (RK4, ``sub`` sub-steps): the chaser
+    (configuration qc, velocity vc) under the base-frame thrust f_c_body [2], the base torque tq_c, the joint torques
+    tau_j and the wheel's motor torque tau_m; the target (state xt [6]) under its body-frame thrust f_t_body [2] and
+    torque tq_t. Returns the new (qc, vc, xt)."""
+    nq = truth.model.nq
+
+    def rhs(
+        s: Array,
+        nq: int = nq,
+        f_c: Array = f_c_body,
+        tq_c: float = tq_c,
+        tau_j: Array = tau_j,
+        tau_m: float = tau_m,
+        f_t: Array = f_t_body,
+        tq_t: float = tq_t,
+    ) -> Array:
+        q, v, x = s[:nq], s[nq : 2 * nq], s[2 * nq :]
+        tau = np.concatenate([rot2(float(q[2])) @ f_c, [tq_c], tau_j, [tau_m]])
+        a = pin.aba(truth.model, tdata, q, v, tau)
+        return np.concatenate([v, a, target.acceleration(x, rot2(float(x[2])) @ f_t, tq_t)])
+
+    s = np.concatenate([qc, vc, xt])
+    for _ in range(sub):
+        s = rk4(rhs, s, dt / sub)
+    return s[:nq].copy(), s[nq : 2 * nq].copy(), s[2 * nq :].copy()

@@ -3,7 +3,7 @@
 Files in ``out_dir`` (each written atomically, :mod:`capdet_mc.files`):
 
 * ``telemetry.parquet``: one row per control-rate sample per run: the approach (``phase`` approach; columns of
-  :func:`capdet_mc.experiment.loop.telemetry_columns` plus ``keepout_margin``: truth of both vehicles, the estimates,
+  :func:`capdet_mc.experiment.telemetry.telemetry_columns` plus ``keepout_margin``: truth of both vehicles, the estimates,
   the plan in force (``plan_id``, ``plan_t``, reference and feed-forward), the commands and what the actuators applied
   after allocation, modulation and saturation, the contact force (zero)), then the capture (``phase`` deceleration
   / drift; the truth, the contact force and torque, joint and wheel torques, the combined body's rate; columns of
@@ -38,7 +38,10 @@ from .. import __version__
 from ..config import ConfigError
 from ..files import atomic_write, atomic_write_bytes
 from .config import ExperimentConfig, load_experiment
-from .loop import Planner, RunResult, check_against_urdf, default_planner, run_once
+from .planar_run import run_once
+from .replanning import Planner, default_planner
+from .run_result import RunResult
+from .testbed import check_against_urdf
 
 SCHEMA_VERSION = 2
 MANEUVERS = ("capture_detumble", "capture_only")
@@ -99,7 +102,7 @@ def run_one(
 ) -> RunResult:
     """One run of either testbed (the planar POSEIDYN one, or the 3-D scenario's, ``cfg.testbed``)."""
     if cfg.testbed == "spatial":
-        from .spatial import run_spatial
+        from .spatial_run import run_spatial
 
         return run_spatial(cfg, maneuver, run, seed, planner=planner, t_end=t_end)
     return run_once(cfg, maneuver, run, seed, planner=planner, t_end=t_end)
@@ -108,7 +111,7 @@ def run_one(
 def check_config(cfg: ExperimentConfig) -> None:
     """Everything that can be checked before a run (ConfigError, one line)."""
     if cfg.testbed == "spatial":
-        from .spatial import spatial_scenario
+        from .spatial_truth import spatial_scenario
 
         spatial_scenario(cfg, "capture_detumble", 0, 0)
     else:

@@ -35,11 +35,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from ..config import Scenario, scenario_from_dict, with_overrides
+from ..config import ConfigError, Scenario, scenario_from_dict, with_overrides
 from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState
 from ..model.target import TargetModel
 from .config import ExperimentConfig
+from .planar import PlanarChaser
 
 Array = NDArray[np.float64]
 
@@ -254,3 +255,15 @@ def replan_scenario(
         },
         f"<{sc.name} re-plan at {t:g} s>",
     )
+
+
+def check_against_urdf(cfg: ExperimentConfig) -> PlanarChaser:
+    """The nominal planar chaser of the config; ConfigError (one line) when the config does not fit its URDF."""
+    nominal = PlanarChaser.from_urdf(chaser_urdf(cfg), cfg.chaser.end_effector_link)
+    n = nominal.n
+    for name in ("initial_joints_deg", "grasp_joints_deg"):
+        if len(getattr(cfg.chaser, name)) != n:
+            raise ConfigError(f"field 'chaser.{name}': expected {n} angles (one per joint of {nominal.urdf.name})")
+    if len(cfg.navigation.encoder_resolution_arcsec) != n:
+        raise ConfigError(f"field 'navigation.encoder_resolution_arcsec': expected {n} values (one per joint of {nominal.urdf.name})")
+    return nominal
