@@ -33,6 +33,7 @@ from typing import Any
 from ..config import ConfigError, read_yaml, set_path
 from ..experiment.config import ExperimentConfig, experiment_from_dict, load_experiment
 from .rows import empty_row
+from .schema import EXPERIMENT_RUN_COLUMNS
 from .spec import Campaign, CampaignFile, Job, build_axes, canonical, flatten
 
 #: the campaign field that is not an experiment config field: the maneuver kind of a cell
@@ -207,18 +208,7 @@ def summary_row(s: dict[str, Any]) -> dict[str, Any]:
         "joint_limit_min": m.get("joint_limit_min"),
         "exp_json": json.dumps(_clean(s), separators=(",", ":")),
     }
-    for k in (
-        "trigger_time",
-        "capture_time",
-        "ee_error_at_capture",
-        "grasp_force_peak",
-        "grasp_torque_peak",
-        "target_initial_rate_deg_s",
-        "combined_rate_deg_s",
-        "combined_rate_rel",
-        "replan_time_median",
-        "replan_time_max",
-    ):
+    for k in EXPERIMENT_RUN_COLUMNS:
         row[k] = s.get(k)
     pc = s.get("post_capture") or {}
     if pc:

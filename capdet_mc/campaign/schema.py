@@ -94,6 +94,21 @@ _I = pa.int32()
 _L = pa.int64()
 
 
+#: an experiment run's own figures, copied from its experiment.json entry under the same names (s, m, N, N m, deg/s)
+EXPERIMENT_RUN_COLUMNS = (
+    "trigger_time",
+    "capture_time",
+    "ee_error_at_capture",
+    "grasp_force_peak",
+    "grasp_torque_peak",
+    "target_initial_rate_deg_s",
+    "combined_rate_deg_s",
+    "combined_rate_rel",
+    "replan_time_median",
+    "replan_time_max",
+)
+
+
 def _fields(kind: pa.DataType, *names: str) -> list[pa.Field]:
     return [pa.field(n, kind) for n in names]
 
@@ -188,22 +203,7 @@ SCHEMA = pa.schema(
         # closed-loop experiment runs (kind: experiment), null for maneuver jobs
         *_fields(_S, "testbed", "exp_status"),
         pa.field("captured", pa.bool_()),
-        *_fields(
-            _F,
-            "trigger_time",
-            "capture_time",
-            "ee_error_at_capture",
-            "grasp_force_peak",
-            "grasp_torque_peak",
-            "target_initial_rate_deg_s",
-            "combined_rate_deg_s",
-            "combined_rate_rel",
-            "replan_time_median",
-            "replan_time_max",
-            "keepout_min",
-            "keepout_preset_min",
-            "joint_limit_min",
-        ),
+        *_fields(_F, *EXPERIMENT_RUN_COLUMNS, "keepout_min", "keepout_preset_min", "joint_limit_min"),
         *_fields(_I, "replans", "replans_used"),
         pa.field("exp_json", _S),
         # timings, s

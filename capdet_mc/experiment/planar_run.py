@@ -16,7 +16,7 @@ from .config import ExperimentConfig
 from .plan import GuidanceUpdate
 from .planar_loop import run_loop
 from .replanning import Planner, default_planner
-from .run_result import RunResult
+from .run_result import RunResult, initial_summary
 from .telemetry import Telemetry
 
 
@@ -36,18 +36,7 @@ def run_once(
     t_end: stop the run early (a shortened run, status ``stopped``); continue_to_tf: a diagnostic that records the
     trigger but keeps tracking the plan to t_f without a grasp (its end-effector error at t_f).
     """
-    summary: dict[str, Any] = {
-        "run": run,
-        "seed": seed,
-        "maneuver": maneuver,
-        "captured": False,
-        "capture_time": None,
-        "ee_error_at_capture": None,
-        "grasp_force_peak": None,
-        "combined_rate_deg_s": None,
-        "target_initial_rate_deg_s": None,
-        "status": "error",
-    }
+    summary = initial_summary(run, seed, maneuver)
     guid_rows: list[dict[str, Any]] = []
     tel = Telemetry()
     updates: list[GuidanceUpdate] = []

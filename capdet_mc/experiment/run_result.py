@@ -23,4 +23,20 @@ class RunResult:
     capture: CaptureResult | None = None
 
 
-__all__ = ["RunResult"]
+def initial_summary(run: int, seed: int, maneuver: str) -> dict[str, Any]:
+    """A run's experiment.json entry before it has run (status ``error`` until the run sets its outcome)."""
+    return {
+        "run": run,
+        "seed": seed,
+        "maneuver": maneuver,
+        "captured": False,
+        "capture_time": None,
+        "ee_error_at_capture": None,
+        "grasp_force_peak": None,
+        "combined_rate_deg_s": None,
+        "target_initial_rate_deg_s": None,
+        "status": "error",
+    }
+
+
+__all__ = ["RunResult", "initial_summary"]

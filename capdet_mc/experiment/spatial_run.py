@@ -45,7 +45,7 @@ from .config import ExperimentConfig
 from .margins import keepout_split
 from .planar import rk4
 from .replanning import Planner, default_planner, guidance_row
-from .run_result import RunResult
+from .run_result import RunResult, initial_summary
 from .spatial_control import SpatialController, SpatialReference
 from .spatial_navigation import SpatialNavigation
 from .spatial_truth import draw_truth, free_body_rhs, spatial_scenario
@@ -57,18 +57,7 @@ def run_spatial(
     cfg: ExperimentConfig, maneuver: str, run: int, seed: int, *, planner: Planner = default_planner, t_end: float | None = None
 ) -> RunResult:
     """One closed-loop run on the 3-D scenario (module docstring); never raises for an ordinary outcome."""
-    summary: dict[str, Any] = {
-        "run": run,
-        "seed": seed,
-        "maneuver": maneuver,
-        "captured": False,
-        "capture_time": None,
-        "ee_error_at_capture": None,
-        "grasp_force_peak": None,
-        "combined_rate_deg_s": None,
-        "target_initial_rate_deg_s": None,
-        "status": "error",
-    }
+    summary = initial_summary(run, seed, maneuver)
     rows: list[dict[str, Any]] = []
     tel: list[dict[str, float]] = []
     post: list[pd.DataFrame] = []
