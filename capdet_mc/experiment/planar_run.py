@@ -4,10 +4,8 @@ an exception."""
 
 from __future__ import annotations
 
-import traceback
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from ..config import ConfigError
@@ -16,7 +14,7 @@ from .config import ExperimentConfig
 from .plan import GuidanceUpdate
 from .planar_loop import run_loop
 from .replanning import Planner, default_planner
-from .run_result import RunResult, initial_summary
+from .run_result import RunResult, add_replan_stats, initial_summary, record_error
 from .telemetry import Telemetry
 
 
@@ -46,13 +44,8 @@ def run_once(
     except ConfigError:
         raise
     except Exception as e:  # a bug in one run is a visible 'error' run, the experiment goes on
-        summary["status"] = "error"
-        summary["message"] = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=4).replace("\n", " ")[-800:]
-    times = [r["compute_time"] for r in guid_rows if not (r["status"] == "infeasible" and r["failed_step"] == "preset")]
-    summary["replans"] = len(times)
-    summary["replans_used"] = int(sum(bool(r["used"]) for r in guid_rows))
-    summary["replan_time_median"] = float(np.median(times)) if times else None
-    summary["replan_time_max"] = float(np.max(times)) if times else None
+        record_error(summary, e)
+    add_replan_stats(summary, guid_rows)
     telemetry = tel.frame()
     if cap:
         telemetry = pd.concat([telemetry, cap[0].telemetry], ignore_index=True)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import traceback
 from typing import Any
 
 import numpy as np
@@ -45,7 +44,7 @@ from .config import ExperimentConfig
 from .margins import keepout_split
 from .planar import rk4
 from .replanning import Planner, default_planner, guidance_row
-from .run_result import RunResult, initial_summary
+from .run_result import RunResult, add_replan_stats, initial_summary, record_error
 from .spatial_control import SpatialController, SpatialReference
 from .spatial_navigation import SpatialNavigation
 from .spatial_truth import draw_truth, free_body_rhs, spatial_scenario
@@ -66,13 +65,8 @@ def run_spatial(
     except ConfigError:
         raise
     except Exception as e:  # a bug in one run is a visible 'error' run, the experiment goes on
-        summary["status"] = "error"
-        summary["message"] = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=4).replace("\n", " ")[-800:]
-    times = [r["compute_time"] for r in rows if not (r["status"] == "infeasible" and r["failed_step"] == "preset")]
-    summary["replans"] = len(times)
-    summary["replans_used"] = int(sum(bool(r["used"]) for r in rows))
-    summary["replan_time_median"] = float(np.median(times)) if times else None
-    summary["replan_time_max"] = float(np.max(times)) if times else None
+        record_error(summary, e)
+    add_replan_stats(summary, rows)
     df = pd.DataFrame(tel)
     if post:
         df = pd.concat([df, *post], ignore_index=True)

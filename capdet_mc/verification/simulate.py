@@ -16,8 +16,7 @@ from scipy.integrate import solve_ivp
 
 from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState
-from ..model.comframe import reduced_terms
-from ..model.dynamics import chaser_state, forward_rhs, state_vector, zoh
+from ..model.dynamics import forward_rhs, state_vector, zoh
 from .orbit import OrbitField
 
 Array = NDArray[np.float64]
@@ -203,32 +202,6 @@ def _law_torque(
     tau_u = tau0[3:] + a_lin @ M[:3, 3:]
     n_b = tau_u[:3] - cv.cross(model.base_lever_b, f_b)
     return np.concatenate([R @ n_b, tau_u[3:]])
-
-
-def _law_torque_reduced(
-    model: ChaserModel,
-    data: pin.Data,
-    x: Array,
-    q_r: Array,
-    w_r: Array,
-    th_r: Array,
-    um_r: Array,
-    a_r: Array,
-    f0: Array,
-    kp: float,
-    kd: float,
-) -> Array:
-    """:func:`_law_torque` through the explicit reduction (:func:`capdet_mc.model.comframe.reduced_terms`); reference."""
-    n = model.n
-    s = chaser_state(x, n)
-    assert s.u is not None
-    dq = cv.quat_mul(q_r, cv.quat_conj(s.q0))
-    if dq[3] < 0:
-        dq = -dq
-    e = np.concatenate([2.0 * dq[:3], th_r - s.theta])
-    de = np.concatenate([w_r, um_r]) - s.u[3:]
-    Hb, cb, K = reduced_terms(model, data, s.q0, s.theta, s.u[3:])
-    return Hb @ (a_r + kd * de + kp * e) + cb + K @ f0
 
 
 class _HeldRk4:
