@@ -183,23 +183,38 @@ def _fill(summary: Summary, plan: Plan, chaser: ChaserModel, r_ko: float) -> Non
 class _Solved:
     """A nowait maneuver solved in this process (:func:`solve_maneuver`): what a wait search of the same scenario
     reuses as its candidate 0. key: :func:`nowait_key`; plan and the seconds its guidance took; the feasible plan's
-    trajectory, disturbance budget, verification (and verdict, tracking end state) and post-capture, each with its
-    seconds (None where it did not run)."""
+    checks (:data:`_CHECKS` of its summary, with their timings) and tables, set once they ran."""
 
     key: str
     plan: Plan
     plan_seconds: float
+    checks: Summary | None = None
     trajectory: pd.DataFrame | None = None
-    budget: DisturbanceBudget | None = None
-    verification: VerificationSummary | None = None
-    verified: bool | None = None
-    verify_seconds: float | None = None
-    post_capture: PostCaptureSummary | None = None
     post_capture_frame: pd.DataFrame | None = None
-    post_capture_seconds: float | None = None
+
+    def seconds(self) -> float:
+        """The work a wait job takes from it: the guidance and the checks."""
+        t = self.checks.timing if self.checks is not None else {}
+        return self.plan_seconds + float(t.get("verify") or 0.0) + float(t.get("post_capture") or 0.0)
+
+
+#: the summary fields computed from a feasible plan after the guidance (shared between a nowait job and its wait job)
+_CHECKS = ("disturbance_budget", "verification", "verified", "post_capture")
+_CHECK_TIMINGS = ("verify", "post_capture")
 
 
 _LAST_NOWAIT: _Solved | None = None  # one entry: the last nowait maneuver this process solved
+
+
+def _copy_checks(src: Summary, dst: Summary) -> Summary:
+    """dst with src's checks (deep copies) and their timings; returns dst."""
+    for name in _CHECKS:
+        value = getattr(src, name)
+        setattr(dst, name, value.model_copy(deep=True) if hasattr(value, "model_copy") else value)
+    for name in _CHECK_TIMINGS:
+        if name in src.timing:
+            dst.timing[name] = src.timing[name]
+    return dst
 
 
 def nowait_key(sc: Scenario) -> str:
@@ -272,17 +287,11 @@ def solve_maneuver(sc: Scenario, warm_start: Plan | None = None) -> ManeuverResu
         if sc.maneuver.strategy == "nowait":  # shared unless warm-started (its plan then depends on the warm start)
             _LAST_NOWAIT = solved = _Solved(nowait_key(sc), plan, plan_seconds) if warm_start is None else None
         if shared is not None:  # the wait search took the nowait maneuver: so are its checks, computed there
-            reused = shared.plan_seconds + (shared.verify_seconds or 0.0) + (shared.post_capture_seconds or 0.0)
+            reused = shared.seconds()
             traj = shared.trajectory.copy() if shared.trajectory is not None else None  # each result its own tables
-            summary.disturbance_budget = shared.budget.model_copy(deep=True) if shared.budget is not None else None
-            if shared.verification is not None:
-                summary.verification = shared.verification.model_copy(deep=True)
-                summary.verified = shared.verified
-                summary.timing["verify"] = shared.verify_seconds  # type: ignore[assignment]
-            if shared.post_capture is not None:
-                summary.post_capture = shared.post_capture.model_copy(deep=True)
-                pc_hist = shared.post_capture_frame.copy() if shared.post_capture_frame is not None else None
-                summary.timing["post_capture"] = shared.post_capture_seconds  # type: ignore[assignment]
+            pc_hist = shared.post_capture_frame.copy() if shared.post_capture_frame is not None else None
+            if shared.checks is not None:
+                _copy_checks(shared.checks, summary)
         elif plan.rows is not None:
             traj = trajectory_table(chaser, plan.rows)
             tracking_final = None
@@ -305,13 +314,7 @@ def solve_maneuver(sc: Scenario, warm_start: Plan | None = None) -> ManeuverResu
                 summary.timing["post_capture"] = time.perf_counter() - tic
             if solved is not None:
                 solved.trajectory, solved.post_capture_frame = traj, pc_hist
-                solved.budget = summary.disturbance_budget.model_copy(deep=True) if summary.disturbance_budget else None
-                if summary.verification is not None:
-                    solved.verification = summary.verification.model_copy(deep=True)
-                    solved.verified, solved.verify_seconds = summary.verified, summary.timing.get("verify")
-                if summary.post_capture is not None:
-                    solved.post_capture = summary.post_capture.model_copy(deep=True)
-                    solved.post_capture_seconds = summary.timing.get("post_capture")
+                solved.checks = _copy_checks(summary, summary.model_copy(deep=True))
     except Exception as e:  # an unexpected failure is a visible 'error' status, never a crash
         summary.status = "error"
         summary.message = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-600:]
