@@ -9,6 +9,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from .jobproc import MAX_JOBS_PER_PROCESS
+
 RESERVED_AXES = {"maneuver.seed", "maneuver.sample"}
 MAX_VALIDATED_CELLS = 20_000
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -79,7 +81,7 @@ class CampaignFile(_Strict):
     output: str | None = None
     time_limit: float = Field(600.0, gt=0, description="s per job")
     estimate_job_seconds: float = Field(1.0, gt=0)
-    max_jobs_per_process: int = Field(200, ge=1, description="recycle the solver process after N jobs")
+    max_jobs_per_process: int = Field(MAX_JOBS_PER_PROCESS, ge=1, description="recycle the solver process after N jobs")
     flush: FlushConfig = FlushConfig()
     slurm: SlurmConfig = SlurmConfig()
 

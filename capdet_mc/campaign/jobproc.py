@@ -39,6 +39,10 @@ FAULT_KINDS = ("hang", "raise", "segv", "crash")
 _THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
 #: a full garbage collection costs ~50 ms: after every GC_EVERY jobs, not after each
 GC_EVERY = 25
+#: default recycling of a solver process, a safety net against leaks in the native libraries: a paper-fig7 solver
+#: process held 238.1 MB from its 2nd to its 1,222nd job (2026-12-16, 2,420 jobs on 2 processes), and a restart costs
+#: ~2.7 s of imports (pinocchio, scipy, pandas): 1 % of the jobs' time at 1,000 jobs of ~0.28 s, 5 % at 200
+MAX_JOBS_PER_PROCESS = 1000
 
 
 def parse_faults(text: str | None) -> list[tuple[str, str]]:
@@ -157,7 +161,7 @@ def _signal_text(returncode: int | None) -> str:
 class JobProcess:
     """A handle on one solver process: started on first use, recycled after ``max_jobs`` jobs, killed on timeout."""
 
-    def __init__(self, max_jobs: int = 200, startup_timeout: float = 300.0) -> None:
+    def __init__(self, max_jobs: int = MAX_JOBS_PER_PROCESS, startup_timeout: float = 300.0) -> None:
         self.max_jobs = max_jobs
         self.startup_timeout = startup_timeout
         self.proc: subprocess.Popen[bytes] | None = None
