@@ -34,7 +34,7 @@ sweep:
 samples: 100            # random initial attitude + spin direction per (t_f, rate, strategy) cell
 root_seed: 2019         # sample i: SeedSequence(2019, spawn_key=(i,)), the same in every cell
 time_limit: 600         # s per maneuver, then 'timeout'
-estimate_job_seconds: 0.30  # s per maneuver on one core: mean CPU per job on shards 0/20 and 1/20 (1210 jobs each, 2026-12-16, shared machine); `plan` uses measured times once results exist
+estimate_job_seconds: 0.28  # s per maneuver: mean wall time per job of shards 0/20 and 1/20 (1210 jobs each, 2 workers, 2026-12-16, idle machine); `plan` uses measured times once results exist
 flush: {seconds: 30, jobs: 200}
 slurm:
   shards: 50
