@@ -186,7 +186,7 @@ _STATUS = {
 
 def summary_row(s: dict[str, Any]) -> dict[str, Any]:
     """A run's experiment.json entry as row columns (schema names)."""
-    from ..experiment.run import _clean
+    from ..experiment.run import json_safe
 
     m = s.get("margins") or {}
     g = s.get("guidance") or {}
@@ -206,7 +206,7 @@ def summary_row(s: dict[str, Any]) -> dict[str, Any]:
         "keepout_min": m.get("keepout_min"),
         "keepout_preset_min": m.get("keepout_preset_min"),
         "joint_limit_min": m.get("joint_limit_min"),
-        "exp_json": json.dumps(_clean(s), separators=(",", ":")),
+        "exp_json": json.dumps(json_safe(s), separators=(",", ":")),
     }
     for k in EXPERIMENT_RUN_COLUMNS:
         row[k] = s.get(k)
@@ -218,7 +218,7 @@ def summary_row(s: dict[str, Any]) -> dict[str, Any]:
         row["pc_contact_linear_mismatch"] = pc.get("contact_linear_mismatch")
         row["pc_contact_angular_mismatch"] = pc.get("contact_angular_mismatch")
         row["pc_combined_rate_deg_s"] = pc.get("combined_rate_deg_s")
-    return _clean(row)
+    return json_safe(row)
 
 
 __all__ = ["ExperimentCampaign", "experiment_campaign", "experiment_with_overrides", "run_request", "summary_row"]

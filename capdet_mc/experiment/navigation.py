@@ -59,7 +59,7 @@ class LinearModel:
         return P, 0.5 * (post + post.T)
 
 
-def _wiener(dt: float, s: float) -> tuple[Array, Array]:
+def wiener_pair(dt: float, s: float) -> tuple[Array, Array]:
     """(F, Q) [2 x 2] of a position / rate pair driven by white acceleration of PSD s^2."""
     F = np.array([[1.0, dt], [0.0, 1.0]])
     Q = s * s * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
@@ -71,7 +71,7 @@ def pose_model(dt: float, nav: NavigationConfig) -> LinearModel:
     F = np.eye(7)
     Q = np.zeros((7, 7))
     for i, s in ((0, nav.accel_sigma), (1, nav.accel_sigma), (2, np.deg2rad(nav.angular_accel_sigma_deg_s2))):
-        Fi, Qi = _wiener(dt, s)
+        Fi, Qi = wiener_pair(dt, s)
         idx = np.ix_([i, i + 3], [i, i + 3])
         F[idx] = Fi
         Q[idx] = Qi
@@ -92,7 +92,7 @@ def pose_model(dt: float, nav: NavigationConfig) -> LinearModel:
 
 def encoder_model(dt: float, resolution: float, accel_sigma: float) -> LinearModel:
     """Encoder filter model of one joint: resolution (rad), white angular acceleration PSD accel_sigma^2."""
-    F, Q = _wiener(dt, accel_sigma)
+    F, Q = wiener_pair(dt, accel_sigma)
     return LinearModel(F, Q, np.array([[1.0, 0.0]]), np.array([[resolution**2 / 12.0]]))
 
 

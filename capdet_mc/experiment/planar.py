@@ -28,7 +28,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from ..config import ConfigError
-from ..model.chaser import _quiet_stderr
+from ..model.chaser import quiet_stderr
 
 Array = NDArray[np.float64]
 
@@ -90,7 +90,7 @@ class PlanarChaser:
         scales: dispersed masses and inertias (the truth); tilt: table-frame residual acceleration [2] (m/s^2)."""
         path = Path(urdf)
         try:
-            with _quiet_stderr():
+            with quiet_stderr():
                 model = pin.buildModelFromUrdf(str(path), _root_joint())
         except (RuntimeError, ValueError) as e:
             raise ConfigError(f"{path}: not a valid URDF ({str(e).strip().splitlines()[0] if str(e).strip() else e})") from None

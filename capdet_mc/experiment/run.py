@@ -79,12 +79,12 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def _clean(v: Any) -> Any:
+def json_safe(v: Any) -> Any:
     """JSON-safe: NaN / inf as None, numpy scalars as Python ones."""
     if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
+        return {k: json_safe(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
+        return [json_safe(x) for x in v]
     if isinstance(v, np.generic):
         v = v.item()
     if isinstance(v, float) and not np.isfinite(v):
@@ -174,7 +174,7 @@ def run_experiment(
         comp_summary = c.summary
         if progress is not None:
             progress(f"comparison ({other}): " + run_line(c.summary, 0, 1))
-    doc = _clean(
+    doc = json_safe(
         {
             "schema_version": SCHEMA_VERSION,
             "name": cfg.name,

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from ..model import conventions as cv
-from .navigation import _wiener
+from .navigation import wiener_pair
 from .planar import rk4
 
 Array = NDArray[np.float64]
@@ -167,7 +167,7 @@ class PositionFilter:
     known acceleration input), from position measurements of variance r^2."""
 
     def __init__(self, p: Array, v: Array, P: Array, s: float, r: float, dt: float) -> None:
-        F1, Q1 = _wiener(dt, s)
+        F1, Q1 = wiener_pair(dt, s)
         self.F, self.Q = np.kron(F1, np.eye(3)), np.kron(Q1, np.eye(3))  # state [p (3); v (3)]
         self.G = np.concatenate([0.5 * dt * dt * np.eye(3), dt * np.eye(3)])
         self.H = np.hstack([np.eye(3), np.zeros((3, 3))])

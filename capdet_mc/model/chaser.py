@@ -29,7 +29,7 @@ Array = NDArray[np.float64]
 
 
 @contextmanager
-def _quiet_stderr() -> Iterator[None]:
+def quiet_stderr() -> Iterator[None]:
     """Silence file descriptor 2 (C libraries) for the duration; our own message follows."""
     import os
     import sys
@@ -129,7 +129,7 @@ class ChaserModel:
         if not path.is_file():
             raise ConfigError(f"{path}: no such URDF file")
         try:
-            with _quiet_stderr():  # urdfdom prints its parse errors on the C-level stderr
+            with quiet_stderr():  # urdfdom prints its parse errors on the C-level stderr
                 model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
         except (RuntimeError, ValueError) as e:
             msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

@@ -15,7 +15,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from .figures import style
 from .kinematics import ChaserKinematics, Histories
 from .maneuver import XYZW, Solve
-from .maneuver_figures import _clip, _equal_3d
+from .maneuver_figures import clip_to_cube, equal_axes_3d
 
 
 def _interp_state(sol: Solve, times: np.ndarray) -> dict[str, np.ndarray]:
@@ -61,7 +61,7 @@ def animate(sol: Solve, H: Histories, kin: ChaserKinematics, out_dir: Path, seco
         radii = np.maximum(4.2, np.linalg.norm(S["rc"] - p_t, axis=1) / 2 + 2.6)
 
         def frame_box(i: int) -> None:
-            _equal_3d(ax, np.vstack([centres[i] + radii[i], centres[i] - radii[i]]), pad=0.0)
+            equal_axes_3d(ax, np.vstack([centres[i] + radii[i], centres[i] - radii[i]]), pad=0.0)
             ax.grid(False)  # keeps the GIF small: fewer pixels change from frame to frame
 
         frame_box(0)
@@ -84,8 +84,8 @@ def animate(sol: Solve, H: Histories, kin: ChaserKinematics, out_dir: Path, seco
             for line, s in zip(seg_lines, kin.skeleton(), strict=True):
                 line.set_data_3d(s[:, 0], s[:, 1], s[:, 2])
             frame_box(i)
-            tr = _clip(S["rc"][: i + 1], centres[i], radii[i])
-            gt = _clip(grapple[: i + 1], centres[i], radii[i])
+            tr = clip_to_cube(S["rc"][: i + 1], centres[i], radii[i])
+            gt = clip_to_cube(grapple[: i + 1], centres[i], radii[i])
             trail.set_data_3d(tr[:, 0], tr[:, 1], tr[:, 2])
             gtrail.set_data_3d(gt[:, 0], gt[:, 1], gt[:, 2])
             phase = "pre-set period" if t_ps is not None and times[i] >= float(t_ps) else "approach"

@@ -58,7 +58,8 @@ def _tf_colors(tfs: Sequence[float]) -> dict[float, tuple]:
     return {tf: cmap(0.05 + 0.85 * (i / max(1, n - 1))) for i, tf in enumerate(sorted(tfs))}
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def save_figure(fig: plt.Figure, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (folders made), close it, return the path."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
     plt.close(fig)
@@ -123,7 +124,7 @@ def grouped_feasibility(
             ax.set_title(title if pv is None else f"{title}\n{panel} = {pv}")
             ax.legend(loc="best")
         axes[0][0].set_ylabel("feasible maneuvers [%]\n(Wilson 95 % interval)")
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def heatmap(table: pd.DataFrame, path: Path, *, panel: str, title: str) -> Path:
@@ -161,7 +162,7 @@ def heatmap(table: pd.DataFrame, path: Path, *, panel: str, title: str) -> Path:
         if im is not None:
             cb = fig.colorbar(im, ax=axes[0].tolist(), shrink=0.9, pad=0.02)
             cb.set_label("feasible maneuvers [%]")
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------- per-t_f lines
@@ -223,7 +224,7 @@ def lines_per_tf(
         fig.tight_layout(rect=(0, 0.035 + 0.035 * n_rows, 1, 1))
         if handles:
             fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), bbox_to_anchor=(0.5, 0.0))
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def convergence(tables: dict[int, pd.DataFrame], thresholds: dict[int, float], path: Path, *, series: str) -> Path:
@@ -252,7 +253,7 @@ def convergence(tables: dict[int, pd.DataFrame], thresholds: dict[int, float], p
             ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, fontsize=8)
         fig.suptitle("Convergence rate over the converged (feasible) cases (Fig. 10)", fontsize=12)
         fig.tight_layout()
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------- status breakdown
@@ -284,7 +285,7 @@ def status_stacked(counts: pd.DataFrame, path: Path, *, x: str, panel: str | Non
         h, lab = axes[0][-1].get_legend_handles_labels()
         fig.legend(h, lab, loc="center left", bbox_to_anchor=(1.0, 0.5))
         fig.tight_layout()
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------- distributions
@@ -320,7 +321,7 @@ def median_iqr_lines(
                 ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", color="0.4")
         fig.suptitle(title + " (median, interquartile band)", fontsize=12)
         fig.tight_layout()
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def log_hist(values: dict[str, np.ndarray], path: Path, *, xlabel: str, title: str, floor: float = 1e-15) -> Path:
@@ -346,7 +347,7 @@ def log_hist(values: dict[str, np.ndarray], path: Path, *, xlabel: str, title: s
         ax.set_ylabel("maneuvers [count]")
         ax.set_title(title)
         ax.legend()
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def solve_time_boxes(df: pd.DataFrame, path: Path, *, steps: Sequence[int], group: str) -> Path:
@@ -380,4 +381,4 @@ def solve_time_boxes(df: pd.DataFrame, path: Path, *, steps: Sequence[int], grou
             ax.set_title(STEP_LABEL[k], fontsize=10)
         fig.suptitle("Solve time per step (box: quartiles, whiskers: 5-95 %)", fontsize=12)
         fig.tight_layout()
-        return _save(fig, path)
+        return save_figure(fig, path)

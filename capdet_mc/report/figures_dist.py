@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.patches import Patch
 
-from .figures import RATE_LABEL, SERIES_COLORS, _save, color_of, fmt, plt, style
+from .figures import RATE_LABEL, SERIES_COLORS, color_of, fmt, plt, save_figure, style
 
 
 @dataclass(frozen=True)
@@ -121,7 +121,7 @@ def boxes(
             ax.set_visible(False)
         fig.suptitle(title + " (box: quartiles, whiskers: 5-95 %)", fontsize=12)
         fig.tight_layout(h_pad=2.0)
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def stacked_shares(
@@ -169,4 +169,4 @@ def stacked_shares(
         h, lab = axes[0][-1].get_legend_handles_labels()
         fig.legend(h, lab, loc="center left", bbox_to_anchor=(1.0, 0.5), title=legend_title or None)
         fig.tight_layout()
-        return _save(fig, path)
+        return save_figure(fig, path)

@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 
 from ..model import conventions as cv
-from .figures import _save, plt, style
+from .figures import plt, save_figure, style
 from .kinematics import ChaserKinematics
 from .maneuver import XYZW, Solve, columns, joint_columns
-from .maneuver_figures import _limit_lines
+from .maneuver_figures import limit_lines
 
 RAD2DEG = 180.0 / math.pi
 
@@ -154,7 +154,7 @@ def fig_capture(sol: Solve, C: CaptureHistories, path: Path) -> Path:
         ax = axes[1][1]
         for j in range(sol.n):
             ax.plot(C.s, C.tau[:, j], color=colors[j % len(colors)], label=f"$\\tau_{j + 1}$")
-            _limit_lines(ax, -lim[j], lim[j], color=colors[j % len(colors)], label=None)
+            limit_lines(ax, -lim[j], lim[j], color=colors[j % len(colors)], label=None)
         ax.set_ylabel("joint torque [N m]")
         ax.set_title("Joint torques (dashed: limits)", fontsize=10)
         peak, top = float(np.abs(C.tau).max()), max(lim)
@@ -187,4 +187,4 @@ def fig_capture(sol: Solve, C: CaptureHistories, path: Path) -> Path:
             "Capture: grasp, deceleration and drift" + (f" (start: {pc.start}; {pc.model.split(',')[0]})" if pc else ""), fontsize=11
         )
         fig.tight_layout()
-        return _save(fig, path)
+        return save_figure(fig, path)

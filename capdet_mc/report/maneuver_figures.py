@@ -19,7 +19,8 @@ from .maneuver import XYZW, Solve
 RAD2DEG = 180.0 / math.pi
 
 
-def _equal_3d(ax: Any, pts: np.ndarray, pad: float = 0.5) -> None:
+def equal_axes_3d(ax: Any, pts: np.ndarray, pad: float = 0.5) -> None:
+    """Equal scales on a 3-D axis: a cube about the points [N x 3] (m), ``pad`` m beyond them."""
     lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
     c, r = (lo + hi) / 2, float((hi - lo).max()) / 2
     ax.set_xlim(c[0] - r, c[0] + r)
@@ -58,7 +59,7 @@ def _side_view(H: Histories) -> tuple[float, float]:
     return float(np.degrees(np.arcsin(np.clip(v[2], -1, 1)))), float(np.degrees(np.arctan2(v[1], v[0])))
 
 
-def _clip(pts: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
+def clip_to_cube(pts: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
     """Points outside the cube of half-size r about c set to NaN (3-D axes do not clip lines)."""
     out = pts.copy()
     out[np.any(np.abs(pts - c) > r, axis=1)] = np.nan
@@ -69,7 +70,7 @@ def _draw_scene(ax: Any, sol: Solve, H: Histories, kin: ChaserKinematics, instan
     tg = sol.target
     if zoom:
         c, r = _zoom_box(H)
-        clip = lambda a: _clip(a, c, r)  # noqa: E731
+        clip = lambda a: clip_to_cube(a, c, r)  # noqa: E731
     else:
         clip = lambda a: a  # noqa: E731
     kw = {"axlim_clip": True} if zoom and _HAS_AXLIM_CLIP else {}
@@ -122,7 +123,7 @@ def fig_3d(sol: Solve, H: Histories, kin: ChaserKinematics, path: Path) -> Path:
                 pts = np.vstack([H.rc, H.grapple, tg.position[None] + 3.0, tg.position[None] - 3.0])
                 ax.set_title(f"Chaser CoM path; target drawn at t = {', '.join(f'{H.t[i]:.0f}' for i in instants)} s")
                 ax.legend(loc="upper left", fontsize=8)
-            _equal_3d(ax, pts, pad=0.0 if zoom else 0.3)
+            equal_axes_3d(ax, pts, pad=0.0 if zoom else 0.3)
             if zoom:
                 ax.view_init(*_side_view(H))
             else:
@@ -139,7 +140,8 @@ def fig_3d(sol: Solve, H: Histories, kin: ChaserKinematics, path: Path) -> Path:
     return path
 
 
-def _limit_lines(ax: Any, lo: float | None, hi: float | None, color: str = "black", label: str | None = "limit") -> None:
+def limit_lines(ax: Any, lo: float | None, hi: float | None, color: str = "black", label: str | None = "limit") -> None:
+    """Dashed horizontal lines at the finite limits ``lo`` / ``hi`` (None or infinite: none), one legend entry."""
     for j, v in enumerate((lo, hi)):
         if v is not None and np.isfinite(v):
             ax.axhline(v, color=color, ls="--", lw=1.0, label=label if j == 1 or lo is None else None)
@@ -181,7 +183,7 @@ def fig_controls(sol: Solve, path: Path) -> Path:
             for k, c in enumerate("xyz"):
                 ax.plot(t, v[:, k], lw=1.0, color=colors[k], label=f"${name}_{{0,{c}}}$")
             ax.plot(t, np.linalg.norm(v, axis=1), color="black", lw=1.6, label=f"$|{name}_0|$")
-            _limit_lines(ax, None, lim.get(limit))
+            limit_lines(ax, None, lim.get(limit))
             ax.set_ylabel(ylabel)
             ax.set_title(title)
         ax = axes[1][0]
@@ -190,11 +192,11 @@ def fig_controls(sol: Solve, path: Path) -> Path:
         lims = {tau for tau in jt if tau is not None}
         if len(lims) == 1:
             tau_max = lims.pop()
-            _limit_lines(ax, -tau_max, tau_max)
+            limit_lines(ax, -tau_max, tau_max)
         else:
             for i, lim_i in enumerate(jt):
                 if lim_i is not None:
-                    _limit_lines(ax, -lim_i, lim_i, color=colors[i % 7], label=None)
+                    limit_lines(ax, -lim_i, lim_i, color=colors[i % 7], label=None)
         ax.set_ylabel("joint torque [N m]")
         ax.set_title("Joint torques")
         ax = axes[1][1]
