@@ -34,7 +34,7 @@ from ..config import ConfigError, read_yaml, set_path
 from ..experiment.config import ExperimentConfig, experiment_from_dict, load_experiment
 from .rows import empty_row
 from .schema import EXPERIMENT_RUN_COLUMNS
-from .spec import Campaign, CampaignFile, Job, build_axes, canonical, flatten
+from .spec import Campaign, CampaignFile, Job, build_axes, canonical, cell_overrides, flatten
 
 #: the campaign field that is not an experiment config field: the maneuver kind of a cell
 MANEUVER = "maneuver"
@@ -56,11 +56,6 @@ def experiment_with_overrides(cfg: ExperimentConfig, overrides: dict[str, Any], 
     return experiment_from_dict(data, source), kind
 
 
-def _check(base: ExperimentConfig, overrides: dict[str, Any], where: str) -> ExperimentConfig:
-    cfg, _ = experiment_with_overrides(base, overrides, where)
-    return cfg
-
-
 class ExperimentCampaign(Campaign):
     """A campaign of closed-loop runs (module docstring): ``base`` is an :class:`ExperimentConfig`."""
 
@@ -72,12 +67,13 @@ class ExperimentCampaign(Campaign):
         super().__init__(cfg, source, base, axes, raw=raw, base_raw=base_raw)  # type: ignore[arg-type]
         self.base_maneuver = base_maneuver
         self._configs: dict[int, tuple[ExperimentConfig, str]] = {}
+        self._nominals: dict[int, dict[str, Any]] = {}  # per cell: _nominal's columns (a spatial scenario each)
 
     def cell_config(self, cell_index: int) -> tuple[ExperimentConfig, str]:
         """(the cell's experiment config, its maneuver kind)."""
         if cell_index not in self._configs:
             where = f"{self.source}: cell {self.cell_labels[cell_index]}"
-            over = {MANEUVER: self.base_maneuver, **_cell(self.cells[cell_index])}
+            over = {MANEUVER: self.base_maneuver, **cell_overrides(self.cells[cell_index])}
             self._configs[cell_index] = experiment_with_overrides(self.base, over, where)  # type: ignore[arg-type]
         return self._configs[cell_index]
 
@@ -94,6 +90,8 @@ class ExperimentCampaign(Campaign):
     def job_payload(self, job: Job, attempt: int, code_version: str) -> dict[str, Any]:
         """The job's row so far and its request (everything the solver process needs)."""
         cfg, kind = self.cell_config(job.cell_index)
+        if job.cell_index not in self._nominals:
+            self._nominals[job.cell_index] = _nominal(cfg)
         row = empty_row()
         row.update(
             key=job.key,
@@ -107,17 +105,10 @@ class ExperimentCampaign(Campaign):
             strategy="nowait",
             code_version=code_version,
             attempt=int(attempt),
-            **_nominal(cfg),
+            **self._nominals[job.cell_index],
         )
         request = {"config": cfg.model_dump(mode="json"), "maneuver": kind, "run": int(job.sample), "seed": int(self.cfg.root_seed)}
         return {"key": job.key, "row": row, "scenario": request, "kind": "experiment"}
-
-
-def _cell(cell: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for path, v in cell.items():
-        out.update(flatten(v) if isinstance(v, dict) else {path: v})
-    return out
 
 
 def _nominal(cfg: ExperimentConfig) -> dict[str, Any]:
@@ -154,7 +145,7 @@ def experiment_campaign(cfg: CampaignFile, data: dict[str, Any], source: str, ba
     if cfg.overrides:
         flat = flatten(cfg.overrides)
         base, base_maneuver = experiment_with_overrides(base, flat, f"{source}: overrides")
-    axes = build_axes(cfg, base, source, _check)
+    axes = build_axes(cfg, base, source, experiment_with_overrides)
     camp = ExperimentCampaign(cfg, source, base, axes, raw=data, base_raw=canonical(base_raw), base_maneuver=base_maneuver)
     from ..experiment.run import check_config
 

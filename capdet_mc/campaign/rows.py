@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 
 from ..maneuver.summary import Summary
-from .schema import COLUMN_SET, COLUMNS, RUNNER_STATUSES, SCHEMA, SCHEMA_VERSION
+from .schema import CAPTURE_COLUMNS, COLUMN_SET, COLUMNS, RUNNER_STATUSES, SCHEMA, SCHEMA_VERSION
 
 
 def empty_row() -> dict[str, Any]:
@@ -102,15 +102,7 @@ def summary_to_row(row: dict[str, Any], summary: Summary) -> dict[str, Any]:
     row["step2_momentum_residual_rel"] = s2.momentum_residual_rel
     cap = summary.capture
     if cap is not None:
-        for col in (
-            "u_m_f_norm",
-            "contact_linear_mismatch",
-            "contact_angular_mismatch",
-            "h_r_norm",
-            "h_r_normalized",
-            "h_comb_norm",
-            "phi",
-        ):
+        for col in (*CAPTURE_COLUMNS, "phi"):
             row[col] = getattr(cap, col)
         row["v_c_f_norm"] = float(np.linalg.norm(cap.v_c_f))
         row["capture_json"] = cap.model_dump_json()
@@ -183,7 +175,7 @@ def finish_row(row: dict[str, Any], *, host: str, wall_time: float) -> dict[str,
 def rows_to_table(rows: list[dict[str, Any]]) -> pa.Table:
     """A table with exactly :data:`SCHEMA` (missing columns None, unknown keys rejected)."""
     for r in rows:
-        extra = set(r) - set(COLUMNS)
+        extra = r.keys() - COLUMN_SET
         if extra:
             raise ValueError(f"unknown result columns: {sorted(extra)}")
     cols = {c: [r.get(c) for r in rows] for c in COLUMNS}

@@ -37,7 +37,7 @@ from . import schema as sch
 from . import store
 from .jobproc import FAULT_ENV, JobProcess, code_version, fault_for, parse_faults
 from .progress import ProgressReporter
-from .rows import base_row, failure_row, finish_row, summary_to_row
+from .rows import failure_row, finish_row, summary_to_row
 from .spec import Campaign, Job
 
 
@@ -220,34 +220,8 @@ class CampaignRunner:
 
     def payload(self, job: Job, attempt: int) -> dict[str, Any]:
         """What a job needs to run anywhere: its row so far, its scenario, fault, time limit and recycling."""
-        from ..model.target import initial_state
-
-        if getattr(self.campaign, "kind", "maneuver") == "experiment":  # capdet_mc.campaign.experiment_jobs.ExperimentCampaign
-            p = self.campaign.job_payload(job, attempt, self._code_version)  # type: ignore[attr-defined]
-            return {**p, "fault": fault_for(job.key, self.faults), "time_limit": self.time_limit, "max_jobs": self.max_jobs_per_process}
-        sc = self.campaign.scenario(job)
-        q, w = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
-        row = base_row(
-            key=job.key,
-            campaign=self.campaign.name,
-            cell=job.cell,
-            axes=job.axes,
-            scenario=sc,
-            sample=job.sample,
-            seed=sc.maneuver.seed,
-            target_q=q,
-            target_w=w,
-            code_version=self._code_version,
-            attempt=attempt,
-        )
-        return {
-            "key": job.key,
-            "row": row,
-            "scenario": sc.model_dump(mode="python"),  # re-validated by the solver process's own code
-            "fault": fault_for(job.key, self.faults),
-            "time_limit": self.time_limit,
-            "max_jobs": self.max_jobs_per_process,
-        }
+        p = self.campaign.job_payload(job, attempt, self._code_version)
+        return {**p, "fault": fault_for(job.key, self.faults), "time_limit": self.time_limit, "max_jobs": self.max_jobs_per_process}
 
     def groups(self, todo: list[tuple[Job, int]]) -> list[list[tuple[Job, int]]]:
         """The jobs to run as tasks: the jobs of one pair (:meth:`Campaign.pair_label`, the nowait job first) together,

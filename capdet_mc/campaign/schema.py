@@ -109,6 +109,17 @@ EXPERIMENT_RUN_COLUMNS = (
 )
 
 
+#: the capture block's scalars (:class:`capdet_mc.maneuver.summary.CaptureSummary`), each a column of the same name
+CAPTURE_COLUMNS = (
+    "u_m_f_norm",
+    "contact_linear_mismatch",
+    "contact_angular_mismatch",
+    "h_r_norm",
+    "h_r_normalized",
+    "h_comb_norm",
+)
+
+
 def _fields(kind: pa.DataType, *names: str) -> list[pa.Field]:
     return [pa.field(n, kind) for n in names]
 
@@ -136,16 +147,7 @@ SCHEMA = pa.schema(
         *_fields(_I, "step1_iterations", "step2_iterations"),
         *_fields(pa.list_(_F), "step1_cost_history", "step2_cost_history"),
         # capture quantities
-        *_fields(
-            _F,
-            "u_m_f_norm",
-            "contact_linear_mismatch",
-            "contact_angular_mismatch",
-            "h_r_norm",
-            "h_r_normalized",
-            "h_comb_norm",
-            "v_c_f_norm",
-        ),
+        *_fields(_F, *CAPTURE_COLUMNS, "v_c_f_norm"),
         # forward-simulation verification
         *_fields(
             _F,

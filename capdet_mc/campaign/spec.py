@@ -135,6 +135,10 @@ class Axis:
 class Campaign:
     """A validated campaign: base scenario, axes, samples; expands to jobs (lazily)."""
 
+    #: what a job runs: a maneuver (:func:`capdet_mc.maneuver.solve.solve_maneuver`); ``experiment`` for
+    #: :class:`capdet_mc.campaign.experiment_jobs.ExperimentCampaign`
+    kind = "maneuver"
+
     def __init__(
         self, cfg: CampaignFile, source: str, base: Scenario, axes: list[Axis], raw: dict[str, Any] | None = None, base_raw: Any = None
     ) -> None:
@@ -233,6 +237,28 @@ class Campaign:
         sc = self.cell_scenario(job.cell_index)
         man = sc.maneuver.model_copy(update={"seed": self.cfg.root_seed, "sample": job.sample})
         return sc.model_copy(update={"maneuver": man, "name": f"{self.name}:{job.key}"})
+
+    def job_payload(self, job: Job, attempt: int, code_version: str) -> dict[str, Any]:
+        """The job's row so far (the columns known before solving) and its request (what the solver process needs)."""
+        from ..model.target import initial_state
+        from .rows import base_row
+
+        sc = self.scenario(job)
+        q, w = initial_state(sc.target, sc.maneuver.seed, sc.maneuver.sample)
+        row = base_row(
+            key=job.key,
+            campaign=self.name,
+            cell=job.cell,
+            axes=job.axes,
+            scenario=sc,
+            sample=job.sample,
+            seed=sc.maneuver.seed,
+            target_q=q,
+            target_w=w,
+            code_version=code_version,
+            attempt=attempt,
+        )
+        return {"key": job.key, "row": row, "scenario": sc.model_dump(mode="python")}  # re-validated by the solver process
 
     # ---- identity
     @cached_property

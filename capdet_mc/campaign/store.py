@@ -239,7 +239,7 @@ def campaign_meta(campaign: Any) -> dict[str, Any]:
     return {
         "fingerprint": campaign.fingerprint,
         "name": campaign.name,
-        "kind": getattr(campaign, "kind", "maneuver"),
+        "kind": campaign.kind,
         "source": str(Path(campaign.source).resolve()),
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "schema_version": sch.SCHEMA_VERSION,

@@ -314,7 +314,7 @@ def solve_maneuver(sc: Scenario, warm_start: Plan | None = None) -> ManeuverResu
                 summary.timing["post_capture"] = time.perf_counter() - tic
             if solved is not None:
                 solved.trajectory, solved.post_capture_frame = traj, pc_hist
-                solved.checks = _copy_checks(summary, summary.model_copy(deep=True))
+                solved.checks = summary.model_copy(deep=True)
     except Exception as e:  # an unexpected failure is a visible 'error' status, never a crash
         summary.status = "error"
         summary.message = f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-600:]
