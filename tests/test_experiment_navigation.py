@@ -60,7 +60,7 @@ def test_pose_filter_is_consistent_with_other_noise_levels() -> None:
 
 
 def test_a_mistuned_filter_fails_the_check() -> None:
-    """The check has teeth: the same data with a motion-capture noise 4x smaller than the filter assumes."""
+    """The check has teeth: the same data with a motion-capture noise 4x larger than the filter assumes."""
     truth_nav = NavigationConfig(mocap_position_sigma=4e-3, mocap_yaw_sigma_deg=0.4)
     model = pose_model(DT, NavigationConfig())  # assumes 1 mm, 0.1 deg
     rng = np.random.default_rng(7)

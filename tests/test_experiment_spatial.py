@@ -58,13 +58,7 @@ def test_tumbling_body_filter_is_consistent() -> None:
     """A torque-free body with the filter's inertia whose inertial rate takes the random walk the filter assumes."""
     I_b = np.diag([98.54, 54.84, 72.55])
     sa, rw = np.deg2rad(0.2), np.deg2rad(0.05)
-    I_inv = np.linalg.inv(I_b)
-
-    def rhs(x: np.ndarray) -> np.ndarray:
-        q, w = x[:4] / np.linalg.norm(x[:4]), x[4:]
-        R = cv.quat_to_matrix(q)
-        wb = R.T @ w
-        return np.concatenate([0.5 * cv.quat_mul(np.array([*w, 0.0]), q), R @ (I_inv @ -np.cross(wb, I_b @ wb))])
+    rhs = _tumble(I_b)
 
     out = np.zeros((RUNS, STEPS))
     for r in range(RUNS):

@@ -8,6 +8,8 @@ eq. 76-78 at and between the nodes, entry conditions eq. 79-82, the start state)
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -420,23 +422,7 @@ def test_replan_from_a_node_reproduces_the_remainder(solved):
     tr = res.trajectory
     k = 12
     assert np.linalg.norm(tr.w0[k]) > 1e-3 and np.abs(tr.u_m[k]).max() > 1e-3  # a start under way
-    tail = ReconfigurationProblem(
-        t=prob.t[k:],
-        q_init=tr.q0[k],
-        theta_init=tr.theta[k],
-        q_ps=prob.q_ps,
-        w_ps=prob.w_ps,
-        theta_ps=prob.theta_ps,
-        joint_min=prob.joint_min,
-        joint_max=prob.joint_max,
-        continuous=prob.continuous,
-        tau_max=prob.tau_max,
-        n0_max=prob.n0_max,
-        f_knots=prob.f_knots,
-        f_values=prob.f_values,
-        w_init=tr.w0[k],
-        u_init=tr.u_m[k],
-    )
+    tail = dataclasses.replace(prob, t=prob.t[k:], q_init=tr.q0[k], theta_init=tr.theta[k], w_init=tr.w0[k], u_init=tr.u_m[k])
     out = solve_reconfiguration(model, tail, cfg, seen["backend"], spin_inertia=seen["spin_inertia"])
     assert out.status == "optimal", out.message
     check_problem2(model, tail, cfg, out)

@@ -202,7 +202,7 @@ class PlanarGrasp:
         rho = rot2(float(x[2])) @ self.g_body
         f_t = F[1:3]
         tq_t = float(T[0] + rho[0] * f_t[1] - rho[1] * f_t[0]) + self.tq_t
-        dx = np.concatenate([x[3:6], f_t / self.tg.mass + self.tg.tilt, [tq_t / self.tg.inertia]])
+        dx = self.tg.acceleration(x, f_t, tq_t)
         return np.concatenate([v, a, dx]), {"F": F, "T": T, "defl": defl, "tau": tau_j}
 
     def rhs(self, phase: int):  # noqa: ANN201 - a scipy callback

@@ -15,15 +15,12 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator
 
 from ..config import ConfigError, PostCaptureConfig, format_validation_error, read_yaml
+from ..config.base import _Strict
 
 Vec2 = tuple[float, float]
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
 class TableConfig(_Strict):

@@ -28,14 +28,11 @@ from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are
 
 from .config import NavigationConfig
+from .planar import wrap
 
 Array = NDArray[np.float64]
 
 ARCSEC = np.pi / (180.0 * 3600.0)
-
-
-def wrap(a: Array | float) -> Array:
-    return (np.asarray(a, float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)

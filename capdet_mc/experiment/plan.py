@@ -6,7 +6,7 @@ a re-plan's trajectory starts at the elapsed time it was computed at. :class:`Pl
 planar (table-frame) reference of the tracker at any time:
 
 * CoM: exact, Step 1's CoM path under its zero-order-hold force (eq. 45-48,
-  :func:`capdet_mc.guidance.pipeline.com_at`, on Step 1's own nodes).
+  :func:`capdet_mc.guidance.plan_table.com_at`, on Step 1's own nodes).
 * Base attitude, rate, joints: :class:`capdet_mc.verification.simulate.Reference` on the trajectory's rows (rates
   linear between rows, joint angles the cubic Hermite interpolant, attitude the midpoint rotation).
 * Base CoM position and velocity from the CoM and the joint state through the planar model's CoM Jacobian.

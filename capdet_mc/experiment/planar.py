@@ -28,7 +28,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from ..config import ConfigError
-from ..model.chaser import quiet_stderr
+from ..model.chaser import quiet_stderr, symmetric
 
 Array = NDArray[np.float64]
 
@@ -171,17 +171,10 @@ class PlanarChaser:
         h_o = hg.angular[0] + (com[1] * p[2] - com[2] * p[1])  # about the origin: h_G + r_G x p (normal component)
         return p[1:3].copy(), float(h_o), com[1:3].copy()
 
-    def kinetic_energy(self, data: pin.Data, q: Array, v: Array) -> float:
-        return float(pin.computeKineticEnergy(self.model, data, self.full_q(q), self.full_v(v)))
-
     # ------------------------------------------------------------------ dynamics
-    def acceleration(self, data: pin.Data, q: Array, v: Array, tau: Array) -> Array:
-        """Generalised accelerations [nv] under generalised forces tau [nv] (ABA, with the table tilt)."""
-        return pin.aba(self.model, data, q, v, tau).copy()
-
     def mass_matrix(self, data: pin.Data, q: Array) -> Array:
         M = pin.crba(self.model, data, self.full_q(q))
-        return np.triu(M) + np.triu(M, 1).T
+        return symmetric(M)
 
 
 @dataclass(frozen=True)

@@ -260,8 +260,7 @@ def run_loop(
         w_c = Bc @ (on_c * f_true_c)
         w_t = Bt @ (on_t * f_true_t)
 
-        vcom_t = truth.com_velocity(tdata, qc, vc)[1]
-        com_t = truth.com_velocity(tdata, qc, vc)[0]
+        com_t, vcom_t = truth.com_velocity(tdata, qc, vc)
         if not engage:  # constraint bookkeeping on the truth (the keep-out margin for all samples at the end)
             th = qc[3 : 3 + n]
             jm = float(np.min(np.minimum(th - nominal.joint_min, nominal.joint_max - th)))

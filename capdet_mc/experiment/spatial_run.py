@@ -214,9 +214,9 @@ def _run(
             if rows[-1]["used"]:
                 plan, ref, plan_id, plan_t = new, SpatialReference(new, n, model.mass, r_ko), len(rows) - 1, t
         # 3. capture rule
-        De = model.dynamics(data, se)
+        _, r_e_est = model.positions(data, se)
         R_te = cv.quat_to_matrix(tf_.q)
-        d_est = float(np.linalg.norm(De.r_e - R_te @ tmodel.grapple_point_body))
+        d_est = float(np.linalg.norm(r_e_est - R_te @ tmodel.grapple_point_body))
         Dt = truth.dynamics(tdata, s)
         R_t = cv.quat_to_matrix(xr[:4])
         fix = R_t @ tmodel.grapple_point_body

@@ -23,6 +23,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.linalg import expm, solve_discrete_are
 
+from ..model.chaser import symmetric
 from .config import TrackingConfig
 from .plan import PlanReference
 from .planar import PlanarChaser, wrap
@@ -52,7 +53,7 @@ def linearize(model: PlanarChaser, data: pin.Data, q: Array, v: Array, u: Array,
         A[m:, m + i] = (pin.aba(model.model, data, q, v + e, u) - pin.aba(model.model, data, q, v - e, u)) / (2 * h)
     Minv = pin.computeMinverse(model.model, data, q)
     B = np.zeros((2 * m, m))
-    B[m:] = np.triu(Minv) + np.triu(Minv, 1).T
+    B[m:] = symmetric(Minv)
     return A, B
 
 

@@ -68,9 +68,7 @@ def initial_chaser_state(sc: Scenario, chaser: ChaserModel, data: pin.Data) -> C
     theta = np.asarray(c.initial_joints, float)
     um = np.zeros(chaser.n) if c.initial_joint_rates is None else np.asarray(c.initial_joint_rates, float)
     ubar = np.concatenate([np.asarray(c.initial_base_rate, float), um])
-    # base-origin velocity from the CoM's: r_c_dot = r0_dot + (CoM velocity of u = [0; u_bar])
-    c_rel, v_of_ubar = chaser.com_motion(data, ChaserState(np.zeros(3), q0, theta, np.concatenate([np.zeros(3), ubar])))
-    return ChaserState(r_c - c_rel, q0, theta, np.concatenate([np.asarray(c.initial_com_velocity, float) - v_of_ubar, ubar]))
+    return chaser.state_from_com(data, r_c, np.asarray(c.initial_com_velocity, float), q0, theta, ubar)
 
 
 def capture_window(sc: Scenario, rate: float) -> float:

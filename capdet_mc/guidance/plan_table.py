@@ -75,13 +75,8 @@ def tabulate_plan(
     assert r2 is not None and step1.t is not None and step1.f0 is not None
     rows_t = np.concatenate([r2.t, pre.t[1:]])
     rc_all, vc_all = com_at(step1, chaser.mass, rows_t)
-    states: list[ChaserState] = []
-    for i in range(len(r2.t)):
-        ubar = r2.ubar[i]
-        q0, th = r2.q0[i], r2.theta[i]
-        # base-origin velocity relative to the CoM from p = 0 in C: minus the CoM velocity of u = [0; u_bar]
-        c_rel, v_c_of_ubar = chaser.com_motion(data, ChaserState(np.zeros(3), q0, th, np.concatenate([np.zeros(3), ubar])))
-        states.append(ChaserState(rc_all[i] - c_rel, q0, th, np.concatenate([vc_all[i] - v_c_of_ubar, ubar])))
+    ubar = r2.ubar
+    states = [chaser.state_from_com(data, rc_all[i], vc_all[i], r2.q0[i], r2.theta[i], ubar[i]) for i in range(len(r2.t))]
     n_held = len(r2.t)
     pre_states = [pre.state(i, chaser.n) for i in range(1, len(pre.t))]
     states.extend(pre_states)

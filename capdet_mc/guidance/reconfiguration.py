@@ -9,7 +9,7 @@ attitude as a multiplicative error about the reference (the previous iterate), `
 zero-order-hold force acts at the base CoM.
 
 * Dynamics (eq. 59, in place of eq. 64-75): the node after an interval is the exact CoM-frame multibody flow
-  (:func:`capdet_mc.model.comframe.held_flow`: Pinocchio's ABA, classical RK4 with a step boundary at every Step 1
+  (:func:`capdet_mc.model.heldflow.held_flow`: Pinocchio's ABA, classical RK4 with a step boundary at every Step 1
   knot so the force is constant on each step, at least ``rk4_steps`` steps, none longer than ``rk4_max_step``
   nor turning the base by more than ``rk4_max_rotation_deg``) from the node before under the held torque.
   Each iteration evaluates that flow exactly from the reference and linearises it,

@@ -229,6 +229,12 @@ class ChaserModel:
         pin.centerOfMass(self.pin_model, data, s.q_pin(), cv.pin_velocity(s.R0, u))
         return data.com[0].copy(), data.vcom[0].copy()
 
+    def state_from_com(self, data: pin.Data, r_c: Array, v_c: Array, q0: Array, theta: Array, ubar: Array) -> ChaserState:
+        """The paper-convention state whose CoM is at r_c moving at v_c (inertial [3] each), with attitude q0 [4], joint
+        angles theta [n] and u_bar = [w0; u_m] [3+n]: base-origin velocity = v_c minus the CoM velocity of u = [0; u_bar]."""
+        c_rel, v_of_ubar = self.com_motion(data, ChaserState(np.zeros(3), q0, theta, np.concatenate([np.zeros(3), ubar])))
+        return ChaserState(r_c - c_rel, q0, theta, np.concatenate([v_c - v_of_ubar, ubar]))
+
     def positions(self, data: pin.Data, s: ChaserState) -> tuple[Array, Array]:
         """(r_c, r_e): chaser CoM and end-effector point, inertial [3] each."""
         q = s.q_pin()

@@ -148,7 +148,6 @@ def held_flow(
             if jacobians:
                 slope0[sel, j], slope1[sel, j], end[sel, j] = k1, k4, y1
             y1[:, :4] /= np.linalg.norm(y1[:, :4], axis=1, keepdims=True)
-            y = y.copy()
             y[sel] = y1
             if lever:
                 lev[sel, j] = hj / 6 * (l1 + 2 * l2 + 2 * l3 + l4)  # type: ignore[operator]

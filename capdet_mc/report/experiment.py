@@ -22,8 +22,8 @@ import pandas as pd  # noqa: E402
 
 from ..campaign import store  # noqa: E402
 from ..config import ConfigError  # noqa: E402
-from .document import Doc, templates  # noqa: E402
-from .index import Report  # noqa: E402
+from .document import Doc  # noqa: E402
+from .index import Report, write_documents  # noqa: E402
 from .stats import wilson  # noqa: E402
 
 DETUMBLE_SHARE = 0.1
@@ -241,10 +241,7 @@ def build_experiment_report(results_dir: str | Path, out: Path) -> Report:
         )
     else:
         d.md("None.")
-    md, page = out / "report.md", out / "report.html"
-    md.write_text(templates().get_template("report.md").render(parts=d.parts).rstrip("\n") + "\n")
-    page.write_text(templates().get_template("report.html").render(parts=d.parts, name=meta["name"]))
-    return Report(md, page, d.figures, d.tables)
+    return write_documents(d, out, meta["name"])
 
 
 def failures(df: pd.DataFrame) -> list[dict[str, Any]]:

@@ -36,7 +36,12 @@ def build_report(c: Campaign, out: Path) -> Report:
         "every number below is recomputed from it. Paper: Virgili-Llop & Romano 2019, Sec. 5, Figs. 7-10."
     )
     sections.write_all(c, doc)
+    return write_documents(doc, out, c.name)
+
+
+def write_documents(doc: Doc, out: Path, name: str) -> Report:
+    """report.md and report.html in ``out`` from ``doc``'s parts; the Report of what was written."""
     md, page = out / "report.md", out / "report.html"
     md.write_text(templates().get_template("report.md").render(parts=doc.parts).rstrip("\n") + "\n")
-    page.write_text(templates().get_template("report.html").render(parts=doc.parts, name=c.name))
+    page.write_text(templates().get_template("report.html").render(parts=doc.parts, name=name))
     return Report(md, page, doc.figures, doc.tables)

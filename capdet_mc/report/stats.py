@@ -38,7 +38,7 @@ CATEGORIES: tuple[str, ...] = (
     "crashed",
 )
 #: the runner's statuses (no outcome of the guidance)
-RUN_FAILURES = tuple(RUNNER_STATUSES)
+RUN_FAILURES = RUNNER_STATUSES
 #: the categories with a guidance outcome
 DECIDED = tuple(c for c in CATEGORIES if c not in RUN_FAILURES)
 

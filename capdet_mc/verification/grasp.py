@@ -19,7 +19,6 @@ from ..model.target import TargetModel
 
 Array = NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_TINY = float(np.finfo(float).tiny)
 
 
 @dataclass(frozen=True)
@@ -141,10 +140,6 @@ class CoupledSystem:
         q[3:7] /= np.linalg.norm(q[3:7])
         return q, q[3:7]
 
-    def accel(self, tau: float, phase: int) -> Array:
-        """Prescribed joint accelerations [n] at time tau after closure (:class:`JointDeceleration`)."""
-        return self.decel.accel(tau, phase)
-
     def terms(self, tau: float, y: Array, phase: int, full: bool = False) -> tuple[Array, dict[str, Array]]:
         """(dy/dt, extras). With ``full`` the extras hold the contact wrench, deflections, joint torques and the
         momenta (see :meth:`_momenta`). Written for speed: it is the integrator's right-hand side."""
@@ -173,7 +168,7 @@ class CoupledSystem:
         W[:3] = -F
         W[3:] = -Tq - cv.cross(yt[:3] + rho - p_e, F)  # the chaser's wrench about E's origin (F acts at g)
         tau_ext = W @ J  # J^T W: generalised force (Pinocchio's coordinates)
-        a_m = self.accel(tau, phase)
+        a_m = self.decel.accel(tau, phase)
         M_bm = M[:6, 6:]
         _, a_b, info = dposv(M[:6, :6], tau_ext[:6] - d.nle[:6] - M_bm @ a_m, lower=0)
         if info != 0:
@@ -233,9 +228,7 @@ class CoupledSystem:
         return p_c + m_r * v_r, h, w, r_c, p_c / m_c
 
 
-def contact_modes(
-    chaser: ChaserModel, target: TargetModel, cfg: PostCaptureConfig, s: ChaserState, q_r: Array, r_r: Array | None = None
-) -> ContactModes:
+def contact_modes(chaser: ChaserModel, target: TargetModel, cfg: PostCaptureConfig, s: ChaserState, q_r: Array) -> ContactModes:
     """Modes of the grasp contact at closure (see :class:`ContactModes`).
 
     The chaser with locked joints reacts to a wrench at E as one rigid body (mobility ``J_b M_bb^-1 J_b^T`` at E,

@@ -55,7 +55,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
@@ -68,7 +67,6 @@ from ..model.target import TargetModel
 from .grasp import ContactModes, CoupledSystem, contact_modes, model_description
 
 Array = NDArray[np.float64]
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 METHOD = "RK45"  # see the module docstring
 ATOL = 0.1  # absolute tolerance = rtol * ATOL (SI units: 1e-8 m, m/s, rad/s at the default rtol)
 _TINY = float(np.finfo(float).tiny)

@@ -14,13 +14,13 @@ import pinocchio as pin
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
+from ..config import Vec3
 from ..model import conventions as cv
 from ..model.chaser import ChaserModel, ChaserState
 from ..model.dynamics import forward_rhs, state_vector, zoh
 from .orbit import OrbitField
 
 Array = NDArray[np.float64]
-Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
